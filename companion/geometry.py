@@ -1,0 +1,210 @@
+"""Grid geometry in local NED metres: the paper's rasterised search area (section 2.3).
+
+Frames and units
+----------------
+Positions are ``(north, east, down)`` in metres in the autopilot's
+``MAV_FRAME_LOCAL_NED``; down is positive downwards. The paper's ``(x, y, z)``
+maps to ``(north, east, down)`` one to one, so the paper's start (0, 0, 0) is
+the area's low corner and its z is a depth below the area's top face.
+
+The area is the box ``[origin, origin + size]``. It is divided into cubic
+cells of side ``cell`` metres, ``shape = size / cell`` (M, N, K). A cell is
+addressed by its integer index ``(m, n, k)`` (0-based) or by a flat index
+``numpy.ravel_multi_index((m, n, k), shape)`` (C order). The paper's Eq. 4
+index formula is wrong (erratum) and is not used.
+
+Sub-cell sample lattice (interpretation, see DESIGN "partly seen cells")
+-----------------------------------------------------------------------
+With 100 m cells and a 100 m sonar, most cells in view are only partly inside
+the sonar sphere. Each cell therefore carries ``s**3`` sample points on a
+regular lattice (``s`` per axis, at the centres of its ``s**3`` sub-cubes).
+A sample point is *in view* of a scan when it lies within the sonar range
+(Eq. 3 applied to the point); a cell is in view when at least one of its
+sample points is. ``s = 1`` is the paper's literal reading (a cell is seen when
+its centre is within range). The simulator's sonar and the map's observation
+model both use :meth:`SampleLattice.in_view`, so they agree by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Grid",
+    "SampleLattice",
+    "View",
+    "NEIGHBOUR_OFFSETS",
+    "ball_offsets",
+]
+
+#: The 26 moves of Fig. 4: every (dm, dn, dk) in {-1, 0, 1}^3 except (0, 0, 0).
+NEIGHBOUR_OFFSETS: np.ndarray = np.array(
+    [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
+    dtype=np.int64,
+)
+
+
+def ball_offsets(radius_cells: float) -> np.ndarray:
+    """Integer offsets ``(dm, dn, dk)`` whose length is at most ``radius_cells``.
+
+    Used for the paper's detection surface phi(a) of Eq. 26-27: the cells whose
+    centres lie within the sonar range of cell a's centre (7 cells for 100 m
+    cells and R = 100 m).
+    """
+    r = int(np.floor(radius_cells + 1e-9))
+    ax = np.arange(-r, r + 1)
+    off = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+    keep = (off**2).sum(axis=1) <= radius_cells**2 + 1e-9
+    return off[keep]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Cubic cells of side ``cell`` m over the box ``[origin, origin + size]`` (NED m)."""
+
+    origin: tuple[float, float, float]
+    size: tuple[float, float, float]
+    cell: float
+
+    def __post_init__(self) -> None:
+        if not self.cell > 0:
+            raise ValueError(f"cell size must be > 0 m, got {self.cell}")
+        for s in self.size:
+            n = s / self.cell
+            if not s > 0 or abs(n - round(n)) > 1e-6:
+                raise ValueError(
+                    f"area size {self.size} m must be a positive multiple of the cell size "
+                    f"{self.cell} m"
+                )
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(M, N, K): cells along north, east, down."""
+        return tuple(int(round(s / self.cell)) for s in self.size)  # type: ignore[return-value]
+
+    @property
+    def n_cells(self) -> int:
+        m, n, k = self.shape
+        return m * n * k
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.asarray(self.origin, dtype=float)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.lo + np.asarray(self.size, dtype=float)
+
+    def contains(self, pos: np.ndarray) -> bool:
+        """True when the NED point ``pos`` (m) lies inside the area (faces included)."""
+        p = np.asarray(pos, dtype=float)
+        return bool(np.all(p >= self.lo - 1e-9) and np.all(p <= self.hi + 1e-9))
+
+    def index_of(self, pos: np.ndarray) -> tuple[int, int, int]:
+        """Cell index ``(m, n, k)`` holding NED point ``pos``; faces belong to the inner cell."""
+        p = np.asarray(pos, dtype=float)
+        idx = np.floor((p - self.lo) / self.cell).astype(np.int64)
+        idx = np.clip(idx, 0, np.asarray(self.shape) - 1)
+        return int(idx[0]), int(idx[1]), int(idx[2])
+
+    def flat(self, idx: np.ndarray | tuple[int, int, int]) -> np.ndarray | int:
+        """Flat index of cell index ``idx`` (shape (..., 3) or a triple)."""
+        a = np.asarray(idx)
+        out = np.ravel_multi_index(tuple(np.moveaxis(a, -1, 0)), self.shape)
+        return int(out) if a.ndim == 1 else out
+
+    def unflat(self, flat: np.ndarray | int) -> np.ndarray:
+        """Cell index ``(..., 3)`` of flat index ``flat``."""
+        return np.stack(np.unravel_index(flat, self.shape), axis=-1)
+
+    def centre(self, idx: np.ndarray | tuple[int, int, int]) -> np.ndarray:
+        """NED centre (m) of cell index ``idx`` (shape (..., 3))."""
+        return self.lo + (np.asarray(idx, dtype=float) + 0.5) * self.cell
+
+    def in_bounds(self, idx: np.ndarray) -> np.ndarray:
+        """Boolean mask over ``idx`` (..., 3): which indices are inside the grid."""
+        a = np.asarray(idx)
+        return np.all((a >= 0) & (a < np.asarray(self.shape)), axis=-1)
+
+    def clamp(self, pos: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """``pos`` moved to the nearest point at least ``margin`` m inside the area."""
+        return np.clip(np.asarray(pos, dtype=float), self.lo + margin, self.hi - margin)
+
+
+@dataclass(frozen=True)
+class View:
+    """The lattice sample points within sonar range of one scan position.
+
+    ``cells[i]`` is the flat cell index and ``samples[i]`` the sample index
+    (0 .. s**3-1) inside that cell of in-view point i; ``points[i]`` is its NED
+    position (m). Every (cell, sample) pair appears at most once.
+    """
+
+    cells: np.ndarray
+    samples: np.ndarray
+    points: np.ndarray
+
+    def cells_in_view(self) -> np.ndarray:
+        """Sorted flat indices of the cells with at least one sample point in view."""
+        return np.unique(self.cells)
+
+
+class SampleLattice:
+    """``s**3`` sample points per cell of ``grid`` (see module docstring).
+
+    ``s = max(1, round(grid.cell / spacing))`` so that the spacing is close to
+    ``spacing`` metres; finer grids fall back to one point (the centre) a cell.
+    """
+
+    def __init__(self, grid: Grid, spacing: float, sensor_range: float) -> None:
+        if not spacing > 0 or not sensor_range > 0:
+            raise ValueError("sample spacing and sensor range must be > 0 m")
+        self.grid = grid
+        self.s = max(1, int(round(grid.cell / spacing)))
+        self.h = grid.cell / self.s
+        self.range = float(sensor_range)
+        self.shape = tuple(n * self.s for n in grid.shape)
+        r = int(np.ceil(self.range / self.h)) + 1
+        ax = np.arange(-r, r + 2)
+        off = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+        # keep only offsets that can be in range for some vehicle position in the base voxel
+        reach = self.range / self.h + np.sqrt(3.0)
+        self._offsets = off[(((off - 0.5) ** 2).sum(axis=1) <= reach**2)]
+
+    @property
+    def per_cell(self) -> int:
+        """Number of sample points in one cell (``s**3``)."""
+        return self.s**3
+
+    def sample_points(self, flat_cell: int) -> np.ndarray:
+        """NED positions (s**3, 3) of the sample points of one cell, in sample order."""
+        idx = self.grid.unflat(flat_cell)
+        ax = (np.arange(self.s) + 0.5) * self.h
+        sub = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+        return self.grid.lo + idx * self.grid.cell + sub
+
+    def in_view(self, pos: np.ndarray) -> View:
+        """Sample points within ``sensor_range`` of NED point ``pos`` (Eq. 3 per point).
+
+        Cost follows the sonar's footprint (a fixed set of candidate offsets
+        around ``pos``), never the whole grid.
+        """
+        p = np.asarray(pos, dtype=float)
+        rel = (p - self.grid.lo) / self.h - 0.5
+        base = np.floor(rel).astype(np.int64)
+        cand = base + self._offsets
+        ok = np.all((cand >= 0) & (cand < np.asarray(self.shape)), axis=1)
+        cand = cand[ok]
+        pts = self.grid.lo + (cand + 0.5) * self.h
+        d2 = ((pts - p) ** 2).sum(axis=1)
+        sel = d2 <= self.range**2
+        cand, pts = cand[sel], pts[sel]
+        s = self.s
+        cell = cand // s
+        sub = cand - cell * s
+        m, n, k = self.grid.shape
+        cells = (cell[:, 0] * n + cell[:, 1]) * k + cell[:, 2]
+        samples = (sub[:, 0] * s + sub[:, 1]) * s + sub[:, 2]
+        return View(cells=cells, samples=samples, points=pts)
