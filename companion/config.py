@@ -142,7 +142,14 @@ class SuspectParams:
     """Turning contacts into suspected targets, approach and camera confirmation (section 2, 7)."""
 
     cluster_radius: float = param(15.0, units="m", lo=0.0, lo_open=True, doc="contacts this close form one cluster")
-    min_hits: int = param(2, lo=1, doc="contacts a cluster needs to become a suspect")
+    min_hits: int = param(2, lo=1, doc="contacts a cluster needs (at least) to become a suspect")
+    suspect_probability: float = param(
+        0.9, lo=0.0, hi=1.0, lo_open=True,
+        doc="posterior that a cluster is a target at which it becomes a suspect",
+    )
+    forget_after: int = param(
+        120, units="steps", lo=1, doc="drop a cluster not hit for this long unless it is a suspect",
+    )
     confirm_distance: float = param(10.0, units="m", lo=0.0, lo_open=True, doc="camera confirmation range")
     max_approach_steps: int = param(600, units="steps", lo=1, doc="give up an approach after this")
 

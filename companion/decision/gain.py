@@ -1,0 +1,203 @@
+"""The search gain function, Eq. 25-28: five terms and the arbiter that weighs them.
+
+Following MOOS-IvP's helm, each term ("behaviour") is a pure function that
+scores the candidate moves and knows nothing of the others; :class:`SearchGain`
+is the arbiter that holds the phase weights of Eq. 25 in one place, adds the
+weighted terms, picks the best move and reports every term's contribution
+(the review tool plots them).
+
+Candidates (section 2.4, Fig. 4): the 26 neighbours of the current cell that
+lie inside the area, except the previous cell. A candidate whose centre lies
+within an obstacle's safety sphere has gain 0 (section 4.1: "the search
+performance gain of the grid is set to 0") and is never chosen while another
+exists.
+
+Interpretations (DESIGN.md section 4 and errata):
+
+* phi(a) of Eq. 26-27 is the set of in-area cells whose centres are within the
+  sonar range of a's centre (7 cells for 100 m cells, R = 100 m).
+* Eq. 26 sums the uncertainty over phi(a), which ranges 0..|phi| (0..7) while
+  the other terms range 0..1; we divide by |phi(a)| (the same N(b) as Eq. 27)
+  so the phase weights of Eq. 25 compare like with like.
+* Eq. 27 as printed sums S_b (searched); the text means the *unsearched*
+  fraction, which is what we compute.
+* I_C (steering cost) is 1 when the move's direction differs from the previous
+  move's, 0 otherwise (and 0 for the first move).
+* I_D: the attraction values of the 26 candidates divided by the largest of
+  them, so the best-attracted candidate scores 1 wherever the vehicle is (the
+  transient of Eq. 21 is tiny far from the source, see
+  :mod:`companion.maps.attraction`); 0 when no source is active.
+* I_E: the revisit pheromone of the candidate divided by B (0..1).
+* Eq. 25's rows overlap; we read them as cov < 50 %, 50 % <= cov < 80 % and
+  cov >= 80 %. The third row has no steering term (weight 0), as printed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config import GainParams
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid, ball_offsets
+
+__all__ = [
+    "TERMS",
+    "Decision",
+    "SearchGain",
+    "uncertainty_gain",
+    "exploration_gain",
+    "steering_cost",
+    "attraction_gain",
+    "revisit_gain",
+    "phase_weights",
+]
+
+#: Term names in the order of the weight tuples of :class:`GainParams`.
+TERMS = ("A", "B", "C", "D", "E")
+
+
+def _phi_mean(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Mean of ``values`` (flat, per cell) over phi(a) for each candidate cell index (c, 3)."""
+    idx = cells[:, None, :] + phi[None, :, :]
+    ok = grid.in_bounds(idx)
+    flat = np.ravel_multi_index(tuple(np.moveaxis(np.where(ok[..., None], idx, 0), -1, 0)),
+                                grid.shape)
+    total = np.where(ok, values[flat], 0.0).sum(axis=1)
+    return total / np.maximum(ok.sum(axis=1), 1)
+
+
+def uncertainty_gain(mu: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """I_A of Eq. 26 (normalised by |phi(a)|): mean uncertainty mu(b, k-1) over phi(a)."""
+    return _phi_mean(mu, grid, cells, phi)
+
+
+def exploration_gain(
+    searched: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
+) -> np.ndarray:
+    """I_B of Eq. 27 (text reading): unsearched fraction of phi(a) at k-1."""
+    return _phi_mean(1.0 - searched.astype(float), grid, cells, phi)
+
+
+def steering_cost(moves: np.ndarray, previous_move: np.ndarray | None) -> np.ndarray:
+    """I_C: 1 for a move (c, 3) whose direction differs from ``previous_move``, else 0."""
+    if previous_move is None:
+        return np.zeros(len(moves))
+    return np.any(moves != np.asarray(previous_move), axis=1).astype(float)
+
+
+def attraction_gain(att: np.ndarray, flat: np.ndarray, active: bool) -> np.ndarray:
+    """I_D: att(a, k-1) relative to the best candidate; 0 without an active source."""
+    if not active:
+        return np.zeros(len(flat))
+    v = att[flat]
+    top = float(v.max(initial=0.0))
+    return v / top if top > 0.0 else np.zeros(len(flat))
+
+
+def revisit_gain(pheromone: np.ndarray, flat: np.ndarray, upper: float) -> np.ndarray:
+    """I_E of Eq. 28: v(a, k-1), divided by the pheromone's upper bound B."""
+    return pheromone[flat] / upper
+
+
+def phase_weights(cov: float, params: GainParams) -> tuple[int, np.ndarray]:
+    """Eq. 25: the row (0, 1, 2) selected by coverage ``cov`` and its weights (wA..wE).
+
+    In rows 2 and 3 the attraction weight is multiplied by (1 + cov).
+    """
+    if cov < params.phase_mid:
+        return 0, np.asarray(params.early, dtype=float)
+    row, w = (1, params.mid) if cov < params.phase_late else (2, params.late)
+    out = np.asarray(w, dtype=float).copy()
+    out[3] *= 1.0 + cov
+    return row, out
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One decision: the chosen cell and, per candidate, every term and the total gain.
+
+    ``terms`` has shape (c, 5) (I_A..I_E, unweighted), ``weights`` the signed
+    weights applied (wC negative), ``gain`` the total per candidate (0 for
+    blocked ones), ``chosen`` the index into ``candidates`` of the pick.
+    """
+
+    candidates: np.ndarray
+    moves: np.ndarray
+    terms: np.ndarray
+    weights: np.ndarray
+    gain: np.ndarray
+    blocked: np.ndarray
+    chosen: int
+    phase: int
+
+    @property
+    def cell(self) -> tuple[int, int, int]:
+        c = self.candidates[self.chosen]
+        return int(c[0]), int(c[1]), int(c[2])
+
+    @property
+    def move(self) -> np.ndarray:
+        return self.moves[self.chosen]
+
+    def contributions(self) -> dict[str, float]:
+        """Weighted contribution of each term to the chosen candidate's gain."""
+        t = self.terms[self.chosen] * self.weights
+        return {name: float(v) for name, v in zip(TERMS, t)}
+
+
+class SearchGain:
+    """The arbiter of Eq. 25 over the 26-neighbour moves."""
+
+    def __init__(self, params: GainParams, grid: Grid, sensor_range: float, revisit_b: float):
+        self.params = params
+        self.grid = grid
+        self.phi = ball_offsets(sensor_range / grid.cell)
+        self.revisit_b = revisit_b
+
+    def evaluate(
+        self,
+        *,
+        cell: tuple[int, int, int],
+        previous_cell: tuple[int, int, int] | None,
+        previous_move: np.ndarray | None,
+        mu: np.ndarray,
+        searched: np.ndarray,
+        coverage: float,
+        attraction: np.ndarray,
+        attraction_active: bool,
+        pheromone: np.ndarray,
+        blocked: np.ndarray,
+    ) -> Decision | None:
+        """Score every allowed move from ``cell``; None when no move is allowed at all.
+
+        ``blocked`` is a boolean per flat cell (obstacle safety sphere over the
+        cell centre). Maps are the k-1 maps (flat arrays over all cells).
+        """
+        here = np.asarray(cell)
+        cand = here + NEIGHBOUR_OFFSETS
+        keep = self.grid.in_bounds(cand)
+        if previous_cell is not None:
+            keep &= np.any(cand != np.asarray(previous_cell), axis=1)
+        cand, moves = cand[keep], NEIGHBOUR_OFFSETS[keep]
+        if len(cand) == 0:
+            return None
+        flat = np.asarray(self.grid.flat(cand))
+        terms = np.stack(
+            [
+                uncertainty_gain(mu, self.grid, cand, self.phi),
+                exploration_gain(searched, self.grid, cand, self.phi),
+                steering_cost(moves, previous_move),
+                attraction_gain(attraction, flat, attraction_active),
+                revisit_gain(pheromone, flat, self.revisit_b),
+            ],
+            axis=1,
+        )
+        phase, w = phase_weights(coverage, self.params)
+        signed = w * np.array([1.0, 1.0, -1.0, 1.0, 1.0])
+        gain = terms @ signed
+        is_blocked = blocked[flat]
+        gain = np.where(is_blocked, 0.0, gain)
+        order = np.where(is_blocked, -np.inf, gain)
+        chosen = int(np.argmax(order))
+        return Decision(cand, moves, terms, signed, gain, is_blocked, chosen, phase)
