@@ -1,0 +1,131 @@
+"""The simulated sonar: one scan per step under the paper's sensor model (Eq. 3, Eq. 7-8).
+
+This module is one half of the contract with the probability map
+(:mod:`companion.maps`); the other half is the map's observation model. Both
+use the same :class:`~companion.geometry.SampleLattice` (grid of the mission,
+spacing ``cfg.sonar.sample_spacing``, radius ``R = cfg.sonar.range``), so
+"in view" means the same thing to both. Per scan from NED position ``p``:
+
+1. **In view.** A lattice sample point is in view when it lies within ``R``
+   of ``p`` (Eq. 3 applied to the point); a cell is in view when at least one
+   of its sample points is (``SampleLattice.in_view(p)``).
+2. **Real targets (Eq. 3, Eq. 7).** Every target within ``R`` of ``p`` is
+   reported, independently, with probability ``pd``, as a TARGET contact at
+   its true position plus N(0, position_sigma^2) noise per axis. A target
+   beyond ``R`` is never reported, even when its cell is in view.
+3. **False contacts (Eq. 8).** Every cell in view that holds no target
+   within ``R`` of ``p`` produces, independently, with probability ``pf``, one
+   false TARGET contact, at a random point of the seen part of that cell: an
+   in-view sample point of the cell is picked uniformly, then the contact is
+   drawn uniformly in that point's sub-cube (+-h/2 per axis, h the lattice
+   spacing), redrawn (up to 8 times, then the sample point itself) until it is
+   within ``R`` of ``p``, and kept inside the cell. So a false contact is
+   always within ``R`` and in its own cell, and a cell never yields more than
+   one contact per scan. A cell whose only target lies beyond ``R`` counts as
+   holding no target (its target cannot be seen from ``p``).
+4. **Obstacles.** Every obstacle whose surface is within ``R``
+   (``|centre - p| - radius <= R``) is reported with probability ``pd`` as an
+   OBSTACLE contact at its centre plus N(0, position_sigma^2) per axis, with
+   radius ``true radius + N(0, radius_sigma^2)``, at least 0.5 m. There are no
+   false obstacles. Obstacles do not hide what lies behind them (no occlusion).
+
+Every contact carries ``sigma = position_sigma``; the TARGET contacts come in a
+random order (the order tells nothing about which are real), the OBSTACLE
+contacts after them. A scan is a function of the position, the world and the
+state of the ``rng`` passed in: the same state gives the same scan.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.geometry import Grid, SampleLattice
+from companion.observations import Contact, ContactKind, Scan
+from sim_vehicle.world import World, as_point
+
+__all__ = ["SimSonar", "MIN_OBSTACLE_RADIUS"]
+
+#: Reported obstacle radii are floored at this (m).
+MIN_OBSTACLE_RADIUS = 0.5
+
+_REDRAWS = 8  # attempts to draw a false contact within range before using the sample point
+
+
+class SimSonar:
+    """The simulated sonar of one mission over one world (see the module docstring).
+
+    Attributes: ``grid`` and ``lattice`` (the same as the map's), ``params``
+    (``cfg.sonar``), ``world``.
+    """
+
+    def __init__(self, cfg: MissionConfig, world: World) -> None:
+        a = cfg.area
+        self.params = cfg.sonar
+        self.world = world
+        self.grid = Grid(tuple(a.origin), tuple(a.size), a.cell)
+        self.lattice = SampleLattice(self.grid, cfg.sonar.sample_spacing, cfg.sonar.range)
+        idx = np.floor((world.targets - self.grid.lo) / self.grid.cell).astype(np.int64)
+        idx = np.clip(idx, 0, np.asarray(self.grid.shape) - 1)
+        self._target_cells = np.asarray(self.grid.flat(idx), dtype=np.int64).reshape(-1)
+
+    def scan(self, position: np.ndarray, time: float, rng: np.random.Generator) -> Scan:
+        """One scan from NED ``position`` (m) at vehicle ``time`` (s)."""
+        p = as_point(position, "sonar position")
+        if not (isinstance(time, (int, float)) and math.isfinite(time)):
+            raise ValueError(f"scan time must be a finite number of seconds, got {time!r}")
+        sp = self.params
+        R = sp.range
+
+        # Eq. 3 + Eq. 7: each target within R is detected with probability pd
+        in_range = np.linalg.norm(self.world.targets - p, axis=1) <= R
+        seen = self.world.targets[in_range]
+        hit = rng.random(len(seen)) < sp.pd
+        real = seen[hit] + rng.normal(0.0, sp.position_sigma, size=(int(hit.sum()), 3))
+
+        false = self._false_contacts(p, self._target_cells[in_range], rng)
+        targets = np.concatenate([real, false])[rng.permutation(len(real) + len(false))]
+        contacts = [Contact(position=t, sigma=sp.position_sigma) for t in targets]
+
+        # obstacles whose surface is within R, each detected with probability pd
+        w = self.world
+        near = np.linalg.norm(w.obstacle_centres - p, axis=1) - w.obstacle_radii <= R
+        centres, radii = w.obstacle_centres[near], w.obstacle_radii[near]
+        hit = rng.random(len(centres)) < sp.pd
+        n = int(hit.sum())
+        centres = centres[hit] + rng.normal(0.0, sp.position_sigma, size=(n, 3))
+        radii = np.maximum(radii[hit] + rng.normal(0.0, sp.radius_sigma, size=n),
+                           MIN_OBSTACLE_RADIUS)
+        contacts += [
+            Contact(position=c, sigma=sp.position_sigma, kind=ContactKind.OBSTACLE, radius=float(r))
+            for c, r in zip(centres, radii, strict=True)
+        ]
+        return Scan(time=float(time), position=p, range=R, contacts=tuple(contacts))
+
+    def _false_contacts(
+        self, p: np.ndarray, held: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids)."""
+        view = self.lattice.in_view(p)
+        order = np.argsort(view.cells, kind="stable")
+        cells, start, count = np.unique(view.cells[order], return_index=True, return_counts=True)
+        fire = (rng.random(len(cells)) < self.params.pf) & ~np.isin(cells, held)
+        # a uniformly chosen in-view sample point of each firing cell
+        pick = start[fire] + np.minimum(
+            (rng.random(int(fire.sum())) * count[fire]).astype(np.int64), count[fire] - 1
+        )
+        centre = view.points[order[pick]]
+        half = self.lattice.h / 2.0
+        out = centre + rng.uniform(-half, half, size=centre.shape)
+        for _ in range(_REDRAWS):
+            bad = np.linalg.norm(out - p, axis=1) > self.params.range
+            if not bad.any():
+                break
+            out[bad] = centre[bad] + rng.uniform(-half, half, size=(int(bad.sum()), 3))
+        else:
+            bad = np.linalg.norm(out - p, axis=1) > self.params.range
+            out[bad] = centre[bad]
+        lo = self.grid.lo + self.grid.unflat(cells[fire]) * self.grid.cell
+        return np.clip(out, lo, np.nextafter(lo + self.grid.cell, -np.inf))
