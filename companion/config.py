@@ -44,7 +44,7 @@ class AreaParams:
             n = s / self.cell
             if abs(n - round(n)) > 1e-6:
                 raise ValueError(f"[area] size {self.size} must be a multiple of cell {self.cell}")
-        for o, s, p in zip(self.origin, self.size, self.start):
+        for o, s, p in zip(self.origin, self.size, self.start, strict=True):
             if not o <= p <= o + s:
                 raise ValueError(f"[area] start {self.start} lies outside the area")
 
@@ -131,6 +131,12 @@ class GainParams:
     stall_decisions: int = param(
         12, lo=1, doc="decisions without new coverage or uncertainty drop before a long-range goal",
     )
+    stall_uncertainty: float = param(
+        0.05, lo=0.0, doc="total-uncertainty drop over stall_decisions that counts as progress",
+    )
+    done_uncertainty: float = param(
+        1e-3, lo=0.0, doc="the search has nowhere left to go when no cell's mu exceeds this",
+    )
 
     def check(self) -> None:
         if not self.phase_mid <= self.phase_late:
@@ -141,7 +147,9 @@ class GainParams:
 class SuspectParams:
     """Turning contacts into suspected targets, approach and camera confirmation (section 2, 7)."""
 
-    cluster_radius: float = param(15.0, units="m", lo=0.0, lo_open=True, doc="contacts this close form one cluster")
+    cluster_radius: float = param(
+        15.0, units="m", lo=0.0, lo_open=True, doc="contacts this close form one cluster"
+    )
     min_hits: int = param(2, lo=1, doc="contacts a cluster needs (at least) to become a suspect")
     suspect_probability: float = param(
         0.9, lo=0.0, hi=1.0, lo_open=True,
@@ -170,6 +178,10 @@ class PlannerParams:
     size_exponent: float = param(1.3, lo=0.0, doc="Eq. 35 obstacle-size factor r^1.3")
     safety_margin: float = param(5.0, units="m", lo=0.0, doc="kept clear of every obstacle surface")
     arrive_distance: float = param(5.0, units="m", lo=0.0, lo_open=True, doc="a goal this close is reached")
+    stall_window: int = param(
+        30, units="steps", lo=1,
+        doc="local-minimum detector: steps without half a step of progress before the escape",
+    )
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ Interpretations (DESIGN.md section 4 and errata):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,7 +144,7 @@ class Decision:
     def contributions(self) -> dict[str, float]:
         """Weighted contribution of each term to the chosen candidate's gain."""
         t = self.terms[self.chosen] * self.weights
-        return {name: float(v) for name, v in zip(TERMS, t)}
+        return {name: float(v) for name, v in zip(TERMS, t, strict=True)}
 
 
 class SearchGain:
@@ -167,12 +168,12 @@ class SearchGain:
         attraction: np.ndarray,
         attraction_active: bool,
         pheromone: np.ndarray,
-        blocked: np.ndarray,
+        blocked: Callable[[np.ndarray], np.ndarray],
     ) -> Decision | None:
         """Score every allowed move from ``cell``; None when no move is allowed at all.
 
-        ``blocked`` is a boolean per flat cell (obstacle safety sphere over the
-        cell centre). Maps are the k-1 maps (flat arrays over all cells).
+        ``blocked(centres)`` tells, per NED point (c, 3), whether it lies in an
+        obstacle's safety sphere. Maps are the k-1 maps (flat arrays).
         """
         here = np.asarray(cell)
         cand = here + NEIGHBOUR_OFFSETS
@@ -196,7 +197,7 @@ class SearchGain:
         phase, w = phase_weights(coverage, self.params)
         signed = w * np.array([1.0, 1.0, -1.0, 1.0, 1.0])
         gain = terms @ signed
-        is_blocked = blocked[flat]
+        is_blocked = np.asarray(blocked(self.grid.centre(cand)), dtype=bool)
         gain = np.where(is_blocked, 0.0, gain)
         order = np.where(is_blocked, -np.inf, gain)
         chosen = int(np.argmax(order))

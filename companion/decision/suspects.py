@@ -1,0 +1,191 @@
+"""From noisy sonar contacts to suspected targets worth approaching (sections 2, 3.1, 6 step 4).
+
+With pf = 0.1 per cell per scan, a scan produces a false contact somewhere in
+view about every other step, so "a contact in view" cannot mean "a suspect"
+(the paper's step 4 read literally would chase noise all mission long). The
+paper's Eq. 11-17 tell real from false by repetition; we apply the same Bayes
+rule at the scale of a contact instead of a 100 m cell:
+
+* target contacts within ``cluster_radius`` of each other form a **cluster**
+  (running-mean position);
+* each scan that has the cluster's position in view updates the cluster's
+  log-odds of "a real target is here": a hit (a contact within the radius)
+  adds ``ln(pd / q)``, a miss adds ``ln((1 - pd) / (1 - q))``, where
+  ``q = pf * V_sphere / V_seen`` is the chance that one of the cell's false
+  contacts (uniform over the seen part of the cell) lands in the cluster's
+  sphere by accident — Eq. 16/17 with pf replaced by this local false rate;
+* the prior is the expected target count spread over the area's volume, per
+  cluster sphere (``expected_targets * V_sphere / V_area``);
+* a cluster whose posterior reaches ``suspect_probability`` with at least
+  ``min_hits`` contacts is a **suspect**: the vehicle approaches it and asks the
+  camera at ``confirm_distance``. Confirmed clusters become targets (and absorb
+  later contacts); rejected ones are dropped.
+
+Clusters that are not suspects and were not hit for ``forget_after`` steps are
+forgotten, so memory stays bounded by the recent false contacts.
+
+A real target within range is hit ~90 % of scans: three scans make it a
+suspect. Two false contacts must fall within 15 m of each other within a
+couple of scans to get as far, which is rare (measured in the benchmarks as
+"false suspects").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.geometry import Grid, View
+from companion.observations import Contact, ContactKind
+
+__all__ = ["Cluster", "SuspectTracker"]
+
+
+@dataclass
+class Cluster:
+    """A suspect handed to the caller: its index in the tracker and mean NED position (m)."""
+
+    index: int
+    position: np.ndarray
+    hits: int
+    log_odds: float
+
+
+class SuspectTracker:
+    """Clusters target contacts and ranks suspects (see module docstring).
+
+    Cluster state is kept in parallel arrays so a scan costs a few vectorised
+    operations over the live clusters, whose number stays small.
+    """
+
+    def __init__(self, cfg: MissionConfig, grid: Grid, sample_volume: float) -> None:
+        self.params = cfg.suspect
+        self.grid = grid
+        self._pd, self._pf = cfg.sonar.pd, cfg.sonar.pf
+        r = self.params.cluster_radius
+        self._v_sphere = 4.0 / 3.0 * math.pi * r**3
+        self._h3 = sample_volume
+        area = float(np.prod(cfg.area.size))
+        n = max(cfg.mission.expected_targets, 1)
+        prior = min(n * self._v_sphere / area, 0.5)
+        self._prior = math.log(prior / (1.0 - prior))
+        p = self.params.suspect_probability
+        self._threshold = math.log(p / (1.0 - p)) if p < 1.0 else math.inf
+        self.pos = np.zeros((0, 3))
+        self.hits = np.zeros(0, dtype=np.int64)
+        self.log_odds = np.zeros(0)
+        self.last_hit = np.zeros(0, dtype=np.int64)
+        self.confirmed = np.zeros(0, dtype=bool)
+        self.false_suspects = 0
+
+    def __len__(self) -> int:
+        return len(self.hits)
+
+    # -- evidence -------------------------------------------------------------
+    def _false_rate(self, positions: np.ndarray, view: View) -> np.ndarray:
+        """Local false-contact rate q for a cluster sphere at each of ``positions``."""
+        cells, counts = np.unique(view.cells, return_counts=True)
+        flat = np.asarray(self.grid.flat(self._cell_index(positions)))
+        n_seen = np.zeros(len(flat))
+        if len(cells):
+            at = np.minimum(np.searchsorted(cells, flat), len(cells) - 1)
+            n_seen = np.where(cells[at] == flat, counts[at], 0)
+        seen = np.maximum(n_seen, 1) * self._h3
+        return np.minimum(self._pf * self._v_sphere / seen, 0.5)
+
+    def _cell_index(self, positions: np.ndarray) -> np.ndarray:
+        idx = np.floor((positions - self.grid.lo) / self.grid.cell).astype(np.int64)
+        return np.clip(idx, 0, np.asarray(self.grid.shape) - 1)
+
+    def observe(self, contacts: tuple[Contact, ...], view: View, step: int,
+                position: np.ndarray, sensor_range: float) -> None:
+        """Fold one scan's TARGET contacts into the clusters (hits, misses, new clusters)."""
+        hit = np.zeros(len(self), dtype=bool)
+        fresh: list[np.ndarray] = []
+        for contact in contacts:
+            if contact.kind != ContactKind.TARGET:
+                continue
+            p = np.asarray(contact.position, dtype=float)
+            j = self._nearest(p)
+            if j is None:
+                fresh.append(p)
+            elif not hit[j]:
+                hit[j] = True
+                self.hits[j] += 1
+                self.last_hit[j] = step
+                if not self.confirmed[j]:
+                    self.pos[j] += (p - self.pos[j]) / self.hits[j]
+        in_view = ((self.pos - position) ** 2).sum(axis=1) <= sensor_range**2
+        upd = in_view & ~self.confirmed
+        if upd.any():
+            q = self._false_rate(self.pos[upd], view)
+            h = hit[upd]
+            # Eq. 16 / Eq. 17 with the local false rate q in place of pf
+            self.log_odds[upd] += np.where(
+                h, np.log(self._pd / q), np.log((1.0 - self._pd) / (1.0 - q))
+            )
+        if fresh:
+            new = np.array(fresh)
+            q = self._false_rate(new, view)
+            self.pos = np.vstack([self.pos, new])
+            self.hits = np.append(self.hits, np.ones(len(new), dtype=np.int64))
+            self.log_odds = np.append(self.log_odds, self._prior + np.log(self._pd / q))
+            self.last_hit = np.append(self.last_hit, np.full(len(new), step))
+            self.confirmed = np.append(self.confirmed, np.zeros(len(new), dtype=bool))
+        self._forget(step)
+
+    def _nearest(self, p: np.ndarray) -> int | None:
+        if not len(self):
+            return None
+        d2 = ((self.pos - p) ** 2).sum(axis=1)
+        j = int(np.argmin(d2))
+        r = self.params.cluster_radius
+        if self.confirmed[j]:
+            r = max(r, self.params.confirm_distance)
+        return j if d2[j] <= r * r else None
+
+    def _suspect_mask(self) -> np.ndarray:
+        return (~self.confirmed & (self.hits >= self.params.min_hits)
+                & (self.log_odds >= self._threshold))
+
+    def _forget(self, step: int) -> None:
+        recent = step - self.last_hit <= self.params.forget_after
+        keep = self.confirmed | self._suspect_mask() | recent
+        if not keep.all():
+            self._select(keep)
+
+    def _select(self, keep: np.ndarray) -> None:
+        self.pos, self.hits, self.log_odds = self.pos[keep], self.hits[keep], self.log_odds[keep]
+        self.last_hit, self.confirmed = self.last_hit[keep], self.confirmed[keep]
+
+    # -- suspects -------------------------------------------------------------
+    def nearest_suspect(self, position: np.ndarray) -> Cluster | None:
+        """The suspect closest to ``position``, or None."""
+        idx = np.flatnonzero(self._suspect_mask())
+        if not len(idx):
+            return None
+        j = int(idx[np.argmin(((self.pos[idx] - position) ** 2).sum(axis=1))])
+        return Cluster(j, self.pos[j].copy(), int(self.hits[j]), float(self.log_odds[j]))
+
+    def position_of(self, index: int) -> np.ndarray:
+        """Current mean position of cluster ``index`` (it moves as contacts arrive)."""
+        return self.pos[index].copy()
+
+    def confirm(self, index: int, true_position: np.ndarray) -> None:
+        """The camera saw a target: pin the cluster there; it absorbs later contacts."""
+        self.confirmed[index] = True
+        self.pos[index] = np.asarray(true_position, dtype=float)
+
+    def reject(self, index: int) -> None:
+        """The camera saw nothing: drop the cluster (a false suspect)."""
+        self.false_suspects += 1
+        keep = np.ones(len(self), dtype=bool)
+        keep[index] = False
+        self._select(keep)
+
+    @property
+    def n_confirmed(self) -> int:
+        return int(self.confirmed.sum())

@@ -1,0 +1,187 @@
+"""The search core's step: observations in, one constrained setpoint out (paper section 6).
+
+:class:`Searcher` is the part every strategy shares — the perception maps, the
+obstacle map learnt from sonar, the suspect tracker, the planner and the
+approach-and-confirm detour of Fig. 9 (steps 4-5) — around one hook,
+:meth:`Searcher.next_goal`, that says where the search wants to go next
+(the paper's gain function, a coverage pattern, a lawnmower).
+
+It is a plain object: no sockets, no clocks. The caller passes each step's
+pose, scan and camera verdict (from the in-process simulator or from MAVLink)
+and forwards the returned setpoint and camera request. The same inputs give
+the same outputs, which is what makes lockstep MAVLink missions and batch
+missions identical step for step.
+
+Interpretations:
+
+* A suspect (see :mod:`companion.decision.suspects`) interrupts the search;
+  the vehicle flies to the suspect's current mean position and, once within
+  ``0.8 * confirm_distance``, asks the camera. Confirmed: the cell's
+  probability becomes 1 (section 3.1); rejected: Eq. 13 on the cell. The search
+  then resumes where it was (section 7.2 for the coverage baseline).
+* An approach that lasts longer than ``max_approach_steps`` (a suspect inside
+  an obstacle's safety sphere, say) is abandoned as a rejection.
+* The mission ends when ``expected_targets`` are confirmed, when the search
+  has nowhere left to go, or at ``max_steps``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.decision.suspects import Cluster, SuspectTracker
+from companion.maps.perception import PerceptionMaps
+from companion.observations import Scan, Verdict
+from companion.planning.obstacles import ObstacleMap
+from companion.planning.planner import Planner
+
+__all__ = ["Mode", "StepInput", "StepOutput", "Searcher"]
+
+
+class Mode(Enum):
+    """What the vehicle is doing."""
+
+    SEARCH = "search"
+    APPROACH = "approach"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """One step's observations: vehicle time (s), step index, NED position (m), scan, verdict."""
+
+    step: int
+    time: float
+    position: np.ndarray
+    scan: Scan | None = None
+    verdict: Verdict | None = None
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """One step's commands: the next position setpoint (NED m) and an optional camera request."""
+
+    setpoint: np.ndarray
+    mode: Mode
+    confirm_request: np.ndarray | None = None
+    events: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def done(self) -> bool:
+        return self.mode is Mode.DONE
+
+
+class Searcher:
+    """Shared search shell; subclasses implement :meth:`next_goal`."""
+
+    name = "base"
+
+    def __init__(self, cfg: MissionConfig) -> None:
+        self.cfg = cfg
+        self.maps = PerceptionMaps(cfg)
+        self.grid = self.maps.grid
+        self.obstacles = ObstacleMap()
+        self.planner = Planner(cfg.planner, self.grid)
+        lat = self.maps.lattice
+        self.tracker = SuspectTracker(cfg, self.grid, lat.h**3)
+        self.mode = Mode.SEARCH
+        self.goal: np.ndarray | None = None
+        self.heading: np.ndarray | None = None
+        self.suspect: Cluster | None = None
+        self.approach_steps = 0
+        self.found: list[np.ndarray] = []
+
+    # -- hook -----------------------------------------------------------------
+    def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
+        """Where the search goes next (NED m); None when it has nowhere left to go."""
+        raise NotImplementedError
+
+    def goal_reached(self, position: np.ndarray) -> bool:
+        """Reached: within ``max(arrive_distance, cell / 4)`` of the goal (strategies may widen it)."""
+        if self.goal is None:
+            return True
+        near = max(self.cfg.planner.arrive_distance, 0.25 * self.grid.cell)
+        return float(np.linalg.norm(position - self.goal)) <= near
+
+    # -- the step -------------------------------------------------------------
+    def step(self, inp: StepInput) -> StepOutput:
+        """Fold one step's observations in and return the next setpoint."""
+        pos = np.asarray(inp.position, dtype=float)
+        events: list[str] = []
+        if self.mode is Mode.DONE:
+            return StepOutput(pos.copy(), Mode.DONE)
+        if inp.verdict is not None:
+            events.append(self._on_verdict(inp.verdict))
+        if inp.scan is not None:
+            view = self.maps.observe(inp.scan, inp.step)
+            self.obstacles.add_contacts(inp.scan.contacts)
+            self.tracker.observe(inp.scan.contacts, view, inp.step, pos, inp.scan.range)
+        if self._finished():
+            self.mode = Mode.DONE
+            return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
+        request = None
+        if self.mode is Mode.SEARCH:
+            self.suspect = self.tracker.nearest_suspect(pos)
+            if self.suspect is not None:
+                self.mode, self.approach_steps = Mode.APPROACH, 0
+                events.append(f"approach suspect at {np.round(self.suspect.position, 1).tolist()}")
+        if self.mode is Mode.APPROACH:
+            target, request = self._approach(pos, events)
+        if self.mode is Mode.SEARCH:
+            if self.goal is None or self.goal_reached(pos):
+                self.goal = self.next_goal(inp.step, pos)
+                if self.goal is None:
+                    self.mode = Mode.DONE
+                    events.append("search has nowhere left to go")
+                    return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
+            target = self.goal
+        nxt = self.planner.step(pos, self.heading, target, self.obstacles)
+        move = nxt - pos
+        n = float(np.linalg.norm(move))
+        if n > 1e-9:
+            self.heading = move / n
+        return StepOutput(nxt, self.mode, request, tuple(events))
+
+    def _approach(self, pos: np.ndarray, events: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
+        assert self.suspect is not None
+        self.approach_steps += 1
+        target = self.tracker.position_of(self.suspect.index)
+        if self.approach_steps > self.cfg.suspect.max_approach_steps:
+            events.append("approach abandoned")
+            self._reject(target)
+            return pos, None
+        if float(np.linalg.norm(target - pos)) <= 0.8 * self.cfg.suspect.confirm_distance:
+            return target, target
+        return target, None
+
+    def _on_verdict(self, verdict: Verdict) -> str:
+        if self.suspect is None:
+            return "verdict ignored (no suspect)"
+        near = self.tracker.position_of(self.suspect.index)
+        off = float(np.linalg.norm(np.asarray(verdict.position) - near))
+        if off > 2 * self.cfg.suspect.confirm_distance:
+            return "verdict ignored (not about the current suspect)"
+        if verdict.confirmed:
+            self.tracker.confirm(self.suspect.index, verdict.position)
+            self.maps.confirm(self.grid.flat(self.grid.index_of(verdict.position)))
+            self.found.append(np.asarray(verdict.position, dtype=float).copy())
+            msg = f"target confirmed at {np.round(verdict.position, 1).tolist()}"
+        else:
+            self._reject(self.tracker.position_of(self.suspect.index))
+            msg = "suspect rejected"
+        self.suspect, self.mode = None, Mode.SEARCH
+        return msg
+
+    def _reject(self, where: np.ndarray) -> None:
+        assert self.suspect is not None
+        self.tracker.reject(self.suspect.index)
+        self.maps.reject(self.grid.flat(self.grid.index_of(where)))
+        self.suspect, self.mode = None, Mode.SEARCH
+
+    def _finished(self) -> bool:
+        n = self.cfg.mission.expected_targets
+        return n > 0 and len(self.found) >= n
