@@ -1,0 +1,300 @@
+"""One planning step: improved APF (Eq. 33-35) under the turn limits (Eq. 29-32), made safe.
+
+Every simulation step (1 s) the caller gives the vehicle's position, the
+direction of its last move, the goal and the known obstacles; :meth:`Planner.step`
+returns the next position, at most ``speed * step`` metres away (exactly the
+goal when it is that close and can be flown to directly).
+
+Pipeline
+--------
+1. **Goal.** A goal outside the area is replaced by the nearest point of the
+   area. A goal within an obstacle's safety radius (``radius +
+   safety_margin``) cannot be reached: it is replaced by the closest safe point
+   (on that safety sphere, radially out from the centre) and
+   :attr:`Planner.unreachable` is set; the vehicle stops there.
+2. **Wanted direction** = direction of the APF total force (Eq. 34 + Eq. 35).
+   An obstacle whose influence zone (``rho <= rho0``) contains the goal does
+   not repel (the classic "goal non-reachable with obstacles nearby" fix):
+   otherwise a goal near an obstacle could never be approached. The safety
+   step below alone keeps the vehicle clear of such an obstacle.
+3. **Turn limits**: :func:`~companion.planning.turn_limits.limit_direction`
+   relative to the heading. When the goal lies inside the vehicle's turning
+   circle (radius ``L / (2 sin(azimuth_step / 2))``, 11.5 m) and needs more
+   than a direct turn, the vehicle holds its heading instead: turning at the
+   limit would orbit the goal for ever; flying on takes the goal out of the
+   circle, after which the limited turn reaches it.
+4. **Safety.** The move is accepted when the next position is inside the
+   area and outside every known safety sphere (or, for a sphere the vehicle is
+   already inside, farther from its centre than now). Otherwise the best safe
+   direction among a fixed set of turn-limit-respecting candidates (the
+   ``direct_turn`` cone around the heading, pure vertical moves) is taken:
+   the one closest to the wanted direction. Only when none is safe, a last
+   resort picks the safe candidate with the smallest turn (counted in
+   :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
+   holds its position (counted in :attr:`Planner.holds`).
+5. **Local minima.** The best distance to the goal so far is tracked; when it
+   has not improved by half a step within ``stall_window`` steps the planner
+   enters *escape* mode (counted in :attr:`Planner.escapes`): the repulsion is
+   dropped and the vehicle flies at the goal, the safety step making it slide
+   along the blocking safety spheres (for convex spheres the sliding leads
+   round the obstacle). Escape ends once the straight line to the goal clears
+   every safety sphere by one step length.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from companion.config import PlannerParams
+from companion.geometry import Grid
+from companion.planning.apf import Sphere, _total
+from companion.planning.obstacles import ObstacleMap
+from companion.planning.turn_limits import (
+    _level,
+    _limit,
+    _turn_ok,
+    from_angles,
+    is_vertical,
+    turn_angle,
+)
+from companion.planning.vectors import Vec, as_vec, dot, sub, unit
+
+__all__ = ["Planner"]
+
+_UP: Vec = (0.0, 0.0, -1.0)
+_DOWN: Vec = (0.0, 0.0, 1.0)
+
+
+class Planner:
+    """Stateful wrapper of the planning step (see module notes).
+
+    Attributes (read-only for callers):
+        params, grid: configuration.
+        escaping: True while in escape mode (the only steering state).
+        unreachable: True when the last goal was moved to the closest safe point.
+        turn_violations: last-resort moves that broke the turn limits.
+        holds: steps with no safe move at all (position held).
+        escapes: times the local-minimum detector fired.
+    """
+
+    def __init__(self, params: PlannerParams, grid: Grid) -> None:
+        self.params = params
+        self.grid = grid
+        self._L = params.speed * params.step
+        self._lo = tuple(float(x) for x in grid.lo)
+        self._hi = tuple(float(x) for x in grid.hi)
+        self._turn_radius = self._L / (2.0 * math.sin(math.radians(params.azimuth_step) / 2.0))
+        # the climb band: azimuth every 15 deg, five elevations, and the two vertical moves
+        mc = params.max_climb
+        self._band: tuple[Vec, ...] = tuple(
+            from_angles(a, g) for g in (0.0, mc / 2, -mc / 2, mc, -mc) for a in range(0, 360, 15)
+        ) + (_UP, _DOWN)
+        # the direct-turn cone: (cos, sin * cos phi, sin * sin phi) at three cone angles
+        self._cone = tuple(
+            (math.cos(t), math.sin(t) * math.cos(f), math.sin(t) * math.sin(f))
+            for t in (math.radians(params.direct_turn * k / 3) for k in (1, 2, 3))
+            for f in (math.radians(30.0 * j) for j in range(12))
+        )
+        self.turn_violations = 0
+        self.holds = 0
+        self.escapes = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the goal, the progress record and escape mode (the counters stay)."""
+        self.escaping = False
+        self.unreachable = False
+        self._goal: Vec | None = None
+        self._best = math.inf
+        self._stalled = 0
+
+    def reached(self, position: Sequence[float], goal: Sequence[float]) -> bool:
+        """True when ``position`` is within ``arrive_distance`` of ``goal`` (m)."""
+        return math.dist(as_vec(position, "position"), as_vec(goal, "goal")) <= (
+            self.params.arrive_distance
+        )
+
+    # -- the step ---------------------------------------------------------------------------
+
+    def step(
+        self,
+        position: Sequence[float],
+        heading: Sequence[float] | None,
+        goal: Sequence[float],
+        obstacles: ObstacleMap,
+    ) -> np.ndarray:
+        """Next NED position (m) from ``position`` towards ``goal``.
+
+        ``heading`` is the direction of the last move (any length > 0), None at
+        the start. ``position`` must lie inside the area (ValueError otherwise,
+        as for non-finite input); the result always does too.
+        """
+        p = as_vec(position, "position")
+        if not self._inside(p):
+            raise ValueError(f"position {p} lies outside the area {self._lo}..{self._hi}")
+        h = None if heading is None else unit(as_vec(heading, "heading"), "heading")
+        g_raw = as_vec(goal, "goal")
+        spheres = obstacles.spheres
+        if g_raw != self._goal:
+            self.reset()
+            self._goal = g_raw
+        g = self._safe_goal(g_raw, spheres)
+        quiet = [s for s in spheres if not self._holds_goal(s, g)]
+        dg = math.dist(p, g)
+        self._watch(dg)
+        L = self._L
+        if dg <= L:
+            if dg == 0.0 or (_turn_ok(h, unit(sub(g, p)), self.params) and self._safe(p, g, spheres)):
+                return np.array(g)
+        w = self._wanted(p, h, g, spheres, quiet)
+        d = _limit(h, w, self.params)
+        if h is not None and not is_vertical(h) and not is_vertical(d):
+            hl = _level(h, self.params)
+            if turn_angle(hl, w) > self.params.direct_turn and self._in_turn_circle(p, hl, g):
+                d = hl
+        q = (p[0] + L * d[0], p[1] + L * d[1], p[2] + L * d[2])
+        if self._inside(q) and self._safe(p, q, spheres):
+            return np.array(q)
+        return np.array(self._fallback(p, h, w, spheres))
+
+    # -- pieces -----------------------------------------------------------------------------
+
+    def _inside(self, q: Vec) -> bool:
+        lo, hi = self._lo, self._hi
+        t = 1e-9
+        return (
+            lo[0] - t <= q[0] <= hi[0] + t
+            and lo[1] - t <= q[1] <= hi[1] + t
+            and lo[2] - t <= q[2] <= hi[2] + t
+        )
+
+    def _safe(self, p: Vec, q: Vec, spheres: Sequence[Sphere]) -> bool:
+        """Moving p -> q keeps out of every safety sphere, or leaves one p is already in."""
+        m = self.params.safety_margin
+        for s in spheres:
+            c = s[:3]
+            dq = math.dist(q, c)
+            if dq < s[3] + m:
+                dp = math.dist(p, c)
+                if dp >= s[3] + m or dq <= dp:
+                    return False
+        return True
+
+    def _holds_goal(self, s: Sphere, g: Vec) -> bool:
+        """True when goal ``g`` lies in the influence zone (rho <= rho0) of sphere ``s``."""
+        return math.dist(g, s[:3]) - s[3] - self.params.safety_margin <= self.params.rho0
+
+    def _safe_goal(self, g: Vec, spheres: Sequence[Sphere]) -> Vec:
+        """``g`` moved into the area and out of every safety sphere (sets ``unreachable``)."""
+        g = tuple(min(max(x, lo), hi) for x, lo, hi in zip(g, self._lo, self._hi, strict=True))
+        m = self.params.safety_margin
+        for _ in range(len(spheres) + 1):
+            inside = [s for s in spheres if math.dist(g, s[:3]) < s[3] + m]
+            if not inside:
+                return g
+            self.unreachable = True
+            s = min(inside, key=lambda s: math.dist(g, s[:3]) - s[3])
+            off = sub(g, s[:3])
+            u = unit(off) if math.hypot(*off) > 1e-9 else _UP
+            R = (s[3] + m) * (1.0 + 1e-9) + 1e-6
+            g = tuple(
+                min(max(c + R * ui, lo), hi)
+                for c, ui, lo, hi in zip(s[:3], u, self._lo, self._hi, strict=True)
+            )
+        return g
+
+    def _watch(self, dg: float) -> None:
+        """Local-minimum detector: no half-step progress within stall_window steps -> escape."""
+        if dg < self._best - 0.5 * self._L:
+            self._best = dg
+            self._stalled = 0
+            return
+        self._stalled += 1
+        if self._stalled >= self.params.stall_window and not self.escaping:
+            self.escaping = True
+            self.escapes += 1
+            self._stalled = 0
+
+    def _wanted(
+        self, p: Vec, h: Vec | None, g: Vec, spheres: Sequence[Sphere], quiet: list[Sphere]
+    ) -> Vec:
+        if self.escaping and self._clear_line(p, g, quiet):
+            self.escaping = False
+        f = sub(g, p) if self.escaping else _total(p, g, quiet, self.params)
+        if math.hypot(*f) <= 1e-12:
+            f = sub(g, p)
+        return unit(f)
+
+    def _clear_line(self, p: Vec, g: Vec, spheres: Sequence[Sphere]) -> bool:
+        """True when the segment p-g passes every safety sphere by at least one step."""
+        seg = sub(g, p)
+        ll = dot(seg, seg)
+        for s in spheres:
+            rel = sub(s[:3], p)
+            t = 0.0 if ll == 0.0 else min(1.0, max(0.0, dot(rel, seg) / ll))
+            near = (p[0] + t * seg[0], p[1] + t * seg[1], p[2] + t * seg[2])
+            if math.dist(near, s[:3]) < s[3] + self.params.safety_margin + self._L:
+                return False
+        return True
+
+    def _in_turn_circle(self, p: Vec, h: Vec, g: Vec) -> bool:
+        """True when ``g`` is inside the horizontal turning circle on its side of heading ``h``."""
+        hh = math.hypot(h[0], h[1])
+        hn, he = h[0] / hh, h[1] / hh
+        rn, re = g[0] - p[0], g[1] - p[1]
+        x = rn * hn + re * he
+        y = re * hn - rn * he
+        R = self._turn_radius
+        return x * x + (abs(y) - R) ** 2 < R * R
+
+    def _candidates(self, h: Vec | None) -> list[Vec]:
+        """Directions respecting the turn limits from ``h`` (the cone, or the band at the start)."""
+        if h is None or is_vertical(h):
+            return list(self._band)
+        h = _level(h, self.params)
+        a = unit((h[1], -h[0], 0.0))
+        b = (h[1] * a[2] - h[2] * a[1], h[2] * a[0] - h[0] * a[2], h[0] * a[1] - h[1] * a[0])
+        out = [h, _UP, _DOWN]
+        for c, sa, sb in self._cone:
+            v = (
+                c * h[0] + sa * a[0] + sb * b[0],
+                c * h[1] + sa * a[1] + sb * b[1],
+                c * h[2] + sa * a[2] + sb * b[2],
+            )
+            if _turn_ok(h, v, self.params):
+                out.append(v)
+        return out
+
+    def _fallback(self, p: Vec, h: Vec | None, w: Vec, spheres: Sequence[Sphere]) -> Vec:
+        """The safety step's search (module notes, item 4)."""
+        L = self._L
+        best, best_key = None, None
+        for v in self._candidates(h):
+            q = (p[0] + L * v[0], p[1] + L * v[1], p[2] + L * v[2])
+            if self._inside(q) and self._safe(p, q, spheres):
+                key = dot(v, w)
+                if best_key is None or key > best_key:
+                    best, best_key = q, key
+        if best is not None:
+            return best
+        # last resort: any safe move, the smallest turn first; radial escapes from spheres
+        extra = [unit(sub(p, s[:3])) for s in spheres if math.dist(p, s[:3]) > 1e-9]
+        ref = w if h is None else h
+        for v in list(self._band) + extra:
+            turn = 0.0 if _turn_ok(h, v, self.params) else turn_angle(ref, v)
+            for length in (L, 0.5 * L):
+                q = (p[0] + length * v[0], p[1] + length * v[1], p[2] + length * v[2])
+                if self._inside(q) and self._safe(p, q, spheres):
+                    key = (-turn, dot(v, w))
+                    if best_key is None or key > best_key:
+                        best, best_key = q, key
+                    break
+        if best is None:
+            self.holds += 1
+            return p
+        if best_key[0] < 0.0:
+            self.turn_violations += 1
+        return best

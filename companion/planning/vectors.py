@@ -1,0 +1,49 @@
+"""Plain-float 3-vector helpers for the planner's hot path.
+
+The planner runs every simulation step on a handful of 3-vectors; numpy's
+per-call overhead (about a microsecond per operation on tiny arrays) would
+dominate, so the planning modules do their arithmetic on ``(north, east,
+down)`` tuples of floats (local NED metres or unit directions) and convert to
+and from numpy only at their public boundaries.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+__all__ = ["Vec", "as_vec", "sub", "dot", "norm", "unit"]
+
+#: A 3-vector ``(north, east, down)`` of plain floats.
+Vec = tuple[float, float, float]
+
+
+def as_vec(value: Sequence[float], name: str) -> Vec:
+    """``value`` as a finite float 3-tuple; ValueError naming ``name`` otherwise."""
+    try:
+        n, e, d = (float(x) for x in value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a 3-vector (north, east, down), got {value!r}") from err
+    if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(d)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return (n, e, d)
+
+
+def sub(a: Vec, b: Vec) -> Vec:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def norm(a: Vec) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def unit(a: Vec, name: str = "direction") -> Vec:
+    """``a`` scaled to length 1; ValueError for a zero vector (it has no direction)."""
+    n = norm(a)
+    if not n > 1e-12:
+        raise ValueError(f"{name} must be a non-zero vector, got {a!r}")
+    return (a[0] / n, a[1] / n, a[2] / n)
