@@ -44,6 +44,7 @@ import numpy as np
 
 from companion.config import AttractionParams
 from companion.geometry import Grid, ball_offsets
+from companion.maps.cells import check_vector
 from companion.maps.diffusion import shunting_step
 
 __all__ = ["COARSE_CELL", "source_cells", "select_source", "diffuse_source", "AttractionMap"]
@@ -157,11 +158,9 @@ class AttractionMap:
         the NED position (m). Raises ValueError, with no state change, on bad input.
         """
         mask = np.asarray(searched)
-        pos = np.asarray(vehicle_pos, dtype=float)
+        pos = check_vector(vehicle_pos, "vehicle position")
         if mask.shape != (self.grid.n_cells,) or mask.dtype != bool:
             raise ValueError(f"searched must be a ({self.grid.n_cells},) boolean array")
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ValueError(f"vehicle position must be a finite NED 3-vector, got {vehicle_pos!r}")
         if not self.params.enabled:
             return False
         self.unsearched = np.array([int((~mask[m]).sum()) for m in self._members])

@@ -61,6 +61,7 @@ import numpy as np
 
 from companion.config import ProbabilityParams, SonarParams
 from companion.geometry import Grid, SampleLattice, View
+from companion.maps.cells import check_cell, check_vector
 from companion.observations import ContactKind, Scan
 
 __all__ = [
@@ -186,13 +187,6 @@ def cell_q(L: np.ndarray, q0: float) -> np.ndarray:
     return q0 - mix
 
 
-def _check_vector(v: np.ndarray, what: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} must be a finite NED 3-vector (m), got {v!r}")
-    return a
-
-
 def scan_view(lattice: SampleLattice, scan: Scan) -> View:
     """The lattice points a scan looked at (Eq. 3 per point).
 
@@ -202,7 +196,7 @@ def scan_view(lattice: SampleLattice, scan: Scan) -> View:
     Raises ValueError on a non-finite position or a range that is not > 0,
     before anything is computed.
     """
-    pos = _check_vector(scan.position, "scan position")
+    pos = check_vector(scan.position, "scan position")
     if not (math.isfinite(scan.range) and scan.range > 0):
         raise ValueError(f"scan range must be a finite number > 0 m, got {scan.range!r}")
     view = lattice.in_view(pos)
@@ -219,7 +213,7 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     in view is attributed to nothing. Raises ValueError on a non-finite
     contact position.
     """
-    positions = [_check_vector(c.position, "contact position") for c in scan.contacts
+    positions = [check_vector(c.position, "contact position") for c in scan.contacts
                  if c.kind == ContactKind.TARGET]
     inside = [p for p in positions if grid.contains(p)]
     if not inside:
@@ -270,13 +264,6 @@ class ProbabilityMap:
         self.confirmed = np.zeros(n, dtype=bool)
         self.total_uncertainty = float(self.mu.sum())
 
-    def _check_cell(self, cell: int) -> int:
-        if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)):
-            raise ValueError(f"cell must be a flat cell index, got {cell!r}")
-        if not 0 <= cell < self.grid.n_cells:
-            raise ValueError(f"cell {cell} outside the grid of {self.grid.n_cells} cells")
-        return int(cell)
-
     def _refresh(self, cells: np.ndarray) -> None:
         """Recompute Q, p, mu of ``cells`` (unique, unconfirmed) from ``L``."""
         old = self.mu[cells].sum()
@@ -318,7 +305,7 @@ class ProbabilityMap:
 
     def confirm(self, cell: int) -> None:
         """Camera confirmed a target in ``cell``: p = 1, Q = -inf, mu = 0 for ever (3.1)."""
-        c = self._check_cell(cell)
+        c = check_cell(self.grid, cell)
         self.total_uncertainty -= float(self.mu[c])
         self.confirmed[c] = True
         self.p[c], self.q[c], self.mu[c] = 1.0, -math.inf, 0.0
@@ -329,7 +316,7 @@ class ProbabilityMap:
         ``seen`` is the cell's (per_cell,) boolean mask of sample points ever in
         view (from the status map). Raises ValueError for a confirmed cell.
         """
-        c = self._check_cell(cell)
+        c = check_cell(self.grid, cell)
         mask = np.asarray(seen, dtype=bool)
         if mask.shape != (self.L.shape[1],):
             raise ValueError(f"seen must be a ({self.L.shape[1]},) boolean mask")
@@ -341,4 +328,4 @@ class ProbabilityMap:
 
     def is_empty(self, cell: int) -> bool:
         """True when ``p_a < p_min``: the cell is taken to hold no target (section 3.1)."""
-        return bool(self.p[self._check_cell(cell)] < self.p_min)
+        return bool(self.p[check_cell(self.grid, cell)] < self.p_min)
