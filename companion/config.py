@@ -182,10 +182,6 @@ class PlannerParams:
         30, units="steps", lo=1,
         doc="local-minimum detector: steps without half a step of progress before the escape",
     )
-    stall_window: int = param(
-        30, units="steps", lo=1,
-        doc="local-minimum detector: steps without half a step of progress before the escape",
-    )
 
 
 @dataclass(frozen=True)
