@@ -165,7 +165,8 @@ class Searcher:
         off = float(np.linalg.norm(np.asarray(verdict.position) - near))
         if off > 2 * self.cfg.suspect.confirm_distance:
             return "verdict ignored (not about the current suspect)"
-        if verdict.confirmed:
+        known = any(float(np.linalg.norm(f - verdict.position)) < 1.0 for f in self.found)
+        if verdict.confirmed and not known:
             self.tracker.confirm(self.suspect.index, verdict.position)
             self.maps.confirm(self.grid.flat(self.grid.index_of(verdict.position)))
             self.found.append(np.asarray(verdict.position, dtype=float).copy())

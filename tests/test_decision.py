@@ -1,0 +1,149 @@
+"""Search gain function (Eq. 25-28) and the suspect tracker."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.config import GainParams, MissionConfig
+from companion.decision.gain import (
+    SearchGain,
+    attraction_gain,
+    exploration_gain,
+    phase_weights,
+    steering_cost,
+    uncertainty_gain,
+)
+from companion.decision.suspects import SuspectTracker
+from companion.geometry import Grid, SampleLattice, ball_offsets
+from companion.observations import Contact, ContactKind
+
+GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
+PHI = ball_offsets(1.0)
+
+
+def test_phi_is_seven_cells_for_paper_grid():
+    assert len(PHI) == 7
+
+
+def test_uncertainty_gain_is_phi_mean_and_clips_at_faces():
+    mu = np.ones(GRID.n_cells)
+    mu[GRID.flat((3, 3, 3))] = 0.0
+    g = uncertainty_gain(mu, GRID, np.array([(3, 3, 3), (0, 0, 0), (3, 3, 4)]), PHI)
+    assert g[0] == pytest.approx(6 / 7)
+    assert g[1] == pytest.approx(1.0)  # 4 in-area cells of phi, all uncertain
+    assert g[2] == pytest.approx(6 / 7)
+
+
+def test_exploration_gain_counts_unsearched_fraction():
+    searched = np.zeros(GRID.n_cells, dtype=bool)
+    searched[GRID.flat((0, 0, 0))] = True
+    g = exploration_gain(searched, GRID, np.array([(0, 0, 0), (5, 5, 5)]), PHI)
+    assert g[0] == pytest.approx(3 / 4)
+    assert g[1] == pytest.approx(1.0)
+
+
+def test_steering_cost_is_one_for_a_direction_change():
+    moves = np.array([(1, 0, 0), (1, 1, 0)])
+    assert steering_cost(moves, np.array([1, 0, 0])).tolist() == [0.0, 1.0]
+    assert steering_cost(moves, None).tolist() == [0.0, 0.0]
+
+
+def test_attraction_gain_relative_to_best_candidate():
+    att = np.zeros(10)
+    att[[2, 3]] = [1e-8, 4e-8]
+    assert attraction_gain(att, np.array([2, 3, 4]), True).tolist() == [0.25, 1.0, 0.0]
+    assert attraction_gain(att, np.array([2, 3]), False).tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    ("cov", "row", "wd"), [(0.0, 0, 0.1), (0.49, 0, 0.1), (0.5, 1, 0.6), (0.79, 1, 0.716), (0.8, 2, 0.72)]
+)
+def test_phase_rows_of_eq25(cov, row, wd):
+    r, w = phase_weights(cov, GainParams())
+    assert r == row
+    assert w[3] == pytest.approx(wd)
+    if row == 2:
+        assert w[2] == 0.0  # third row has no steering term
+
+
+def _evaluate(gain, cell, prev=None, move=None, blocked=None, mu=None):
+    n = GRID.n_cells
+    return gain.evaluate(
+        cell=cell, previous_cell=prev, previous_move=move,
+        mu=np.ones(n) if mu is None else mu, searched=np.zeros(n, bool), coverage=0.0,
+        attraction=np.zeros(n), attraction_active=False, pheromone=np.zeros(n),
+        blocked=blocked or (lambda pts: np.zeros(len(pts), bool)),
+    )
+
+
+def test_decision_never_returns_to_previous_cell_and_stays_in_area():
+    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    d = _evaluate(gain, (0, 0, 0), prev=(1, 0, 0), move=np.array([-1, 0, 0]))
+    assert len(d.candidates) == 6  # 7 in-area neighbours of a corner, minus the previous
+    assert not any(tuple(c) == (1, 0, 0) for c in d.candidates)
+    assert GRID.in_bounds(d.candidates).all()
+
+
+def test_decision_prefers_uncertain_and_skips_blocked():
+    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    idx = GRID.unflat(np.arange(GRID.n_cells))
+    mu = (idx[:, 0] >= 5).astype(float)  # only the cells north of m = 4 are uncertain
+    d = _evaluate(gain, (4, 4, 4), mu=mu, move=np.array([1, 0, 0]))
+    assert d.cell == (5, 4, 4)  # ties on I_A are broken by the steering cost
+    assert d.candidates[:, 0].max() == 5 and d.terms[d.chosen, 0] == pytest.approx(6 / 7)
+    block = GRID.centre((5, 4, 4))
+    d = _evaluate(gain, (4, 4, 4), mu=mu, move=np.array([1, 0, 0]),
+                  blocked=lambda pts: np.linalg.norm(pts - block, axis=1) < 1)
+    assert d.cell != (5, 4, 4)
+    assert d.gain[d.blocked].tolist() == [0.0]
+    assert set(d.contributions()) == {"A", "B", "C", "D", "E"}
+
+
+def _tracker():
+    cfg = MissionConfig()
+    lat = SampleLattice(GRID, cfg.sonar.sample_spacing, cfg.sonar.range)
+    return cfg, lat, SuspectTracker(cfg, GRID, lat.h**3)
+
+
+def _contact(p):
+    return Contact(np.asarray(p, float), 2.0, ContactKind.TARGET)
+
+
+def test_repeated_contacts_make_a_suspect_single_ones_do_not():
+    cfg, lat, tr = _tracker()
+    pos = np.array([400.0, 400.0, 400.0])
+    view = lat.in_view(pos)
+    target = np.array([450.0, 420.0, 410.0])
+    tr.observe((_contact(target),), view, 0, pos, 100.0)
+    assert tr.nearest_suspect(pos) is None
+    for k in range(1, 3):
+        tr.observe((_contact(target + k * 0.5),), view, k, pos, 100.0)
+    s = tr.nearest_suspect(pos)
+    assert s is not None and np.linalg.norm(s.position - target) < 2.0
+
+
+def test_misses_erase_a_cluster_and_old_clusters_are_forgotten():
+    cfg, lat, tr = _tracker()
+    pos = np.array([400.0, 400.0, 400.0])
+    view = lat.in_view(pos)
+    tr.observe((_contact([450, 420, 410]),), view, 0, pos, 100.0)
+    for k in range(1, 5):
+        tr.observe((), view, k, pos, 100.0)
+    assert tr.log_odds[0] < tr._prior
+    tr.observe((), view, cfg.suspect.forget_after + 10, pos, 100.0)
+    assert len(tr) == 0
+
+
+def test_confirmed_cluster_absorbs_later_contacts():
+    cfg, lat, tr = _tracker()
+    pos = np.array([400.0, 400.0, 400.0])
+    view = lat.in_view(pos)
+    t = np.array([450.0, 420.0, 410.0])
+    for k in range(3):
+        tr.observe((_contact(t),), view, k, pos, 100.0)
+    s = tr.nearest_suspect(pos)
+    tr.confirm(s.index, t)
+    for k in range(3, 8):
+        tr.observe((_contact(t + 3.0),), view, k, pos, 100.0)
+    assert len(tr) == 1 and tr.nearest_suspect(pos) is None and tr.n_confirmed == 1
