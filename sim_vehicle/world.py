@@ -50,6 +50,8 @@ __all__ = [
     "as_point",
 ]
 
+_DRAW_ROUNDS = 100  # batches of candidates tried by random_targets before giving up
+
 
 def as_point(value: Any, what: str = "position") -> np.ndarray:
     """``value`` as a float NED point of shape (3,); ValueError unless it is 3 finite numbers."""
@@ -190,21 +192,21 @@ def random_targets(
         raise ValueError(f"one_per_cell_of must be > 0 m, got {one_per_cell_of!r}")
     kept: list[np.ndarray] = []
     cells: set[tuple[int, ...]] = set()
-    batch = max(64, 4 * count)
-    for _ in range(1000):
+    for _ in range(_DRAW_ROUNDS):
         if len(kept) == count:
             break
-        cand = rng.uniform(lo, hi, size=(batch, 3))
+        cand = rng.uniform(lo, hi, size=(max(256, 8 * count), 3))
         dist = np.linalg.norm(cand[:, None, :] - obstacles.obstacle_centres[None], axis=2)
-        free = np.all(dist > obstacles.obstacle_radii + min_clearance, axis=1)
-        for c in cand[free]:
-            cell = tuple(np.floor((c - a_lo) / one_per_cell_of).astype(int)) \
-                if one_per_cell_of else ()
-            if cell in cells or any(np.linalg.norm(c - k) < min_separation for k in kept):
+        cand = cand[np.all(dist > obstacles.obstacle_radii + min_clearance, axis=1)]
+        keys = np.floor((cand - a_lo) / one_per_cell_of).astype(np.int64) if one_per_cell_of \
+            else np.zeros((len(cand), 0), dtype=np.int64)
+        for c, key in zip(cand, map(tuple, keys), strict=True):
+            if key in cells or (min_separation > 0 and kept and np.min(
+                    np.linalg.norm(np.asarray(kept) - c, axis=1)) < min_separation):
                 continue
             kept.append(c)
             if one_per_cell_of:
-                cells.add(cell)
+                cells.add(key)
             if len(kept) == count:
                 break
     if len(kept) < count:

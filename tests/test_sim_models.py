@@ -329,7 +329,8 @@ def test_limits_are_never_exceeded(psi, target, dt):
     h = np.hypot(move[0], move[1])
     if h > 1e-9:
         assert abs(math.degrees(math.atan2(move[2], h))) <= PLANNER.max_climb + 1e-6
-        assert math.atan2(move[1], move[0]) == pytest.approx(out.psi, abs=1e-6)
+        turn = math.atan2(move[1], move[0]) - out.psi
+        assert math.remainder(turn, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
     assert abs(out.r) <= yaw_rate_limit(PLANNER) + 1e-9
     np.testing.assert_allclose([out.u * dt, out.w * dt], [h, move[2]], atol=1e-9)
     assert np.linalg.norm(np.array(target) - out.position) <= np.linalg.norm(target) + 1e-9
