@@ -9,9 +9,11 @@ revisit-pheromone map (3.4). The caller feeds it every sonar scan
 :meth:`~PerceptionMaps.decide_update` before each decision; it reads the maps
 through the properties. Cells are flat C-order indices of the grid.
 
-The vehicle's visits for the revisit rule are recorded at decision time (the
-cell holding the vehicle when it decides): a decision moves the vehicle to a
-neighbouring cell, so every cell it stops in is recorded.
+The vehicle's visits for the revisit rule (section 3.4, T_v) are recorded
+on every scan (the cell holding the scan position at that step) and again at
+decision time (the cell the vehicle decides in), so a step without a scan
+still counts the decision cell as visited. OBSTACLE contacts never touch
+these maps (they feed the planner's obstacle map).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import math
 import numpy as np
 
 from companion.config import MissionConfig
-from companion.geometry import Grid, SampleLattice
+from companion.geometry import Grid, SampleLattice, View
 from companion.maps.attraction import AttractionMap
 from companion.maps.cells import check_cell, check_vector
 from companion.maps.probability import ProbabilityMap, scan_view, target_cells
@@ -50,17 +52,27 @@ class PerceptionMaps:
         window = max(MIN_WINDOW, math.ceil(s.range / a.cell) + 1)
         self.revisit_map = RevisitMap(self.grid, cfg.revisit, s.pd, s.pf, window)
 
-    def observe(self, scan: Scan) -> np.ndarray:
-        """Fuse one sonar scan; returns the sorted flat cells in view.
+    def observe(self, scan: Scan, step: int) -> View:
+        """Fuse one sonar scan taken at mission ``step``; returns its :class:`View`.
 
-        OBSTACLE contacts are ignored here. Raises ValueError, with no state
-        change, on a non-finite position, range or contact position.
+        Updates the probability map (Eq. 16/17 per sample point) and the
+        status map (Eq. 24), and records the vehicle's visit of the cell
+        holding ``scan.position`` (when inside the area). OBSTACLE contacts
+        are ignored. Raises ValueError, with no state change, on a non-finite
+        position, range or contact position, or a step earlier than the last
+        :meth:`decide_update`.
         """
         view = scan_view(self.lattice, scan)
         detected = target_cells(self.grid, view, scan)
+        pos = np.asarray(scan.position, dtype=float)
+        cell = int(self.grid.flat(self.grid.index_of(pos))) if self.grid.contains(pos) else None
+        if cell is not None:
+            self.revisit_map.visit(cell, step)
+        else:
+            self.revisit_map.check_step(step)
         self.probability.update(view, detected)
         self.status.update(view)
-        return view.cells_in_view()
+        return view
 
     def confirm(self, cell: int) -> None:
         """The camera confirmed a target in ``cell`` (p = 1 for ever)."""
@@ -118,11 +130,26 @@ class PerceptionMaps:
         return self.status.coverage
 
     @property
-    def attraction(self) -> np.ndarray:
-        """(n_cells,) attraction elements (section 3.3)."""
+    def confirmed(self) -> np.ndarray:
+        """(n_cells,) bool, cells with a camera-confirmed target (p = 1)."""
+        return self.probability.confirmed
+
+    @property
+    def attraction_values(self) -> np.ndarray:
+        """(n_cells,) attraction elements (section 3.3); zero without an active source."""
         return self.attraction_map.values
 
     @property
-    def revisit(self) -> np.ndarray:
-        """(n_cells,) revisit pheromone (section 3.4)."""
+    def attraction_active(self) -> bool:
+        """True while an attraction source is active."""
+        return self.attraction_map.active is not None
+
+    @property
+    def revisit_values(self) -> np.ndarray:
+        """(n_cells,) revisit pheromone (section 3.4), in [0, revisit_upper]."""
         return self.revisit_map.values
+
+    @property
+    def revisit_upper(self) -> float:
+        """B of Eq. 21 for the revisit map: the pheromone's upper bound."""
+        return self.revisit_map.params.B

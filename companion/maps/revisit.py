@@ -91,10 +91,11 @@ class RevisitMap:
         Raises ValueError for a step earlier than the last :meth:`advance`.
         """
         c = check_cell(self.grid, cell)
-        self._check_step(step)
+        self.check_step(step)
         self.last_visit[c] = step
 
-    def _check_step(self, step: int) -> None:
+    def check_step(self, step: int) -> None:
+        """ValueError unless ``step`` is a whole number >= the previous advance's step."""
         if isinstance(step, bool) or not isinstance(step, (int, np.integer)):
             raise ValueError(f"step must be a whole number, got {step!r}")
         if self._last_step is not None and step < self._last_step:
@@ -116,7 +117,7 @@ class RevisitMap:
             raise ValueError(f"p and seen must be ({n},) arrays")
         if not 0.0 <= coverage <= 1.0:
             raise ValueError(f"coverage must be in [0, 1], got {coverage!r}")
-        self._check_step(step)
+        self.check_step(step)
         iterations = 1 if self._last_step is None else min(step - self._last_step, MAX_ITERATIONS)
         self._last_step = step
         if not self.params.enabled or coverage < self.params.min_coverage:
