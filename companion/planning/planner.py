@@ -75,6 +75,7 @@ class Planner:
         params, grid: configuration.
         escaping: True while in escape mode (the only steering state).
         unreachable: True when the last goal was moved to the closest safe point.
+        effective_goal: the point the last step flew to (the goal, or its closest safe point).
         turn_violations: last-resort moves that broke the turn limits.
         holds: steps with no safe move at all (position held).
         escapes: times the local-minimum detector fired.
@@ -107,6 +108,7 @@ class Planner:
         """Forget the goal, the progress record and escape mode (the counters stay)."""
         self.escaping = False
         self.unreachable = False
+        self.effective_goal: np.ndarray | None = None
         self._goal: Vec | None = None
         self._best = math.inf
         self._stalled = 0
@@ -142,6 +144,7 @@ class Planner:
             self.reset()
             self._goal = g_raw
         g = self._safe_goal(g_raw, spheres)
+        self.effective_goal = np.array(g)
         quiet = [s for s in spheres if not self._holds_goal(s, g)]
         dg = math.dist(p, g)
         self._watch(dg)

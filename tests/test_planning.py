@@ -1,0 +1,479 @@
+"""Path planning (paper section 5): turn limits Eq. 29-32, APF Eq. 33-35, obstacle map, planner."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.config import PlannerParams
+from companion.geometry import Grid
+from companion.observations import Contact, ContactKind
+from companion.planning.apf import (
+    attraction_force,
+    attraction_potential,
+    repulsion_force,
+    repulsion_potential,
+    surface_distance,
+    total_force,
+)
+from companion.planning.obstacles import ObstacleMap
+from companion.planning.planner import Planner
+from companion.planning.turn_limits import (
+    azimuth,
+    elevation,
+    from_angles,
+    limit_direction,
+    turn_angle,
+    turn_ok,
+)
+
+P = PlannerParams()
+L = P.speed * P.step
+GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
+TABLE1 = [
+    ((30, 108, 104), 16),
+    ((52, 100, 40), 12),
+    ((564, 456, 345), 10),
+    ((324, 675, 456), 26),
+    ((630, 110, 650), 16),
+]
+
+
+def d(alpha: float, gamma: float) -> np.ndarray:
+    return np.array(from_angles(alpha, gamma))
+
+
+def angles(v: np.ndarray) -> tuple[float, float]:
+    t = tuple(float(x) for x in v)
+    return azimuth(t), elevation(t)
+
+
+def obstacle_map(spheres) -> ObstacleMap:
+    om = ObstacleMap()
+    om.add_contacts(
+        [Contact(np.array(c, dtype=float), 1.0, ContactKind.OBSTACLE, float(r)) for c, r in spheres]
+    )
+    return om
+
+
+def fly(planner, om, start, goal, max_steps, heading=None, check=None):
+    """Fly until the (effective) goal is reached or max_steps; returns (position, heading, steps).
+
+    ``check(p, q, h)`` runs on every step.
+    """
+    p = np.asarray(start, dtype=float)
+    h = None if heading is None else np.asarray(heading, dtype=float)
+    for n in range(max_steps):
+        if n and planner.reached(p, planner.effective_goal):
+            return p, h, n
+        q = planner.step(p, h, goal, om)
+        if check is not None:
+            check(p, q, h)
+        if np.linalg.norm(q - p) > 0:
+            h = q - p
+        p = q
+    return p, h, max_steps
+
+
+def safe_check(om):
+    """Per-step hard guarantees: inside the area, step <= L, safety spheres, turn limits."""
+
+    def check(p, q, h):
+        assert GRID.contains(q)
+        assert np.linalg.norm(q - p) <= L + 1e-9
+        centres, radii = om.obstacles
+        if len(radii):
+            dq = np.linalg.norm(centres - q, axis=1)
+            dp = np.linalg.norm(centres - p, axis=1)
+            bad = dq < radii + P.safety_margin
+            assert np.all(dp[bad] < radii[bad] + P.safety_margin), "entered a safety sphere"
+            assert np.all(dq[bad] > dp[bad]), "clearance did not increase inside a safety sphere"
+
+    return check
+
+
+# -- turn limits, Eq. 29-32 -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("turn", [29.0, 30.0])
+def test_direct_turn_up_to_30_degrees(turn):
+    out = limit_direction(d(0, 0), d(turn, 0), P)
+    assert np.allclose(out, d(turn, 0))
+    assert turn_ok(d(0, 0), out, P)
+
+
+def test_31_degree_turn_steps_10_degrees_in_azimuth():
+    out = limit_direction(d(0, 0), d(31, 0), P)
+    assert angles(out) == pytest.approx((10.0, 0.0), abs=1e-9)
+    assert not turn_ok(d(0, 0), d(31, 0), P)
+
+
+def test_azimuth_turn_goes_the_short_way_across_180():
+    out = limit_direction(d(170, 0), d(-100, 0), P)  # 90 deg to the left, through 180
+    assert angles(out)[0] == pytest.approx(180.0, abs=1e-9) or angles(out)[0] == pytest.approx(
+        -180.0, abs=1e-9
+    )
+
+
+def test_elevation_steps_5_degrees_and_remaining_small_angles():
+    # theta = 45 deg from elevation alone: one 5 deg elevation step, no azimuth change
+    out = limit_direction(d(0, -20), d(0, 25), P)
+    assert angles(out) == pytest.approx((0.0, -15.0), abs=1e-9)
+    # large turn in both: 10 deg azimuth and 5 deg elevation
+    out = limit_direction(d(0, 0), d(90, 20), P)
+    assert angles(out) == pytest.approx((10.0, 5.0), abs=1e-9)
+    # remaining small angles are turned completely ("|a2 - a1| / 10" rows)
+    out = limit_direction(d(0, 0), d(90, 3), P)
+    assert angles(out) == pytest.approx((10.0, 3.0), abs=1e-9)
+    out = limit_direction(d(0, -28), d(7, 28), P)
+    assert angles(out) == pytest.approx((7.0, -23.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("prev", [None, (1, 0, 0), (0, 1, 0.2), (0, 0, 1)])
+def test_45_degree_climb_becomes_a_vertical_move(prev):
+    up = limit_direction(prev, d(40, 45), P)
+    assert np.allclose(up, (0, 0, -1))
+    down = limit_direction(prev, d(200, -60), P)
+    assert np.allclose(down, (0, 0, 1))
+    assert turn_ok(prev, up, P) and turn_ok(prev, down, P)
+
+
+def test_climb_limit_in_turn_ok():
+    assert turn_ok(d(0, 0), d(0, 30), P)
+    assert not turn_ok(d(0, 0), d(0, 31), P)
+    assert not turn_ok(None, d(0, -45), P)
+    assert turn_ok(d(0, 20), (0, 0, -1), P)
+    # after a vertical move any azimuth is allowed, within the climb limit
+    assert turn_ok((0, 0, 1), d(135, -30), P)
+    assert not turn_ok((0, 0, 1), d(135, -40), P)
+    # one Eq. 30-32 step but no more
+    assert turn_ok(d(0, 0), d(10, 5), P) or turn_angle(d(0, 0), d(10, 5)) <= 30
+    assert not turn_ok(d(0, 20), d(-90, -20), P)
+
+
+def test_turn_limit_input_errors():
+    with pytest.raises(ValueError):
+        limit_direction(d(0, 0), (0, 0, 0), P)
+    with pytest.raises(ValueError):
+        limit_direction((math.nan, 0, 0), d(0, 0), P)
+    with pytest.raises(ValueError):
+        turn_ok(d(0, 0), (1, 2), P)
+
+
+unit_vectors = st.tuples(
+    st.floats(-180, 180), st.floats(-90, 90)
+).map(lambda ag: d(*ag))
+band_vectors = st.tuples(st.floats(-180, 180), st.floats(-30, 30)).map(lambda ag: d(*ag))
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit_vectors, unit_vectors)
+def test_limit_direction_is_unit_and_turn_ok(prev, wanted):
+    out = limit_direction(prev, wanted, P)
+    assert np.linalg.norm(out) == pytest.approx(1.0)
+    assert turn_ok(prev, out, P)
+
+
+@settings(max_examples=200, deadline=None)
+@given(band_vectors, band_vectors)
+def test_repeated_limited_turns_reach_the_wanted_direction(prev, wanted):
+    # 180 deg at 10 deg a step, the last 30 deg direct: at most 16 steps
+    v = prev
+    for _ in range(16):
+        v = limit_direction(v, wanted, P)
+    assert np.allclose(v, wanted, atol=1e-9)
+
+
+# -- APF, Eq. 33-35 -------------------------------------------------------------------------
+
+
+def test_attraction_eq_33_34():
+    p, g = (1.0, 2.0, 3.0), (4.0, 6.0, 3.0)
+    k = 2.5
+    assert attraction_potential(p, g, k) == pytest.approx(0.5 * k * 25.0)
+    f = attraction_force(p, g, k)
+    assert np.allclose(f, (7.5, 10.0, 0.0))
+    assert np.linalg.norm(f) == pytest.approx(k * 5.0)
+
+
+def test_repulsion_eq_35_values():
+    c, r = (100.0, 100.0, 100.0), 16.0
+    pos = (100.0 + 16.0 + 5.0 + 10.0, 100.0, 100.0)  # rho = 10 m beyond the safety surface
+    assert surface_distance(pos, c, r, P.safety_margin) == pytest.approx(10.0)
+    expected = 0.5 * 16.0**1.3 * 1e5 * (1 / 10 - 1 / 30) ** 2
+    assert repulsion_potential(pos, c, r, P) == pytest.approx(expected)
+    f = repulsion_force(pos, c, r, P)
+    assert f[0] == pytest.approx(16.0**1.3 * 1e5 * (1 / 10 - 1 / 30) / 100)
+    assert f[1] == 0.0 and f[2] == 0.0
+    far = (100.0 + 16.0 + 5.0 + 30.5, 100.0, 100.0)
+    assert repulsion_potential(far, c, r, P) == 0.0
+    assert np.all(repulsion_force(far, c, r, P) == 0.0)
+    edge = (100.0 + 16.0 + 5.0 + 30.0 - 1e-9, 100.0, 100.0)
+    assert repulsion_potential(edge, c, r, P) == pytest.approx(0.0, abs=1e-6)  # continuous
+    # a bigger obstacle repels more at the same rho (r^1.3)
+    pos2 = (100.0 + 32.0 + 5.0 + 10.0, 100.0, 100.0)
+    assert repulsion_potential(pos2, c, 32.0, P) == pytest.approx(expected * 2.0**1.3)
+
+
+def test_repulsion_inside_the_safety_sphere_is_finite_and_outward():
+    c = (0.0, 0.0, 0.0)
+    f = repulsion_force((3.0, 0.0, 0.0), c, 10.0, P)
+    assert np.isfinite(f).all() and f[0] > 0
+    f0 = repulsion_force(c, c, 10.0, P)
+    assert f0[2] < 0 and f0[0] == 0 and f0[1] == 0
+    with pytest.raises(ValueError):
+        repulsion_force((3.0, 0.0, 0.0), c, -1.0, P)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.floats(0.5, 25.0), st.floats(1.0, 30.0), unit_vectors, st.floats(0.0, 40.0)
+)
+def test_repulsion_force_is_minus_the_gradient(rho, r, u, k):
+    c = np.array([10.0, 20.0, 30.0])
+    pos = c + u * (r + P.safety_margin + rho)
+    params = PlannerParams(k_rep=1.0 + k)
+    h = 1e-5
+    grad = np.array(
+        [
+            (
+                repulsion_potential(pos + h * e, c, r, params)
+                - repulsion_potential(pos - h * e, c, r, params)
+            )
+            / (2 * h)
+            for e in np.eye(3)
+        ]
+    )
+    f = repulsion_force(pos, c, r, params)
+    assert np.allclose(f, -grad, rtol=1e-4, atol=1e-6 * (1 + np.abs(f).max()))
+
+
+def test_total_force_sums_attraction_and_repulsions():
+    om = obstacle_map(TABLE1)
+    pos, goal = (40.0, 80.0, 70.0), (500.0, 500.0, 500.0)
+    expected = attraction_force(pos, goal, P.k_att) + sum(
+        repulsion_force(pos, c, r, P) for c, r in zip(*om.obstacles, strict=True)
+    )
+    assert np.allclose(total_force(pos, goal, om.obstacles, P), expected)
+    with pytest.raises(ValueError):
+        total_force(pos, goal, (np.zeros((2, 3)), np.ones(3)), P)
+
+
+# -- obstacle map ---------------------------------------------------------------------------
+
+
+def test_obstacle_map_merges_and_ignores_targets():
+    om = ObstacleMap()
+    assert om.clearance((0, 0, 0)) == math.inf and not om.blocks((0, 0, 0), 5.0)
+    used = om.add_contacts(
+        [
+            Contact(np.array([100.0, 0, 0]), 2.0, ContactKind.OBSTACLE, 10.0),
+            Contact(np.array([0.0, 0, 0]), 2.0, ContactKind.TARGET, 50.0),
+            Contact(np.array([104.0, 0, 0]), 2.0, ContactKind.OBSTACLE, 12.0),  # same one
+            Contact(np.array([130.0, 0, 0]), 2.0, ContactKind.OBSTACLE, 5.0),  # 28 > 12 + 5: new
+        ]
+    )
+    assert used == 3 and len(om) == 2
+    centres, radii = om.obstacles
+    assert np.allclose(centres, [[102.0, 0, 0], [130.0, 0, 0]])
+    assert np.allclose(radii, [12.0, 5.0])
+    assert om.sightings == (2, 1)
+    assert om.clearance((102.0, 20.0, 0.0)) == pytest.approx(8.0)
+    assert om.blocks((102.0, 16.0, 0.0), 5.0) and not om.blocks((102.0, 18.0, 0.0), 5.0)
+    # the nearest of two touching obstacles takes the sighting
+    om.add_contacts([Contact(np.array([125.0, 0, 0]), 2.0, ContactKind.OBSTACLE, 12.0)])
+    assert om.sightings == (2, 2)
+
+
+def test_obstacle_map_bad_contact_leaves_map_unchanged():
+    om = obstacle_map([((0, 0, 0), 5)])
+    before = om.spheres
+    with pytest.raises(ValueError):
+        om.add_contacts(
+            [
+                Contact(np.array([50.0, 0, 0]), 1.0, ContactKind.OBSTACLE, 3.0),
+                Contact(np.array([60.0, 0, 0]), 1.0, ContactKind.OBSTACLE, -1.0),
+            ]
+        )
+    with pytest.raises(ValueError):
+        om.add_contacts([Contact(np.array([math.inf, 0, 0]), 1.0, ContactKind.OBSTACLE, 3.0)])
+    assert om.spheres == before
+
+
+# -- planner --------------------------------------------------------------------------------
+
+
+def test_step_length_and_exact_goal():
+    pl = Planner(P, GRID)
+    om = ObstacleMap()
+    q = pl.step((100, 100, 100), None, (400, 100, 100), om)
+    assert np.allclose(q, (102, 100, 100))
+    q = pl.step((100, 100, 100), (1, 0, 0), (101.5, 100, 100), om)
+    assert np.allclose(q, (101.5, 100, 100))
+    assert pl.reached(q, (101.5, 100, 100)) and not pl.reached((100, 100, 100), (110, 100, 100))
+
+
+def test_goal_behind_in_the_turning_circle_is_reached():
+    pl = Planner(P, GRID)
+    om = ObstacleMap()
+    p, _, n = fly(pl, om, (400, 400, 400), (397, 400, 400), 200, heading=(1, 0, 0),
+               check=safe_check(om))
+    assert n < 200
+    p, _, n = fly(pl, om, (400, 400, 400), (400, 8, 400), 400, heading=(0, 1, 0))
+    assert n < 400
+
+
+def test_planner_input_errors():
+    pl = Planner(P, GRID)
+    om = ObstacleMap()
+    with pytest.raises(ValueError):
+        pl.step((-1, 0, 0), None, (10, 10, 10), om)
+    with pytest.raises(ValueError):
+        pl.step((1, 1, 1), None, (math.nan, 10, 10), om)
+    with pytest.raises(ValueError):
+        pl.step((1, 1, 1), (0, 0, 0), (10, 10, 10), om)
+
+
+@pytest.mark.parametrize(
+    "start,heading",
+    [((0, 0, 0), (-1, 0, 0)), ((0, 0, 0), (0, -1, -0.5)), ((800, 800, 800), (1, 1, 0)),
+     ((800, 400, 0), (1, 0, 0)), ((400, 400, 800), (0, 0, 1))],
+)
+def test_heading_at_a_face_stays_inside(start, heading):
+    pl = Planner(P, GRID)
+    om = obstacle_map([((20, 20, 20), 5)])
+    fly(pl, om, start, (400, 400, 400), 50, heading=heading, check=safe_check(om))
+
+
+sphere_st = st.tuples(
+    st.tuples(st.floats(50, 350), st.floats(50, 350), st.floats(50, 350)), st.floats(0.0, 30.0)
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(sphere_st, min_size=0, max_size=5),
+    st.tuples(st.floats(0, 400), st.floats(0, 400), st.floats(0, 400)),
+    st.tuples(st.floats(0, 400), st.floats(0, 400), st.floats(0, 400)),
+    st.one_of(st.none(), unit_vectors),
+)
+def test_hard_guarantees_over_random_layouts(spheres, start, goal, heading):
+    grid = Grid((0.0, 0.0, 0.0), (400.0, 400.0, 400.0), 100.0)
+    pl = Planner(P, grid)
+    om = obstacle_map(spheres)
+    p = np.array(start)
+    h = heading
+    for _ in range(80):
+        q = pl.step(p, h, goal, om)
+        assert grid.contains(q)
+        assert np.linalg.norm(q - p) <= L + 1e-9
+        for (c, r) in zip(*om.obstacles, strict=True):
+            R = r + P.safety_margin
+            dq, dp = np.linalg.norm(q - c), np.linalg.norm(p - c)
+            if dq < R:
+                assert dp < R and dq > dp
+        if np.linalg.norm(q - p) > 0:
+            ok = turn_ok(h, q - p, P)
+            if not ok:
+                assert pl.turn_violations > 0
+            h = q - p
+        p = q
+
+
+def test_obstacle_discovered_late_increases_clearance():
+    pl = Planner(P, GRID)
+    om = obstacle_map([((200, 203, 200), 10)])  # vehicle at 3 m from the centre
+    p, h = np.array([200.0, 200, 200]), np.array([0.0, 1, 0])
+    last = om.clearance(p)
+    for _ in range(20):
+        q = pl.step(p, h, (200, 600, 200), om)
+        assert om.clearance(q) > last or om.clearance(q) >= P.safety_margin
+        last = om.clearance(q)
+        h, p = q - p, q
+    assert om.clearance(p) >= P.safety_margin
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(5.0, 40.0),
+    unit_vectors,
+    st.floats(30.0, 300.0),
+    st.floats(20.0, 150.0),
+    st.one_of(st.none(), unit_vectors),
+    st.floats(-3.0, 3.0),
+)
+def test_goal_behind_a_sphere_is_reached(r, u, before, after, heading, jitter):
+    """Start, sphere centre and goal on one line (the APF local minimum), from random starts."""
+    c = np.array([400.0, 400.0, 400.0])
+    u = np.asarray(u)
+    perp = np.cross(u, [0.3, 0.5, 0.8])
+    perp = perp / np.linalg.norm(perp)
+    start = GRID.clamp(c - u * (r + P.safety_margin + before) + jitter * perp)
+    goal = GRID.clamp(c + u * (r + P.safety_margin + after))
+    om = obstacle_map([(c, r)])
+    pl = Planner(P, GRID)
+    budget = int(np.linalg.norm(goal - start) / L * 3 + 200)
+    p, _, n = fly(pl, om, start, goal, budget, heading=heading, check=safe_check(om))
+    assert n < budget, f"stalled at {p}"
+
+
+def test_goal_inside_a_safety_radius_stops_at_the_closest_safe_point():
+    om = obstacle_map([((400, 400, 400), 20)])
+    pl = Planner(P, GRID)
+    goal = (400.0, 410.0, 400.0)  # inside the obstacle itself
+    p = np.array([400.0, 100.0, 400.0])
+    h = None
+    safe_point = np.array([400.0, 400.0 + 25.0, 400.0])
+    for _ in range(600):
+        q = pl.step(p, h, goal, om)
+        safe_check(om)(p, q, h)
+        if np.linalg.norm(q - p) > 0:
+            h = q - p
+        p = q
+        if np.allclose(p, safe_point, atol=1e-4):
+            break
+    assert pl.unreachable
+    assert np.allclose(p, safe_point, atol=1e-4)
+
+
+def test_goal_between_two_obstacles_is_reached():
+    om = obstacle_map([((400, 380, 400), 12), ((400, 420, 400), 12)])
+    pl = Planner(P, GRID)
+    goal = (400.0, 400.0, 400.0)  # 8 m gap between the safety spheres' surfaces? 40-34 = 6 m
+    start = (200.0, 400.0, 400.0)
+    p, _, n = fly(pl, om, start, goal, int(200 / L * 3 + 200), check=safe_check(om))
+    assert pl.reached(p, goal) and not pl.unreachable
+
+
+def test_table1_obstacles_never_entered():
+    """Section 7.1: Table 1 obstacles, 800 m cube, start (0, 0, 0), a tour of far goals."""
+    om = obstacle_map(TABLE1)
+    pl = Planner(P, GRID)
+    goals = [(50, 120, 70), (700, 700, 700), (564, 456, 330), (324, 675, 500), (630, 110, 620),
+             (40, 110, 110), (0, 0, 0), (750, 50, 750)]
+    p, h = np.zeros(3), None
+    check = safe_check(om)
+
+    def tracking(p, q, hh):
+        check(p, q, hh)
+        assert om.clearance(q) >= P.safety_margin - 1e-9
+
+    for g in goals:
+        start = p
+        budget = int(np.linalg.norm(np.asarray(g) - start) / L * 3 + 200)
+        p, h, n = fly(pl, om, p, g, budget, heading=h, check=tracking)
+        assert n < budget, f"goal {g} not reached, stuck at {p}"
+    assert pl.turn_violations == 0 and pl.holds == 0
+
+
+def test_reset_clears_escape_state():
+    om = obstacle_map([((400, 400, 400), 20)])
+    pl = Planner(P, GRID)
+    pl.step((400, 100, 400), None, (400, 410, 400), om)
+    assert pl.unreachable
+    pl.reset()
+    assert not pl.unreachable and not pl.escaping
