@@ -111,6 +111,9 @@ def test_cell_q_mixture_by_hand():
 # --- probability map -----------------------------------------------------------------------------
 
 
+FACES = np.array([(0, 0, 0), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1)])
+
+
 def literal_run(seq):
     """The paper's Eq. 16/17 per cell centre, bounded by Eq. 14."""
     q = np.zeros(GRID.n_cells)
@@ -127,15 +130,15 @@ def literal_run(seq):
 
 @settings(max_examples=25, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7), st.integers(0, 7),
-                          st.integers(0, 6)), min_size=1, max_size=12))
+                          st.integers(0, 8)), min_size=1, max_size=12))
 def test_one_point_per_cell_is_the_paper_literal_update(moves):
     m = maps(spacing=100.0)
     assert m.lattice.per_cell == 1
     seq = []
     for a, b, c, hit in moves:
         pos = GRID.centre((a, b, c))
-        nb = GRID.centre(np.clip(np.array([a, b, c]) + NEIGHBOUR_OFFSETS[hit], 0, 7))
-        contacts = [nb] if hit < 5 else []
+        nb = GRID.centre(np.clip(np.array([a, b, c]) + FACES[hit % 6], 0, 7))
+        contacts = [nb + 10.0] if hit < 6 else []
         seq.append((pos, contacts))
         m.observe(scan(pos, contacts), len(seq))
     np.testing.assert_allclose(m.q, literal_run(seq), atol=1e-9)
