@@ -1,0 +1,256 @@
+"""The MAVLink components: the simulated autopilot (component 1) and the sensors (component 158).
+
+Thin shells: each decodes what concerns it, calls its plain core
+(:class:`~.simulation.Simulation` / :class:`~.sensors.SensorSuite`) and
+encodes the answer. Every timestamp is vehicle time (``now``, seconds).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from companion.dialect import mavlink as M
+from companion.observations import ContactKind, Scan
+from sim_vehicle.mavlink.link import send_statustext
+from sim_vehicle.mavlink.params import ParamRejected
+from sim_vehicle.mavlink.sensors import SensorSuite
+from sim_vehicle.mavlink.simulation import Simulation
+from sim_vehicle.mavlink.streams import StreamSchedule
+
+__all__ = ["AUTOPILOT_COMPONENT", "SENSOR_COMPONENT", "TICK", "VehicleNode", "SensorNode",
+           "ned_to_geodetic", "for_me"]
+
+AUTOPILOT_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1  # 1
+SENSOR_COMPONENT = M.MAV_COMP_ID_PERIPHERAL  # 158
+TICK = 0.05  #: s of vehicle time between telemetry and safety checks (20 Hz at most)
+EARTH_RADIUS = 6378137.0  #: m (WGS-84 equatorial), flat-earth conversion about the origin
+
+
+def ned_to_geodetic(ned: np.ndarray, origin: tuple[float, float, float]) -> tuple[float, ...]:
+    """(lat deg, lon deg, alt m AMSL) of NED ``ned`` (m) about ``origin`` (lat, lon, alt)."""
+    lat0, lon0, alt0 = origin
+    lat = lat0 + math.degrees(ned[0] / EARTH_RADIUS)
+    lon = lon0 + math.degrees(ned[1] / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 - ned[2]
+
+
+def for_me(msg: Any, sysid: int, component: int) -> bool:
+    """True when ``msg`` has no target or targets (``sysid``, ``component``), 0 = broadcast."""
+    ts = getattr(msg, "target_system", 0)
+    tc = getattr(msg, "target_component", 0)
+    return ts in (0, sysid) and tc in (0, component)
+
+
+def _ms(now: float) -> int:
+    return int(round(now * 1000.0)) & 0xFFFFFFFF
+
+
+class VehicleNode:
+    """ArduSub-like autopilot over MAVLink for one :class:`Simulation`."""
+
+    def __init__(
+        self, sim: Simulation, enc: M.MAVLink, origin: tuple[float, float, float],
+        on_params: Callable[[], None] = lambda: None,
+    ) -> None:
+        self.sim = sim
+        self.enc = enc
+        self.sysid = enc.srcSystem
+        self.origin = origin
+        self.on_params = on_params
+        self.streams = StreamSchedule(TICK)
+        self.unix_start = time.time()
+
+    # --- outgoing ----------------------------------------------------------------------------
+
+    def text(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        send_statustext(self.enc, severity, text)
+
+    def send_due(self, now: float) -> None:
+        """Send every stream due at ``now``."""
+        for msg_id in self.streams.due(now):
+            self.send(msg_id, now)
+
+    def send(self, msg_id: int, now: float) -> bool:
+        """Send one telemetry message; False when it is not one we produce."""
+        sim, e, t = self.sim, self.enc, _ms(now)
+        ap = sim.autopilot
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            status = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
+            e.heartbeat_send(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_ARDUPILOTMEGA, ap.base_mode,
+                             int(ap.mode), status)
+        elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            e.sys_status_send(sensors, sensors, sensors, 100, 16000, 1000, 100, 0, 0, 0, 0, 0, 0)
+        elif msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            e.system_time_send(int((self.unix_start + now) * 1e6), t)
+        elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            s = sim.motion
+            pitch = math.atan2(-s.w, s.u) if (s.u or s.w) else 0.0
+            e.attitude_send(t, 0.0, pitch, s.psi, 0.0, 0.0, s.r)
+        elif msg_id in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+            p = sim.position_fix(now)
+            if p is None:  # a dropout: no fix, no message
+                return True
+            v = sim.velocity
+            if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                e.local_position_ned_send(t, *map(float, p), *map(float, v))
+            else:
+                lat, lon, alt = ned_to_geodetic(p, self.origin)
+                hdg = int(round(math.degrees(sim.motion.psi) * 100)) % 36000
+                e.global_position_int_send(t, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                           int(round(alt * 1000)), int(round(-p[2] * 1000)),
+                                           *(int(round(c * 100)) for c in v), hdg)
+        else:
+            return False
+        return True
+
+    def send_param(self, name: str) -> None:
+        ps = self.sim.params
+        self.enc.param_value_send(name.encode(), ps.get(name), M.MAV_PARAM_TYPE_REAL32, len(ps),
+                                  ps.index(name))
+
+    # --- each step and tick ------------------------------------------------------------------
+
+    def begin_step(self, now: float) -> None:
+        for text in self.sim.begin_step(now):
+            self.text(text, M.MAV_SEVERITY_WARNING)
+
+    def check_safety(self, now: float) -> None:
+        for text in self.sim.check_safety(now):
+            self.text(text, M.MAV_SEVERITY_CRITICAL)
+
+    # --- incoming ----------------------------------------------------------------------------
+
+    def handle(self, msg: Any, now: float) -> None:
+        """Act on one received message addressed to the autopilot (others are ignored)."""
+        if not for_me(msg, self.sysid, AUTOPILOT_COMPONENT):
+            return
+        kind = msg.get_type()
+        ap, pos = self.sim.autopilot, self.sim.true_position(now)
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command(msg, now)
+        elif kind == "SET_MODE":
+            out = ap.set_mode(msg.custom_mode, now, pos)
+            self._ack(msg, M.MAV_CMD_DO_SET_MODE, out.result, out.text)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            text = ap.set_position_target(msg.coordinate_frame, msg.type_mask,
+                                          np.array([msg.x, msg.y, msg.z]),
+                                          np.array([msg.vx, msg.vy, msg.vz]), now)
+            if text:
+                self.text(text, M.MAV_SEVERITY_WARNING)
+        elif kind == "REQUEST_DATA_STREAM":
+            self.streams.request_stream(msg.req_stream_id, msg.req_message_rate,
+                                        bool(msg.start_stop), now)
+        elif kind == "PARAM_REQUEST_LIST":
+            for name in self.sim.params.names():
+                self.send_param(name)
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(msg)
+        elif kind == "PARAM_SET":
+            self._param_set(msg)
+
+    def _ack(self, msg: Any, command: int, result: int, text: str = "") -> None:
+        self.enc.command_ack_send(command, result, 0, 0, msg.get_srcSystem(),
+                                  msg.get_srcComponent())
+        if text:
+            ok = result == M.MAV_RESULT_ACCEPTED
+            self.text(text, M.MAV_SEVERITY_INFO if ok else M.MAV_SEVERITY_WARNING)
+
+    def _command(self, msg: Any, now: float) -> None:
+        cmd, p = msg.command, (msg.param1, msg.param2, msg.param3, msg.param4)
+        ap, pos = self.sim.autopilot, self.sim.true_position(now)
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] in (0.0, 1.0):
+            out = ap.arm(p[0] == 1.0, now, pos)
+            self._ack(msg, cmd, out.result, out.text)
+        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._ack(msg, cmd, M.MAV_RESULT_DENIED, f"arm: param1 must be 0 or 1, got {p[0]:g}")
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self._ack(msg, cmd, M.MAV_RESULT_DENIED, "set mode: needs a custom mode")
+                return
+            out = ap.set_mode(p[1], now, pos)
+            self._ack(msg, cmd, out.result, out.text)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = self.streams.set_interval(int(p[0]), p[1], now)
+            self._ack(msg, cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED,
+                      "" if ok else f"message {p[0]:g} is not streamed by this vehicle")
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            ok = self.send(int(p[0]), now)
+            self._ack(msg, cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_UNSUPPORTED)
+        else:
+            self._ack(msg, cmd, M.MAV_RESULT_UNSUPPORTED)
+
+    def _param_read(self, msg: Any) -> None:
+        ps = self.sim.params
+        names = ps.names()
+        name = names[msg.param_index] if 0 <= msg.param_index < len(names) else msg.param_id
+        if name in names:
+            self.send_param(name)
+        else:
+            self.text(f"unknown parameter {msg.param_id!r}", M.MAV_SEVERITY_WARNING)
+
+    def _param_set(self, msg: Any) -> None:
+        name = msg.param_id
+        if name not in self.sim.params.names():
+            self.text(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING)
+            return
+        try:
+            self.sim.set_param(name, float(msg.param_value))
+            self.on_params()
+        except ParamRejected as exc:
+            self.text(str(exc), M.MAV_SEVERITY_WARNING)
+        self.send_param(name)
+
+
+class SensorNode:
+    """The sonar and camera component: scans out, camera requests in."""
+
+    def __init__(self, suite: SensorSuite, enc: M.MAVLink,
+                 position: Callable[[float], np.ndarray | None]) -> None:
+        self.suite = suite
+        self.enc = enc
+        self.sysid = enc.srcSystem
+        self.position = position
+
+    def heartbeat(self) -> None:
+        self.enc.heartbeat_send(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                M.MAV_STATE_ACTIVE)
+
+    def send_scan(self, now: float) -> Scan | None:
+        """Scan from the current sensor position and send summary + contacts; None without pose."""
+        p = self.position(now)
+        if p is None:
+            return None
+        scan_id, scan = self.suite.scan(p, now)
+        t, sonar = _ms(now), self.suite.mission.sonar
+        self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
+                                     sonar.pd, sonar.pf, len(scan.contacts))
+        for i, c in enumerate(scan.contacts):
+            kind = (M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
+                    else M.AUV_CONTACT_KIND_TARGET)
+            self.enc.auv_sonar_contact_send(t, scan_id, i, kind, *map(float, c.position),
+                                            c.sigma, c.radius)
+        return scan
+
+    def handle(self, msg: Any, now: float) -> None:
+        """Answer an AUV_CAMERA_REQUEST addressed to this component."""
+        if msg.get_type() != "AUV_CAMERA_REQUEST" or not for_me(msg, self.sysid, SENSOR_COMPONENT):
+            return
+        q = np.array([msg.x, msg.y, msg.z], dtype=float)
+        p = self.position(now)
+        verdict = None if p is None else self.suite.verdict(p, q, now)
+        distance = math.inf if p is None else float(np.linalg.norm(q - p))
+        if verdict is None:
+            result, where = M.AUV_CAMERA_RESULT_OUT_OF_RANGE, q
+        else:
+            result = (M.AUV_CAMERA_RESULT_CONFIRMED if verdict.confirmed
+                      else M.AUV_CAMERA_RESULT_NOTHING)
+            where = verdict.position
+        self.enc.auv_camera_verdict_send(_ms(now), msg.request_id, result, *map(float, where),
+                                         distance)

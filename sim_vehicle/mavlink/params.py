@@ -1,0 +1,129 @@
+"""The vehicle's parameter set: the simulation's knobs, ArduPilot-style names, range-checked.
+
+Each MAVLink parameter maps onto one field of a parameter table: of the
+mission (:mod:`companion.config`: speed, turn and climb limits, sonar model,
+camera range) or of :class:`VehicleParams` (the position-report errors and the
+setpoint-loss failsafe, which only the vehicle knows). A ``PARAM_SET`` is
+checked twice: against the parameter's own range below, and by re-validating
+the whole table it changes (so the sonar's ``0 < pf < 0.5 < pd < 1`` holds);
+a rejected value leaves the store unchanged and :meth:`ParamStore.set`
+returns the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from companion.config import MissionConfig
+from companion.params import ConfigError, param, validate
+
+__all__ = ["VehicleParams", "ParamSpec", "PARAMS", "ParamStore", "ParamRejected"]
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """What the vehicle adds to the mission: position-report errors and the setpoint failsafe."""
+
+    pos_noise: float = param(0.5, units="m", lo=0.0, doc="1-sigma noise per axis of position reports")
+    outlier_prob: float = param(0.01, lo=0.0, hi=1.0, doc="probability a position report is an outlier")
+    outlier_size: float = param(20.0, units="m", lo=0.0, doc="1-sigma per axis of an outlier's error")
+    dropout_prob: float = param(0.02, lo=0.0, hi=1.0, doc="probability a position report is not sent")
+    setpoint_loss_timeout: float = param(
+        3.0, units="s", lo=0.0, lo_open=True, doc="GUIDED holds position after this long without setpoints",
+    )
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One MAVLink parameter: ``name`` (<= 16 chars) is ``table.field``, with a range and units."""
+
+    name: str
+    table: str
+    field: str
+    lo: float
+    hi: float
+    units: str
+    doc: str
+
+
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("SIM_SPEED", "planner", "speed", 0.1, 10.0, "m/s", "top speed through the water"),
+    ParamSpec("SIM_TURN_MAX", "planner", "direct_turn", 1.0, 180.0, "deg",
+              "largest direct turn per step (Eq. 29); sets the yaw-rate limit"),
+    ParamSpec("SIM_CLIMB_MAX", "planner", "max_climb", 0.0, 90.0, "deg", "largest climb angle"),
+    ParamSpec("SIM_SONAR_RNG", "sonar", "range", 1.0, 1000.0, "m", "sonar detection radius R"),
+    ParamSpec("SIM_SONAR_PD", "sonar", "pd", 0.5, 1.0, "", "sonar detection probability pd"),
+    ParamSpec("SIM_SONAR_PF", "sonar", "pf", 0.0, 0.5, "", "false contacts per cell in view pf"),
+    ParamSpec("SIM_CAM_RANGE", "suspect", "confirm_distance", 0.1, 100.0, "m",
+              "camera confirmation range"),
+    ParamSpec("SIM_POS_NOISE", "vehicle", "pos_noise", 0.0, 100.0, "m", "position report noise"),
+    ParamSpec("SIM_POS_OUTL_P", "vehicle", "outlier_prob", 0.0, 1.0, "", "outlier probability"),
+    ParamSpec("SIM_POS_OUTL_M", "vehicle", "outlier_size", 0.0, 1000.0, "m", "outlier error size"),
+    ParamSpec("SIM_POS_DROP_P", "vehicle", "dropout_prob", 0.0, 1.0, "", "dropout probability"),
+    ParamSpec("SIM_SP_LOSS_T", "vehicle", "setpoint_loss_timeout", 0.1, 3600.0, "s",
+              "setpoint-loss failsafe timeout"),
+)
+
+
+class ParamRejected(ValueError):
+    """A PARAM_SET that the store refused; ``str()`` says why in one line."""
+
+
+class ParamStore:
+    """The parameter set over a mission and vehicle tables; ``mission`` and ``vehicle`` are current.
+
+    Index order (PARAM_VALUE ``param_index``) is the order of :data:`PARAMS`.
+    """
+
+    def __init__(self, mission: MissionConfig, vehicle: VehicleParams | None = None) -> None:
+        self.mission = mission
+        self.vehicle = vehicle or VehicleParams()
+        self._by_name = {p.name: p for p in PARAMS}
+        for p in PARAMS:
+            value = self.get(p.name)
+            if not p.lo <= value <= p.hi:
+                raise ValueError(f"{p.name} = {value} from the mission is outside [{p.lo}, {p.hi}]")
+
+    def __len__(self) -> int:
+        return len(PARAMS)
+
+    def names(self) -> list[str]:
+        """All parameter names in index order."""
+        return [p.name for p in PARAMS]
+
+    def index(self, name: str) -> int:
+        """Index of ``name``; KeyError when unknown."""
+        return self.names().index(self.spec(name).name)
+
+    def spec(self, name: str) -> ParamSpec:
+        """The declaration of ``name``; KeyError when unknown."""
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise KeyError(f"unknown parameter {name!r}") from None
+
+    def _table(self, table: str) -> object:
+        return self.vehicle if table == "vehicle" else getattr(self.mission, table)
+
+    def get(self, name: str) -> float:
+        """Current value of ``name``."""
+        p = self.spec(name)
+        return float(getattr(self._table(p.table), p.field))
+
+    def set(self, name: str, value: float) -> float:
+        """Set ``name`` to ``value`` and return the new value; ParamRejected leaves all unchanged."""
+        p = self.spec(name)
+        if not (math.isfinite(value) and p.lo <= value <= p.hi):
+            raise ParamRejected(f"{name} {value:g} rejected: must be in [{p.lo:g}, {p.hi:g}] {p.units}")
+        table = self._table(p.table)
+        try:
+            new = validate(dataclasses.replace(table, **{p.field: float(value)}), name)
+        except ConfigError as exc:
+            raise ParamRejected(f"{name} {value:g} rejected: {exc.message}") from None
+        if p.table == "vehicle":
+            self.vehicle = new
+        else:
+            self.mission = dataclasses.replace(self.mission, **{p.table: new})
+        return self.get(name)

@@ -1,0 +1,179 @@
+"""The main loops: the full software vehicle, and the sensors alone against an external autopilot.
+
+Vehicle time advances in ticks of :data:`~.nodes.TICK`; at every whole step
+(``planner.step`` s) the vehicle sends that step's telemetry and sonar scan,
+then, in lockstep, waits for the companion's answer before starting the next
+step (protocol in ``docs/sim_vehicle.md``). Otherwise vehicle time follows
+the wall clock times ``speedup``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.dialect import mavlink as M
+from sim_vehicle.mavlink.link import Link
+from sim_vehicle.mavlink.nodes import (
+    AUTOPILOT_COMPONENT,
+    SENSOR_COMPONENT,
+    TICK,
+    SensorNode,
+    VehicleNode,
+)
+from sim_vehicle.mavlink.sensors import SensorSuite
+from sim_vehicle.mavlink.simulation import Simulation, rng_streams
+from sim_vehicle.world import World
+
+__all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
+
+_HEARTBEAT_WALL = 1.0  # s: heartbeats keep coming while lockstep waits
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run: link URL, ids, clock (``speedup`` or ``lockstep``), end time, report file."""
+
+    connect: str | None
+    sysid: int = 1
+    speedup: float = 1.0
+    lockstep: bool = False
+    seed: int = 0
+    origin: tuple[float, float, float] = (-35.363261, 149.165230, 0.0)
+    duration: float | None = None
+    report: Path | None = None
+    autopilot: str | None = None
+
+
+class _Clock:
+    """Vehicle time in integer ticks, paced against the wall clock unless in lockstep."""
+
+    def __init__(self, speedup: float, lockstep: bool) -> None:
+        self.tick_ms = int(round(TICK * 1000))
+        self.speedup = speedup
+        self.lockstep = lockstep
+        self.t_ms = 0
+        self.wall0 = time.monotonic()
+
+    @property
+    def now(self) -> float:
+        return self.t_ms / 1000.0
+
+    def wall_left(self) -> float:
+        """Wall seconds until the current tick is due (0 in lockstep)."""
+        if self.lockstep:
+            return 0.0
+        return self.wall0 + self.now / self.speedup - time.monotonic()
+
+
+def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
+    """Run the full software vehicle until ``opts.duration`` (vehicle s) or KeyboardInterrupt."""
+    sim = Simulation(mission, world, opts.seed)
+    link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT)
+    suite = SensorSuite(sim.mission, sim.world, sim.rng_sonar)
+    vehicle = VehicleNode(sim, link.encoder(AUTOPILOT_COMPONENT), opts.origin,
+                          on_params=lambda: suite.configure(sim.mission))
+    sensors = SensorNode(suite, link.encoder(SENSOR_COMPONENT), sim.true_position)
+    clock = _Clock(opts.speedup, opts.lockstep)
+    step_ms = int(round(sim.step_length * 1000))
+    answered = [-1]  # latest time_boot_ms the companion has answered (lockstep)
+
+    def dispatch(wait: float) -> None:
+        for msg in link.poll(wait):
+            if msg.get_srcSystem() == opts.sysid and msg.get_srcComponent() in (
+                    AUTOPILOT_COMPONENT, SENSOR_COMPONENT):
+                continue
+            if msg.get_type() in ("AUV_STEP_DONE", "SET_POSITION_TARGET_LOCAL_NED"):
+                answered[0] = max(answered[0], msg.time_boot_ms)
+            vehicle.handle(msg, clock.now)
+            sensors.handle(msg, clock.now)
+
+    def heartbeats() -> None:
+        vehicle.send(M.MAVLINK_MSG_ID_HEARTBEAT, clock.now)
+        sensors.heartbeat()
+
+    last_beat = time.monotonic()
+    try:
+        while opts.duration is None or clock.now <= opts.duration + 1e-9:
+            dispatch(0.0)
+            now = clock.now
+            if clock.t_ms % step_ms == 0:
+                vehicle.send_due(now)
+                sensors.send_scan(now)
+                if now % 1.0 == 0.0:
+                    sensors.heartbeat()
+                while opts.lockstep and answered[0] < clock.t_ms:
+                    dispatch(0.05)
+                    if time.monotonic() - last_beat >= _HEARTBEAT_WALL:
+                        heartbeats()
+                        last_beat = time.monotonic()
+                vehicle.begin_step(now)
+            else:
+                vehicle.send_due(now)
+            vehicle.check_safety(now)
+            clock.t_ms += clock.tick_ms
+            while (left := clock.wall_left()) > 0:
+                dispatch(min(left, 0.05))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+    summary = sim.summary() | {"scans": suite.scan_id, "seed": opts.seed}
+    if opts.report is not None:
+        opts.report.write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
+    """Sonar and camera only, placed where the external autopilot at ``opts.autopilot`` says.
+
+    Scans go to ``opts.connect`` when given, else back over the autopilot link;
+    one per ``planner.step`` of the autopilot's own ``time_boot_ms``.
+    """
+    assert opts.autopilot is not None
+    auto = Link(opts.autopilot, opts.sysid, SENSOR_COMPONENT)
+    out = Link(opts.connect, opts.sysid, SENSOR_COMPONENT) if opts.connect else auto
+    rng_world, rng_sonar, _ = rng_streams(opts.seed)
+    world = world.draw_targets(rng_world, mission.area)
+    suite = SensorSuite(mission, world, rng_sonar)
+    pose: dict[str, np.ndarray] = {}
+    sensors = SensorNode(suite, out.encoder(SENSOR_COMPONENT), lambda _t: pose.get("p"))
+    step_ms = int(round(mission.planner.step * 1000))
+    last_step, last_beat, asked = -1, 0.0, 0.0
+    try:
+        while True:
+            links = (auto,) if out is auto else (auto, out)
+            for link in links:
+                for msg in link.poll(0.02):
+                    if msg.get_type() == "LOCAL_POSITION_NED" and \
+                            msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+                        pose["p"] = np.array([msg.x, msg.y, msg.z], dtype=float)
+                        step = msg.time_boot_ms // step_ms
+                        if step != last_step:
+                            last_step = step
+                            sensors.send_scan(msg.time_boot_ms / 1000.0)
+                            if opts.duration is not None and \
+                                    msg.time_boot_ms / 1000.0 >= opts.duration:
+                                raise KeyboardInterrupt
+                    sensors.handle(msg, last_step * mission.planner.step)
+            wall = time.monotonic()
+            if wall - last_beat >= _HEARTBEAT_WALL:
+                sensors.heartbeat()
+                last_beat = wall
+            if wall - asked >= 5.0 and "p" not in pose:  # ask the autopilot for positions
+                auto.encoder(SENSOR_COMPONENT).command_long_send(
+                    opts.sysid, AUTOPILOT_COMPONENT, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250000, 0, 0, 0, 0, 0)
+                asked = wall
+    except KeyboardInterrupt:
+        pass
+    finally:
+        auto.close()
+        if out is not auto:
+            out.close()
+    return {"scans": suite.scan_id, "seed": opts.seed}

@@ -1,0 +1,47 @@
+"""The sensor component's behaviour: sonar scans and camera verdicts from a given pose.
+
+No sockets: the node feeds in the sensor position (the simulation's ground
+truth, or in ``--sensors-only`` mode the position the external autopilot
+reports) and sends what comes out. Scans are numbered from 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.observations import Scan, Verdict
+from sim_vehicle.camera import Camera
+from sim_vehicle.sonar import SimSonar
+from sim_vehicle.world import World
+
+__all__ = ["SensorSuite"]
+
+
+class SensorSuite:
+    """Sonar (:class:`SimSonar`) and camera (:class:`Camera`) over one world.
+
+    ``scan_id`` is the id the next scan gets; ``mission`` the configuration in use.
+    """
+
+    def __init__(self, mission: MissionConfig, world: World, rng: np.random.Generator) -> None:
+        self.world = world
+        self.rng = rng
+        self.scan_id = 0
+        self.configure(mission)
+
+    def configure(self, mission: MissionConfig) -> None:
+        """Use ``mission``'s sonar and camera parameters from now on (after a PARAM_SET)."""
+        self.mission = mission
+        self.sonar = SimSonar(mission, self.world)
+        self.camera = Camera(self.world, mission.suspect.confirm_distance)
+
+    def scan(self, position: np.ndarray, time: float) -> tuple[int, Scan]:
+        """The next scan from NED ``position`` at vehicle ``time`` (s), with its id."""
+        scan = self.sonar.scan(position, time, self.rng)
+        self.scan_id += 1
+        return self.scan_id - 1, scan
+
+    def verdict(self, position: np.ndarray, query: np.ndarray, time: float) -> Verdict | None:
+        """The camera's verdict on NED ``query`` from ``position``; None when out of range."""
+        return self.camera.verdict(position, query, time)
