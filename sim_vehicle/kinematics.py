@@ -35,7 +35,7 @@ Interpretations
     limit, and the vehicle moves along its new heading only as far as that
     brings it closer to the setpoint (the projection), possibly 0: an ArduSub
     vehicle can turn on the spot.
-  - a move with no horizontal part keeps the heading (r = 0).
+  - a move with no horizontal part (at most 1 nm) keeps the heading (r = 0).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from sim_vehicle.world import as_point
 
 __all__ = ["VehicleState", "yaw_rate_limit", "step_toward", "step_velocity"]
 
-_EPS = 1e-9  # m and rad: numerical slack when checking a feasible step
+_EPS = 1e-9  # rad, and relative: numerical slack when checking that a step is feasible
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,8 @@ def step_toward(
 
     # heading: psi+ = psi + r dt with |r| <= yaw_rate_limit (Eq. 2, psi' = r)
     psi = state.psi
-    if h > _EPS:
+    steer = h > _EPS  # a smaller horizontal offset (<= 1 nm) is carried along a vertical move
+    if steer:
         turn = _wrap(math.atan2(horiz[1], horiz[0]) - state.psi)
         max_turn = yaw_rate_limit(limits) * dt
         if abs(turn) > max_turn + _EPS:
@@ -134,9 +135,9 @@ def step_toward(
 
     # climb: |gamma| <= max_climb, or a purely vertical move (section 5.1)
     dz = float(d[2])
-    if limits.max_climb < 90.0:
+    if limits.max_climb < 90.0 and steer:
         allowed = h * math.tan(math.radians(limits.max_climb))
-        if abs(dz) > allowed + _EPS:
+        if abs(dz) > allowed * (1.0 + _EPS):
             feasible = False
             dz = math.copysign(abs(dz) - allowed, dz)
             horiz, h = np.zeros(2), 0.0
@@ -145,7 +146,7 @@ def step_toward(
     move = np.array([horiz[0], horiz[1], dz])
     length = float(np.linalg.norm(move))
     reach = limits.speed * dt
-    if length > reach + _EPS:
+    if length > reach * (1.0 + _EPS):
         feasible = False
         move *= reach / length
         h *= reach / length

@@ -324,10 +324,10 @@ def test_limits_are_never_exceeded(psi, target, dt):
     s = VehicleState(np.zeros(3), psi=psi)
     out = step_toward(s, np.array(target), dt, PLANNER)
     move = out.position - s.position
-    assert np.linalg.norm(move) <= PLANNER.speed * dt + 1e-9
-    assert out.speed <= PLANNER.speed + 1e-9
+    assert np.linalg.norm(move) <= PLANNER.speed * dt * (1 + 1e-9)
+    assert out.speed <= PLANNER.speed * (1 + 1e-9)
     h = np.hypot(move[0], move[1])
-    if h > 1e-9:
+    if h > 1e-9:  # smaller offsets count as vertical moves
         assert abs(math.degrees(math.atan2(move[2], h))) <= PLANNER.max_climb + 1e-6
         turn = math.atan2(move[1], move[0]) - out.psi
         assert math.remainder(turn, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
@@ -362,6 +362,8 @@ def test_straight_far_setpoint_takes_exactly_100_steps():
 def test_steep_moves_are_vertical_until_the_climb_angle_is_met():
     s, n = fly(VehicleState(np.array([0.0, 0.0, 100.0]), psi=1.0), [0.0, 0.0, 80.0])
     assert n == 10 and s.psi == 1.0 and s.u == 0.0 and s.w == pytest.approx(-2.0)
+    _, n = fly(VehicleState(np.array([0.0, 0.0, 100.0])), [1e-12, 0.0, 80.0])  # no nm stall
+    assert n == 10
     first = step_toward(VehicleState(np.zeros(3)), np.array([10.0, 0.0, 50.0]), 1.0, PLANNER)
     assert first.position[:2].tolist() == [0.0, 0.0] and first.w == pytest.approx(2.0)
 
