@@ -28,6 +28,7 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class Grid:
                     f"{self.cell} m"
                 )
 
-    @property
+    @cached_property
     def shape(self) -> tuple[int, int, int]:
         """(M, N, K): cells along north, east, down."""
         return tuple(int(round(s / self.cell)) for s in self.size)  # type: ignore[return-value]
@@ -139,16 +140,49 @@ class View:
 
     ``cells[i]`` is the flat cell index and ``samples[i]`` the sample index
     (0 .. s**3-1) inside that cell of in-view point i; ``points[i]`` is its NED
-    position (m). Every (cell, sample) pair appears at most once.
+    position (m). Every (cell, sample) pair appears at most once and ``cells``
+    is sorted (points are grouped by cell).
     """
 
     cells: np.ndarray
     samples: np.ndarray
     points: np.ndarray
 
+    @cached_property
+    def groups(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(cells, start, count)``: each in-view cell once (sorted), where its points
+        start in the arrays and how many there are."""
+        c = self.cells
+        if len(c) == 0:
+            e = np.zeros(0, dtype=np.int64)
+            return e, e, e
+        start = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+        count = np.diff(np.r_[start, len(c)])
+        return c[start], start, count
+
     def cells_in_view(self) -> np.ndarray:
         """Sorted flat indices of the cells with at least one sample point in view."""
-        return np.unique(self.cells)
+        return self.groups[0]
+
+    def seen_count(self, flat_cells: np.ndarray) -> np.ndarray:
+        """How many in-view points each of ``flat_cells`` has in this view (0 if none)."""
+        cells, _, count = self.groups
+        flat_cells = np.asarray(flat_cells, dtype=np.int64)
+        if len(cells) == 0:
+            return np.zeros(len(flat_cells), dtype=np.int64)
+        at = np.minimum(np.searchsorted(cells, flat_cells), len(cells) - 1)
+        return np.where(cells[at] == flat_cells, count[at], 0)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Candidate lattice offsets for one residue of the base point within its cell."""
+
+    off: np.ndarray  # (n, 3) lattice offsets from the base point
+    oh: np.ndarray  # (n, 3) the same in metres
+    oo: np.ndarray  # (n,) squared length of oh
+    dflat: np.ndarray  # (n,) flat cell offset from the base point's cell
+    sample: np.ndarray  # (n,) sample index inside the cell
 
 
 class SampleLattice:
@@ -172,6 +206,8 @@ class SampleLattice:
         # keep only offsets that can be in range for some vehicle position in the base voxel
         reach = self.range / self.h + np.sqrt(3.0)
         self._offsets = off[(((off - 0.5) ** 2).sum(axis=1) <= reach**2)]
+        self._reach = (int(self._offsets.min()), int(self._offsets.max()))
+        self._tables: dict[tuple[int, int, int], _Table] = {}
 
     @property
     def per_cell(self) -> int:
@@ -185,26 +221,47 @@ class SampleLattice:
         sub = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
         return self.grid.lo + idx * self.grid.cell + sub
 
+    def _table(self, residue: tuple[int, int, int]) -> _Table:
+        t = self._tables.get(residue)
+        if t is None:
+            s = self.s
+            g = self._offsets + np.asarray(residue)
+            dcell = g // s
+            sub = g - dcell * s
+            _, n, k = self.grid.shape
+            dflat = (dcell[:, 0] * n + dcell[:, 1]) * k + dcell[:, 2]
+            # order by cell (flat offsets are monotone in lexicographic cell order)
+            order = np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0], dcell[:, 2], dcell[:, 1],
+                                dcell[:, 0]))
+            off = self._offsets[order]
+            oh = off * self.h
+            t = _Table(off=off, oh=oh, oo=(oh**2).sum(axis=1), dflat=dflat[order],
+                       sample=((sub[order, 0] * s + sub[order, 1]) * s + sub[order, 2]))
+            self._tables[residue] = t
+        return t
+
     def in_view(self, pos: np.ndarray) -> View:
         """Sample points within ``sensor_range`` of NED point ``pos`` (Eq. 3 per point).
 
         Cost follows the sonar's footprint (a fixed set of candidate offsets
-        around ``pos``), never the whole grid.
+        around ``pos``, precomputed per position of ``pos`` within its cell),
+        never the whole grid.
         """
         p = np.asarray(pos, dtype=float)
-        rel = (p - self.grid.lo) / self.h - 0.5
-        base = np.floor(rel).astype(np.int64)
-        cand = base + self._offsets
-        ok = np.all((cand >= 0) & (cand < np.asarray(self.shape)), axis=1)
-        cand = cand[ok]
-        pts = self.grid.lo + (cand + 0.5) * self.h
-        d2 = ((pts - p) ** 2).sum(axis=1)
+        lo = self.grid.lo
+        base = np.floor((p - lo) / self.h - 0.5).astype(np.int64)
+        bc = base // self.s
+        t = self._table((int(base[0] - bc[0] * self.s), int(base[1] - bc[1] * self.s),
+                         int(base[2] - bc[2] * self.s)))
+        origin = lo + (base + 0.5) * self.h
+        delta = origin - p
+        d2 = t.oo + 2.0 * (t.oh @ delta) + float(delta @ delta)
         sel = d2 <= self.range**2
-        cand, pts = cand[sel], pts[sel]
-        s = self.s
-        cell = cand // s
-        sub = cand - cell * s
-        m, n, k = self.grid.shape
-        cells = (cell[:, 0] * n + cell[:, 1]) * k + cell[:, 2]
-        samples = (sub[:, 0] * s + sub[:, 1]) * s + sub[:, 2]
-        return View(cells=cells, samples=samples, points=pts)
+        shape = np.asarray(self.shape)
+        if np.any(base + self._reach[0] < 0) or np.any(base + self._reach[1] >= shape):
+            sel &= np.all((t.off >= -base) & (t.off < shape - base), axis=1)
+        idx = np.flatnonzero(sel)
+        _, n, k = self.grid.shape
+        # cells of points below the base cell get negative dflat; flat(bc) + dflat stays valid
+        cells = (bc[0] * n + bc[1]) * k + bc[2] + t.dflat[idx]
+        return View(cells=cells, samples=t.sample[idx], points=origin + t.oh[idx])

@@ -143,7 +143,7 @@ def test_confirmed_cluster_absorbs_later_contacts():
     for k in range(3):
         tr.observe((_contact(t),), view, k, pos, 100.0)
     s = tr.nearest_suspect(pos)
-    tr.confirm(s.index, t)
+    tr.confirm(s.id, t)
     for k in range(3, 8):
         tr.observe((_contact(t + 3.0),), view, k, pos, 100.0)
     assert len(tr) == 1 and tr.nearest_suspect(pos) is None and tr.n_confirmed == 1

@@ -46,9 +46,9 @@ __all__ = ["Cluster", "SuspectTracker"]
 
 @dataclass
 class Cluster:
-    """A suspect handed to the caller: its index in the tracker and mean NED position (m)."""
+    """A suspect handed to the caller: its stable id in the tracker and mean NED position (m)."""
 
-    index: int
+    id: int
     position: np.ndarray
     hits: int
     log_odds: float
@@ -79,6 +79,8 @@ class SuspectTracker:
         self.log_odds = np.zeros(0)
         self.last_hit = np.zeros(0, dtype=np.int64)
         self.confirmed = np.zeros(0, dtype=bool)
+        self.ids = np.zeros(0, dtype=np.int64)
+        self._next_id = 0
         self.false_suspects = 0
 
     def __len__(self) -> int:
@@ -135,6 +137,8 @@ class SuspectTracker:
             self.log_odds = np.append(self.log_odds, self._prior + np.log(self._pd / q))
             self.last_hit = np.append(self.last_hit, np.full(len(new), step))
             self.confirmed = np.append(self.confirmed, np.zeros(len(new), dtype=bool))
+            self.ids = np.append(self.ids, np.arange(self._next_id, self._next_id + len(new)))
+            self._next_id += len(new)
         self._forget(step)
 
     def _nearest(self, p: np.ndarray) -> int | None:
@@ -160,6 +164,16 @@ class SuspectTracker:
     def _select(self, keep: np.ndarray) -> None:
         self.pos, self.hits, self.log_odds = self.pos[keep], self.hits[keep], self.log_odds[keep]
         self.last_hit, self.confirmed = self.last_hit[keep], self.confirmed[keep]
+        self.ids = self.ids[keep]
+
+    def _row(self, cluster_id: int) -> int:
+        rows = np.flatnonzero(self.ids == cluster_id)
+        if not len(rows):
+            raise KeyError(f"no cluster with id {cluster_id}")
+        return int(rows[0])
+
+    def __contains__(self, cluster_id: int) -> bool:
+        return bool(np.any(self.ids == cluster_id))
 
     # -- suspects -------------------------------------------------------------
     def nearest_suspect(self, position: np.ndarray) -> Cluster | None:
@@ -168,23 +182,23 @@ class SuspectTracker:
         if not len(idx):
             return None
         j = int(idx[np.argmin(((self.pos[idx] - position) ** 2).sum(axis=1))])
-        return Cluster(j, self.pos[j].copy(), int(self.hits[j]), float(self.log_odds[j]))
+        return Cluster(int(self.ids[j]), self.pos[j].copy(), int(self.hits[j]),
+                       float(self.log_odds[j]))
 
-    def position_of(self, index: int) -> np.ndarray:
-        """Current mean position of cluster ``index`` (it moves as contacts arrive)."""
-        return self.pos[index].copy()
+    def position_of(self, cluster_id: int) -> np.ndarray:
+        """Current mean position of a cluster (it moves as contacts arrive)."""
+        return self.pos[self._row(cluster_id)].copy()
 
-    def confirm(self, index: int, true_position: np.ndarray) -> None:
+    def confirm(self, cluster_id: int, true_position: np.ndarray) -> None:
         """The camera saw a target: pin the cluster there; it absorbs later contacts."""
-        self.confirmed[index] = True
-        self.pos[index] = np.asarray(true_position, dtype=float)
+        j = self._row(cluster_id)
+        self.confirmed[j] = True
+        self.pos[j] = np.asarray(true_position, dtype=float)
 
-    def reject(self, index: int) -> None:
+    def reject(self, cluster_id: int) -> None:
         """The camera saw nothing: drop the cluster (a false suspect)."""
         self.false_suspects += 1
-        keep = np.ones(len(self), dtype=bool)
-        keep[index] = False
-        self._select(keep)
+        self._select(self.ids != cluster_id)
 
     @property
     def n_confirmed(self) -> int:

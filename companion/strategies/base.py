@@ -149,7 +149,7 @@ class Searcher:
     def _approach(self, pos: np.ndarray, events: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
         assert self.suspect is not None
         self.approach_steps += 1
-        target = self.tracker.position_of(self.suspect.index)
+        target = self.tracker.position_of(self.suspect.id)
         if self.approach_steps > self.cfg.suspect.max_approach_steps:
             events.append("approach abandoned")
             self._reject(target)
@@ -161,25 +161,25 @@ class Searcher:
     def _on_verdict(self, verdict: Verdict) -> str:
         if self.suspect is None:
             return "verdict ignored (no suspect)"
-        near = self.tracker.position_of(self.suspect.index)
+        near = self.tracker.position_of(self.suspect.id)
         off = float(np.linalg.norm(np.asarray(verdict.position) - near))
         if off > 2 * self.cfg.suspect.confirm_distance:
             return "verdict ignored (not about the current suspect)"
         known = any(float(np.linalg.norm(f - verdict.position)) < 1.0 for f in self.found)
         if verdict.confirmed and not known:
-            self.tracker.confirm(self.suspect.index, verdict.position)
+            self.tracker.confirm(self.suspect.id, verdict.position)
             self.maps.confirm(self.grid.flat(self.grid.index_of(verdict.position)))
             self.found.append(np.asarray(verdict.position, dtype=float).copy())
             msg = f"target confirmed at {np.round(verdict.position, 1).tolist()}"
         else:
-            self._reject(self.tracker.position_of(self.suspect.index))
+            self._reject(self.tracker.position_of(self.suspect.id))
             msg = "suspect rejected"
         self.suspect, self.mode = None, Mode.SEARCH
         return msg
 
     def _reject(self, where: np.ndarray) -> None:
         assert self.suspect is not None
-        self.tracker.reject(self.suspect.index)
+        self.tracker.reject(self.suspect.id)
         self.maps.reject(self.grid.flat(self.grid.index_of(where)))
         self.suspect, self.mode = None, Mode.SEARCH
 

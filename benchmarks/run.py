@@ -1,0 +1,266 @@
+"""Regenerate benchmarks/RESULTS.md: the paper's experiments and the runner's speed.
+
+    python benchmarks/run.py            # full run (100 Table-3 scenarios per strategy)
+    python benchmarks/run.py --quick    # a smoke run with few trials (not for the page)
+
+Sections:
+
+1. Table 3 protocol (random 15 targets in the 800 m cube, Table 1 obstacles):
+   ``paper``, ``coverage`` and ``lawnmower`` side by side over the same seeds.
+2. Section 7.3: per-target steps on the Table 4 world with attraction sources
+   on and off (Table 5), and the total uncertainty every 600 steps averaged
+   over 10 random scenarios (Table 6).
+3. Speed: steps per second of the in-process runner, and the per-step latency
+   of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
+
+Every figure on the page comes from this script; nothing is typed in by hand
+except the paper's own numbers and the independent references of DESIGN.md
+section 5, which are labelled as such.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from companion.cli import summarise  # noqa: E402
+from companion.mission import load_mission  # noqa: E402
+from companion.runner import TrialResult, run_trial  # noqa: E402
+from companion.strategies import STRATEGIES, StepInput  # noqa: E402
+from sim_vehicle.kinematics import VehicleState, step_toward  # noqa: E402
+from sim_vehicle.sonar import SimSonar  # noqa: E402
+from sim_vehicle.world import load_world  # noqa: E402
+
+MISSIONS = ROOT / "missions"
+PAPER_TABLE3 = [4963, 2470, 8414, 3543, 4480, 3234, 5806, 4417, 3063, 2878]
+PAPER_TABLE3_COVERAGE = [29065, 25805, 29040, 25723, 24289, 24188, 28989, 24595, 24272, 28701]
+PAPER_TABLE5 = {"on": [42, 123, 345, 1373, 1846, 2538, 3123, 3440, 3651],
+                "off": [41, 123, 346, 1235, 3037, 3375, 5345, 6769, 9857]}
+PAPER_TABLE6 = {"on": [512, 467.456, 426.458, 389.529, 341.693, 306.947, 274.044],
+                "off": [512, 467.456, 426.458, 389.529, 347.223, 315.897, 287.273]}
+
+
+def _cfg(mission: str, **changes):
+    cfg = load_mission(MISSIONS / mission)
+    for section, values in changes.items():
+        cfg = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section),
+                                                                       **values)})
+    return cfg
+
+
+def _job(args: tuple) -> dict:
+    mission, world, seed, strategy, changes = args
+    cfg = _cfg(mission, **changes)
+    w = load_world(MISSIONS / world, cfg.area)
+    return run_trial(cfg, w, seed=seed, strategy=strategy).to_json()
+
+
+def _run_many(jobs: list[tuple], workers: int) -> list[dict]:
+    if workers <= 1:
+        return [_job(j) for j in jobs]
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(_job, jobs, chunksize=1))
+
+
+def _results(records: list[dict]) -> list[TrialResult]:
+    out = []
+    for r in records:
+        r = dict(r)
+        r["min_clearance"] = float("inf") if r["min_clearance"] is None else r["min_clearance"]
+        out.append(TrialResult(**r))
+    return out
+
+
+def table3(trials: int, workers: int) -> tuple[str, dict]:
+    rows, raw = [], {}
+    for strategy in ("paper", "coverage", "lawnmower"):
+        t0 = time.perf_counter()
+        jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", s, strategy, {})
+                for s in range(trials)]
+        recs = _run_many(jobs, workers)
+        raw[strategy] = recs
+        s = summarise(_results(recs))
+        rows.append(
+            f"| `{strategy}` | {s['all_found']}/{s['trials']} | {s['steps_mean']} | "
+            f"{s['steps_median']} | {s['steps_p90']} | {s['collisions']} | {s['left_area']} | "
+            f"{s['false_suspects_mean']} | {s['min_clearance']} | {time.perf_counter() - t0:.0f} s |"
+        )
+    text = "\n".join([
+        f"Table 3 protocol: {trials} seeded scenarios (seeds 0..{trials - 1}), 15 random targets "
+        "in the whole 800 m cube (at most one per 100 m cell, >= 10 m from obstacles), Table 1 "
+        "obstacles, start (0, 0, 0), limit 60,000 steps. Steps to all = step at which the 15th "
+        "target is confirmed by the camera.",
+        "",
+        "| strategy | all 15 found | mean | median | p90 | collisions | left area | "
+        "false suspects / trial | min clearance (m) | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        f"| paper's Table 3, its method (10 runs) | 10/10 | {statistics.fmean(PAPER_TABLE3):.0f} | "
+        f"{statistics.median(PAPER_TABLE3):.0f} | - | - | - | - | - | - |",
+        f"| paper's Table 3, full coverage (10 runs) | 10/10 | "
+        f"{statistics.fmean(PAPER_TABLE3_COVERAGE):.0f} | "
+        f"{statistics.median(PAPER_TABLE3_COVERAGE):.0f} | - | - | - | - | - | - |",
+        "",
+        "Independent references under the same sensor model (DESIGN.md section 5, not measured "
+        "here): coverage baseline ~24,300 steps; lawnmower at 141 m ~16,500; realistic floor "
+        "(best lane pattern) ~13,500 (an estimate); loose physical bound ~7,640.",
+    ])
+    return text, raw
+
+
+def table5(seeds: int, workers: int) -> tuple[str, dict]:
+    raw = {}
+    for label, enabled in (("on", True), ("off", False)):
+        jobs = [("paper_7_3.mission.toml", "paper_7_3.world.toml", s, "paper",
+                 {"attraction": {"enabled": enabled}}) for s in range(seeds)]
+        raw[label] = _run_many(jobs, workers)
+    world = load_world(MISSIONS / "paper_7_3.world.toml")
+    lines = ["| target | position | paper exp. 1 (on) | ours, on (median) | paper exp. 2 (off) | "
+             "ours, off (median) |", "|---|---|---|---|---|---|"]
+    for i, t in enumerate(world.targets):
+        med = {}
+        for label in ("on", "off"):
+            vals = [r["found_steps"][i] for r in raw[label]]
+            got = [v for v in vals if v is not None]
+            med[label] = f"{statistics.median(got):.0f}" if got else "-"
+            if len(got) < len(vals):
+                med[label] += f" ({len(vals) - len(got)} missed)"
+        lines.append(f"| Tar{i + 1} | {tuple(int(v) for v in t)} | {PAPER_TABLE5['on'][i]} | "
+                     f"{med['on']} | {PAPER_TABLE5['off'][i]} | {med['off']} |")
+    alls = {k: [r["steps_to_all"] for r in v] for k, v in raw.items()}
+    summ = []
+    for k, v in alls.items():
+        got = [x for x in v if x is not None]
+        summ.append(f"attraction {k}: all 9 found in {len(got)}/{len(v)} seeds, "
+                    f"median steps to all {statistics.median(got) if got else '-'}")
+    text = "\n".join([
+        f"Section 7.3, Table 4 world (Table 1 obstacles), {seeds} sonar-noise seeds each; the "
+        "paper's Table 5 is one run each. Per-target steps are the step at which that target was "
+        "confirmed (median over seeds). Note the paper's rows are sorted by time of discovery "
+        "while ours follow Table 4's numbering.",
+        "", *lines, "", "; ".join(summ) + "."])
+    return text, raw
+
+
+def table6(scenarios: int, workers: int) -> tuple[str, dict]:
+    raw = {}
+    for label, enabled in (("on", True), ("off", False)):
+        jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", 1000 + s, "paper",
+                 {"attraction": {"enabled": enabled}, "mission": {"max_steps": 3600}})
+                for s in range(scenarios)]
+        raw[label] = _run_many(jobs, workers)
+    lines = ["| step | paper, attraction on | ours, on | paper, off | ours, off |",
+             "|---|---|---|---|---|"]
+    for i in range(7):
+        ours = {}
+        for label in ("on", "off"):
+            vals = [r["uncertainty"][i] for r in raw[label] if len(r["uncertainty"]) > i]
+            ours[label] = f"{statistics.fmean(vals):.1f}" if len(vals) == scenarios else "-"
+        lines.append(f"| {600 * i} | {PAPER_TABLE6['on'][i]} | {ours['on']} | "
+                     f"{PAPER_TABLE6['off'][i]} | {ours['off']} |")
+    text = "\n".join([
+        f"Table 6: total uncertainty (sum of mu, Eq. 18 with k = 1) every 600 steps, mean of "
+        f"{scenarios} random 15-target scenarios (seeds 1000..{1000 + scenarios - 1}), attraction "
+        "on and off. A trial that finds all targets before 3600 steps stops early and is left out "
+        "of later rows (shown as '-' when any is missing).",
+        "", *lines])
+    return text, raw
+
+
+def _latency(mission: str, steps: int) -> dict:
+    """Per-step latency of the core (map update + decision + planning) and runner speed."""
+    cfg = _cfg(mission)
+    world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
+    searcher = STRATEGIES["paper"](cfg)
+    sonar = SimSonar(cfg, world)
+    rng = np.random.default_rng(7)
+    state = VehicleState(position=np.asarray(cfg.area.start, dtype=float))
+    core, total = [], []
+    verdict = None
+    for step in range(steps):
+        t0 = time.perf_counter()
+        pos = np.array(state.position)
+        scan = sonar.scan(pos, float(step), rng)
+        t1 = time.perf_counter()
+        out = searcher.step(StepInput(step, float(step), pos, scan, verdict))
+        t2 = time.perf_counter()
+        state = step_toward(state, out.setpoint, cfg.planner.step, cfg.planner)
+        t3 = time.perf_counter()
+        core.append(t2 - t1)
+        total.append(t3 - t0)
+        if out.done:
+            break
+    core_ms = np.array(core) * 1e3
+    return {
+        "cells": searcher.grid.n_cells,
+        "steps": len(core),
+        "core_p50_ms": float(np.percentile(core_ms, 50)),
+        "core_p99_ms": float(np.percentile(core_ms, 99)),
+        "core_max_ms": float(core_ms.max()),
+        "steps_per_s": len(total) / float(np.sum(total)),
+    }
+
+
+def speed(steps: int) -> tuple[str, dict]:
+    raw = {"100 m": _latency("paper_7_1.mission.toml", steps),
+           "10 m": _latency("fine_10m.mission.toml", max(steps // 10, 300))}
+    lines = ["| cells | grid cells | steps timed | runner steps/s (sonar + core + kinematics) | "
+             "core p50 (ms) | core p99 (ms) | core max (ms) |", "|---|---|---|---|---|---|---|"]
+    for k, v in raw.items():
+        lines.append(f"| {k} | {v['cells']:,} | {v['steps']} | {v['steps_per_s']:,.0f} | "
+                     f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
+    text = "\n".join([
+        "One core, section 7.1 world, paper strategy. 'core' = map update + suspects + decision + "
+        "planning for one step (`Searcher.step`); runner = that plus the simulated sonar and the "
+        "kinematics. Aim (issue 2): >= 20,000 steps/s at 100 m cells, <= 10 ms per step at 10 m.",
+        "", *lines])
+    return text, raw
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="few trials, for a smoke run")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
+    ap.add_argument("--only", choices=["table3", "table5", "table6", "speed"], action="append")
+    args = ap.parse_args()
+    n3, n5, n6, ns = (4, 2, 2, 600) if args.quick else (100, 10, 10, 6000)
+    todo = args.only or ["speed", "table6", "table5", "table3"]
+    parts, raw = {}, {}
+    for name in todo:
+        t0 = time.perf_counter()
+        fn = {"table3": lambda: table3(n3, args.workers), "table5": lambda: table5(n5, args.workers),
+              "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns)}[name]
+        parts[name], raw[name] = fn()
+        print(f"{name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        print(parts[name], file=sys.stderr)
+    titles = {"table3": "Table 3 protocol: steps to find all 15 targets",
+              "table5": "Table 5: attraction sources on and off, per target",
+              "table6": "Table 6: total uncertainty every 600 steps",
+              "speed": "Speed"}
+    page = ["# Benchmark results", "",
+            f"Generated by `python benchmarks/run.py{' --quick' if args.quick else ''}` on "
+            f"{platform.machine()} / Python {platform.python_version()} / numpy {np.__version__}, "
+            f"{time.strftime('%Y-%m-%d')}. Raw records: `benchmarks/results.json`.", ""]
+    for name in ("table3", "table5", "table6", "speed"):
+        if name in parts:
+            page += [f"## {titles[name]}", "", parts[name], ""]
+    args.out.write_text("\n".join(page))
+    (args.out.parent / "results.json").write_text(json.dumps(raw, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

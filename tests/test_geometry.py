@@ -1,0 +1,76 @@
+"""Grid geometry and the sub-cell sample lattice (round trips, footprint against brute force)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
+
+GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
+
+
+def test_shape_and_neighbours():
+    assert GRID.shape == (8, 8, 8) and GRID.n_cells == 512
+    assert len(NEIGHBOUR_OFFSETS) == 26 and not (NEIGHBOUR_OFFSETS == 0).all(axis=1).any()
+    assert len(ball_offsets(1.0)) == 7
+
+
+def test_bad_grid_is_rejected():
+    with pytest.raises(ValueError, match="multiple"):
+        Grid((0, 0, 0), (800, 800, 750), 100.0)
+    with pytest.raises(ValueError):
+        Grid((0, 0, 0), (800, 800, 800), 0.0)
+
+
+@given(st.tuples(*[st.floats(0, 800, allow_nan=False)] * 3))
+def test_index_centre_flat_round_trip(p):
+    idx = GRID.index_of(np.array(p))
+    assert GRID.in_bounds(np.array(idx))
+    c = GRID.centre(idx)
+    assert np.all(np.abs(c - np.array(p)) <= 50.0 + 1e-9)
+    assert tuple(GRID.unflat(GRID.flat(idx))) == idx
+    assert GRID.index_of(c) == idx
+
+
+def _brute(lat: SampleLattice, p: np.ndarray) -> set[tuple[int, int]]:
+    g = lat.grid
+    ii = np.stack(np.meshgrid(*[np.arange(x) for x in lat.shape], indexing="ij"), -1).reshape(-1, 3)
+    pts = g.lo + (ii + 0.5) * lat.h
+    sel = ((pts - p) ** 2).sum(axis=1) <= lat.range**2
+    c = ii[sel] // lat.s
+    sub = ii[sel] - c * lat.s
+    cells = np.ravel_multi_index(tuple(c.T), g.shape)
+    samples = (sub[:, 0] * lat.s + sub[:, 1]) * lat.s + sub[:, 2]
+    return set(zip(cells.tolist(), samples.tolist(), strict=True))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    cell=st.sampled_from([100.0, 50.0, 20.0]),
+    spacing=st.sampled_from([25.0, 100.0, 30.0]),
+    frac=st.tuples(*[st.floats(0, 1, allow_nan=False)] * 3),
+)
+def test_in_view_matches_brute_force(cell, spacing, frac):
+    g = Grid((5.0, -3.0, 0.0), (200.0, 400.0, 200.0), cell)
+    lat = SampleLattice(g, spacing, 100.0)
+    p = g.lo + np.array(frac) * np.asarray(g.size)
+    v = lat.in_view(p)
+    got = set(zip(v.cells.tolist(), v.samples.tolist(), strict=True))
+    assert got == _brute(lat, p)
+    assert np.all(np.diff(v.cells) >= 0)  # grouped by cell
+    assert np.all(((v.points - p) ** 2).sum(axis=1) <= 100.0**2 + 1e-6)
+    for c, s, q in list(zip(v.cells, v.samples, v.points, strict=True))[:5]:
+        assert np.allclose(lat.sample_points(int(c))[s], q)
+    cells, start, count = v.groups
+    assert count.sum() == len(v.cells) and np.array_equal(v.cells[start], cells)
+    assert np.array_equal(v.seen_count(cells), count)
+
+
+def test_paper_literal_lattice_is_cell_centres():
+    lat = SampleLattice(GRID, 100.0, 100.0)
+    assert lat.per_cell == 1
+    v = lat.in_view(np.array([450.0, 450.0, 450.0]))
+    assert len(v.cells) == 7  # the centre cell and its 6 face neighbours at exactly 100 m
