@@ -317,14 +317,18 @@ def test_step_length_and_exact_goal():
     assert pl.reached(q, (101.5, 100, 100)) and not pl.reached((100, 100, 100), (110, 100, 100))
 
 
-def test_goal_behind_in_the_turning_circle_is_reached():
-    pl = Planner(P, GRID)
+@pytest.mark.parametrize("dz", [-12.0, 0.0, 7.0])
+def test_goals_near_and_behind_are_reached_without_orbiting(dz):
+    """Goals inside the turning circle (11.5 m) would be orbited for ever by a plain limited turn."""
     om = ObstacleMap()
-    p, _, n = fly(pl, om, (400, 400, 400), (397, 400, 400), 200, heading=(1, 0, 0),
-               check=safe_check(om))
-    assert n < 200
-    p, _, n = fly(pl, om, (400, 400, 400), (400, 8, 400), 400, heading=(0, 1, 0))
-    assert n < 400
+    worst = 0
+    for x in np.linspace(-25, 25, 11):
+        for y in np.linspace(-25, 25, 11):
+            pl = Planner(P, GRID)
+            goal = (400 + x, 400 + y, 400 + dz)
+            _, _, n = fly(pl, om, (400, 400, 400), goal, 120, heading=(1, 0, 0))
+            worst = max(worst, n)
+    assert worst < 120
 
 
 def test_planner_input_errors():

@@ -21,8 +21,10 @@ Pipeline
    relative to the heading. When the goal lies inside the vehicle's turning
    circle (radius ``L / (2 sin(azimuth_step / 2))``, 11.5 m) and needs more
    than a direct turn, the vehicle holds its heading instead: turning at the
-   limit would orbit the goal for ever; flying on takes the goal out of the
-   circle, after which the limited turn reaches it.
+   limit would orbit the goal for ever. It holds until the goal is one step
+   length outside the circle (hysteresis; otherwise the vehicle settles on an
+   orbit with the goal on the circle's edge), after which the limited turn
+   keeps the goal outside the circle and brings it into the direct-turn cone.
 4. **Safety.** The move is accepted when the next position is inside the
    area and outside every known safety sphere (or, for a sphere the vehicle is
    already inside, farther from its centre than now). Otherwise the best safe
@@ -107,6 +109,7 @@ class Planner:
     def reset(self) -> None:
         """Forget the goal, the progress record and escape mode (the counters stay)."""
         self.escaping = False
+        self._holding = False
         self.unreachable = False
         self.effective_goal: np.ndarray | None = None
         self._goal: Vec | None = None
@@ -150,7 +153,7 @@ class Planner:
         self._watch(dg)
         L = self._L
         if dg <= L:
-            if dg == 0.0 or (_turn_ok(h, unit(sub(g, p)), self.params) and self._safe(p, g, spheres)):
+            if dg <= 1e-9 or (_turn_ok(h, unit(sub(g, p)), self.params) and self._safe(p, g, spheres)):
                 return np.array(g)
         w = self._wanted(p, h, g, spheres, quiet)
         d = _limit(h, w, self.params)
@@ -158,6 +161,8 @@ class Planner:
             hl = _level(h, self.params)
             if turn_angle(hl, w) > self.params.direct_turn and self._in_turn_circle(p, hl, g):
                 d = hl
+            else:
+                self._holding = False
         q = (p[0] + L * d[0], p[1] + L * d[1], p[2] + L * d[2])
         if self._inside(q) and self._safe(p, q, spheres):
             return np.array(q)
@@ -244,14 +249,20 @@ class Planner:
         return True
 
     def _in_turn_circle(self, p: Vec, h: Vec, g: Vec) -> bool:
-        """True when ``g`` is inside the horizontal turning circle on its side of heading ``h``."""
+        """True when ``g`` is inside the horizontal turning circle on its side of heading ``h``.
+
+        Updates the hold flag (item 3 of the module notes).
+        """
         hh = math.hypot(h[0], h[1])
         hn, he = h[0] / hh, h[1] / hh
         rn, re = g[0] - p[0], g[1] - p[1]
         x = rn * hn + re * he
         y = re * hn - rn * he
         R = self._turn_radius
-        return x * x + (abs(y) - R) ** 2 < R * R
+        # hysteresis: once holding, hold until the goal is a step outside the circle
+        r = R + self._L if self._holding else R
+        self._holding = x * x + (abs(y) - R) ** 2 < r * r
+        return self._holding
 
     def _candidates(self, h: Vec | None) -> list[Vec]:
         """Directions respecting the turn limits from ``h`` (the cone, or the band at the start)."""
