@@ -474,3 +474,31 @@ def test_observe_runs_on_coarse_and_fine_grids(cell):
         m.decide_update(step, pos)
     assert m.total_uncertainty < m.grid.n_cells
     assert m.attraction_map.active is not None
+
+
+def test_revisit_window_forgets_what_it_left():
+    rm = RevisitMap(GRID, RevisitParams(), PD, PF, window=4)
+    p = np.full(GRID.n_cells, 0.02)  # inside Eq. 22: 1/82 <= 0.02 < 0.5
+    seen = np.ones(GRID.n_cells, dtype=np.int64)
+    rm.advance(0, GRID.flat((0, 0, 0)), p, seen, 0.9)
+    rm.advance(50, GRID.flat((0, 0, 0)), p, seen, 0.9)
+    assert rm.values[GRID.flat((1, 1, 1))] > 0.5
+    rm.advance(51, GRID.flat((7, 7, 7)), p, seen, 0.9)
+    assert rm.values[GRID.flat((1, 1, 1))] == 0.0  # left the +-4 window: forgotten, not frozen
+    assert rm.values[GRID.flat((6, 6, 6))] > 0.5
+    rm.advance(52, GRID.flat((7, 7, 7)), p, seen, 0.3)  # below min_coverage: all zero again
+    assert not rm.values.any()
+
+
+def test_observe_records_the_visit_and_returns_the_view():
+    m = maps()
+    pos = np.array([450.0, 450.0, 450.0])
+    view = m.observe(scan(pos), 7)
+    assert view.cells.shape == view.samples.shape == (view.points.shape[0],)
+    assert m.revisit_map.last_visit[GRID.flat((4, 4, 4))] == 7
+    m.observe(scan([-50.0, 0.0, 0.0]), 8)  # outside the area: no visit, still a valid scan
+    assert m.revisit_map.last_visit.max() == 7
+    m.decide_update(9, pos)
+    with pytest.raises(ValueError):
+        m.observe(scan(pos), 8)  # earlier than the last decision: nothing changes
+    assert m.revisit_map.last_visit[GRID.flat((4, 4, 4))] == 9

@@ -22,8 +22,12 @@ the revisit constants (A = 0.2, B = 1, mu = 0.1, inverse-distance weights of
 with dt = 1 step, once per step elapsed since the previous call, at most
 ``MAX_ITERATIONS`` (50 steps = 5 time constants: steady state). It runs only
 inside a window of +-``window`` cells around the vehicle (zero outside the
-window), so its cost follows the vehicle, not the grid. Values outside the
-window are left as they were; choose ``window`` at least the sonar range in
+window), so its cost follows the vehicle, not the grid. The map is kept only
+inside the current window: cells of the previous window that the new one no
+longer covers are set to 0, so pheromone left behind is forgotten rather than
+frozen (frozen values would come back stale, without the decay of the steps
+spent away). The gain reads only the 26 neighbours of the vehicle's cell,
+which lie inside the window. Choose ``window`` at least the sonar range in
 cells plus one, so that every cell whose probability the sonar could have
 changed since the previous decision is inside it.
 """
@@ -83,7 +87,7 @@ class RevisitMap:
         self.values = np.zeros(grid.n_cells)
         self.last_visit = np.full(grid.n_cells, -math.inf)
         self._last_step: int | None = None
-        self._dirty = False
+        self._window = np.empty(0, dtype=np.int64)  # flat cells of the last window
 
     def visit(self, cell: int, step: int) -> None:
         """Record that the vehicle is inside flat ``cell`` at ``step``.
@@ -121,14 +125,15 @@ class RevisitMap:
         iterations = 1 if self._last_step is None else min(step - self._last_step, MAX_ITERATIONS)
         self._last_step = step
         if not self.params.enabled or coverage < self.params.min_coverage:
-            if self._dirty:
-                self.values[:] = 0.0
-                self._dirty = False
+            self.values[self._window] = 0.0
+            self._window = np.empty(0, dtype=np.int64)
             return
         idx = self.grid.unflat(c)
         axes = [np.arange(max(i - self.window, 0), min(i + self.window + 1, m))
                 for i, m in zip(idx, self.grid.shape, strict=True)]
         flat = np.ravel_multi_index(np.ix_(*axes), self.grid.shape)
+        # forget what the window left behind (module doc)
+        self.values[np.setdiff1d(self._window, flat)] = 0.0
         pr = self.params
         inputs = pr.release_value * releasing(
             p[flat], seen[flat], step - self.last_visit[flat], self.lower, pr.revisit_time
@@ -138,4 +143,4 @@ class RevisitMap:
             # Eq. 21 with the revisit constants, dt = 1 step
             u = shunting_step(u, inputs, pr.A, pr.B, pr.mu, 1.0)
         self.values[flat] = u
-        self._dirty = True
+        self._window = flat.reshape(-1)
