@@ -27,7 +27,6 @@ from companion.planning.turn_limits import (
     elevation,
     from_angles,
     limit_direction,
-    turn_angle,
     turn_ok,
 )
 
@@ -150,8 +149,11 @@ def test_climb_limit_in_turn_ok():
     # after a vertical move any azimuth is allowed, within the climb limit
     assert turn_ok((0, 0, 1), d(135, -30), P)
     assert not turn_ok((0, 0, 1), d(135, -40), P)
-    # one Eq. 30-32 step but no more
-    assert turn_ok(d(0, 0), d(10, 5), P) or turn_angle(d(0, 0), d(10, 5)) <= 30
+    # one Eq. 30-32 step but no more (with a direct-turn cone narrower than the step box)
+    narrow = PlannerParams(direct_turn=5.0)
+    assert turn_ok(d(0, 0), d(10, 5), narrow) and turn_ok(d(0, 0), d(-10, -5), narrow)
+    assert not turn_ok(d(0, 0), d(11, 0), narrow) and not turn_ok(d(0, 0), d(0, 6), narrow)
+    assert np.allclose(limit_direction(d(0, 0), d(40, 20), narrow), d(10, 5))
     assert not turn_ok(d(0, 20), d(-90, -20), P)
 
 

@@ -41,6 +41,12 @@ Pipeline
    along the blocking safety spheres (for convex spheres the sliding leads
    round the obstacle). Escape ends once the straight line to the goal clears
    every safety sphere by one step length.
+
+Limitation: a deep concave pocket formed by several overlapping obstacles
+(a cup opening towards the vehicle, wider than the vehicle's turning circle)
+can still trap the vehicle in escape mode; :attr:`Planner.escapes` and the
+caller's step budget reveal it. Single spheres, pairs and random clusters do
+not (see tests/test_planning.py).
 """
 
 from __future__ import annotations
