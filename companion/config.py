@@ -150,7 +150,7 @@ class SuspectParams:
     cluster_radius: float = param(
         15.0, units="m", lo=0.0, lo_open=True, doc="contacts this close form one cluster"
     )
-    min_hits: int = param(2, lo=1, doc="contacts a cluster needs (at least) to become a suspect")
+    min_hits: int = param(3, lo=1, doc="contacts a cluster needs (at least) to become a suspect")
     suspect_probability: float = param(
         0.9, lo=0.0, hi=1.0, lo_open=True,
         doc="posterior that a cluster is a target at which it becomes a suspect",

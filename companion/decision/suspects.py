@@ -89,12 +89,8 @@ class SuspectTracker:
     # -- evidence -------------------------------------------------------------
     def _false_rate(self, positions: np.ndarray, view: View) -> np.ndarray:
         """Local false-contact rate q for a cluster sphere at each of ``positions``."""
-        cells, counts = np.unique(view.cells, return_counts=True)
         flat = np.asarray(self.grid.flat(self._cell_index(positions)))
-        n_seen = np.zeros(len(flat))
-        if len(cells):
-            at = np.minimum(np.searchsorted(cells, flat), len(cells) - 1)
-            n_seen = np.where(cells[at] == flat, counts[at], 0)
+        n_seen = view.seen_count(flat)
         seen = np.maximum(n_seen, 1) * self._h3
         return np.minimum(self._pf * self._v_sphere / seen, 0.5)
 
