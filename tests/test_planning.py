@@ -72,7 +72,7 @@ def fly(planner, om, start, goal, max_steps, heading=None, check=None):
         q = planner.step(p, h, goal, om)
         if check is not None:
             check(p, q, h)
-        if np.linalg.norm(q - p) > 0:
+        if np.linalg.norm(q - p) > 1e-9:
             h = q - p
         p = q
     return p, h, max_steps
@@ -382,7 +382,7 @@ def test_hard_guarantees_over_random_layouts(spheres, start, goal, heading):
             dq, dp = np.linalg.norm(q - c), np.linalg.norm(p - c)
             if dq < R:
                 assert dp < R and dq > dp
-        if np.linalg.norm(q - p) > 0:
+        if np.linalg.norm(q - p) > 1e-9:
             ok = turn_ok(h, q - p, P)
             if not ok:
                 assert pl.turn_violations > 0
@@ -437,7 +437,7 @@ def test_goal_inside_a_safety_radius_stops_at_the_closest_safe_point():
     for _ in range(600):
         q = pl.step(p, h, goal, om)
         safe_check(om)(p, q, h)
-        if np.linalg.norm(q - p) > 0:
+        if np.linalg.norm(q - p) > 1e-9:
             h = q - p
         p = q
         if np.allclose(p, safe_point, atol=1e-4):
