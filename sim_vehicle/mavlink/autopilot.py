@@ -145,7 +145,7 @@ class Autopilot:
         self.setpoint, self.setpoint_velocity, self.setpoint_time = p, v, now
         if self.failsafe:
             self.failsafe = False
-            return "setpoints resumed: following setpoints again"
+            return "setpoints resumed"
         return ""
 
     # --- each step ---------------------------------------------------------------------------
@@ -158,8 +158,7 @@ class Autopilot:
             self.failsafe = True
             self.setpoint = None
             self._hold = np.array(position, dtype=float)
-            return (f"setpoint lost for {now - self.setpoint_time:.1f} s "
-                    f"(SIM_SP_LOSS_T {self.loss_timeout:g}): holding position")
+            return f"setpoint lost {now - self.setpoint_time:.1f} s: holding position"
         return ""
 
     def guidance(self, now: float, position: np.ndarray) -> Guidance:

@@ -1,0 +1,251 @@
+"""The software vehicle through real loopback sockets, with pymavlink as the client."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.config import MissionConfig
+from companion.dialect import connect, mavlink, mavutil
+from sim_vehicle.mavlink.autopilot import Autopilot
+from sim_vehicle.mavlink.modes import SubMode
+from sim_vehicle.mavlink.params import ParamRejected, ParamStore
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "paper_7_1.mission.toml"
+WORLD = ROOT / "missions" / "paper_7_1.world.toml"
+SPEEDUP = 25.0
+POSITION_ONLY = 0x0DF8
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_vehicle(*extra: str) -> tuple[subprocess.Popen, object]:
+    port = free_udp_port()
+    gcs = connect(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle", "--mission", str(MISSION), "--world", str(WORLD),
+         "--connect", f"udpout:127.0.0.1:{port}", *extra],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    return proc, gcs
+
+
+@pytest.fixture
+def vehicle():
+    proc, gcs = start_vehicle("--speedup", str(SPEEDUP))
+    hb = gcs.wait_heartbeat(timeout=10)
+    assert hb is not None, proc.stderr.read1().decode() if proc.poll() is not None else ""
+    yield gcs
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    gcs.close()
+
+
+def wait(gcs, type_, cond=lambda m: True, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = gcs.recv_match(type=type_, blocking=True, timeout=0.5)
+        if m is not None and cond(m):
+            return m
+    raise AssertionError(f"no {type_} within {timeout} s")
+
+
+def command(gcs, cmd, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    gcs.mav.command_long_send(gcs.target_system, 1, cmd, 0, *p)
+    return wait(gcs, "COMMAND_ACK", lambda m: m.command == cmd)
+
+
+def arm_guided(gcs):
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    ack = command(gcs, mavlink.MAV_CMD_DO_SET_MODE,
+                  mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SubMode.GUIDED)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def send_setpoint(gcs, p, mask=POSITION_ONLY, t_ms=0):
+    gcs.mav.set_position_target_local_ned_send(t_ms, gcs.target_system, 1,
+                                               mavlink.MAV_FRAME_LOCAL_NED, mask, *p,
+                                               0, 0, 0, 0, 0, 0, 0, 0)
+
+
+# --- through sockets ---------------------------------------------------------------------------
+
+def test_heartbeat_is_an_ardusub_that_mavutil_names(vehicle):
+    hb = wait(vehicle, "HEARTBEAT", lambda m: m.get_srcComponent() == 1)
+    assert hb.type == mavlink.MAV_TYPE_SUBMARINE
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert mavutil.mode_string_v10(hb) == "MANUAL"
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    arm_guided(vehicle)
+    hb = wait(vehicle, "HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == 4)
+    assert mavutil.mode_string_v10(hb) == "GUIDED"
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    vehicle.mav.set_mode_send(vehicle.target_system, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                              SubMode.SURFACE)
+    assert wait(vehicle, "COMMAND_ACK").result == mavlink.MAV_RESULT_ACCEPTED
+    assert command(vehicle, mavlink.MAV_CMD_DO_SET_MODE, 1, 3).result == mavlink.MAV_RESULT_DENIED
+    assert command(vehicle, mavlink.MAV_CMD_DO_SET_MODE, 1, 55).result == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+    assert command(vehicle, mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_setpoint_200m_away_reached_at_most_2_m_per_s(vehicle):
+    arm_guided(vehicle)
+    goal = (200.0, 0.0, 0.0)
+    t0 = None
+    fixes = []
+    end = time.monotonic() + 200.0 / 2.0 / SPEEDUP + 8.0
+    while time.monotonic() < end:
+        m = vehicle.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+        if m is None:
+            continue
+        if t0 is None:
+            t0 = m.time_boot_ms
+        send_setpoint(vehicle, goal, t_ms=m.time_boot_ms)
+        fixes.append((m.time_boot_ms / 1000.0, m.x, m.y, m.z, math.hypot(m.vx, m.vy, m.vz)))
+        if m.x > 199.0 and (m.time_boot_ms - t0) / 1000.0 > 100.0:
+            break
+    f = np.array(fixes)
+    reached = f[np.argmax(f[:, 1] > 195.0), 0] - f[0, 0]
+    assert f[-1, 1] > 195.0, "goal not reached"
+    assert 97.0 <= reached <= 110.0  # 200 m at 2 m/s = 100 s (plus noise)
+    assert f[:, 4].max() <= 2.0 + 1e-4  # the reported (true) velocity never exceeds 2 m/s
+    assert f[:, 4].max() >= 2.0 - 1e-4
+
+
+def test_turn_limit_respected(vehicle):
+    arm_guided(vehicle)
+    yaws = []
+    end = time.monotonic() + 30.0 / SPEEDUP + 1.5
+    while time.monotonic() < end:
+        send_setpoint(vehicle, (0.0, 100.0, 0.0))  # due east: a 90 deg turn from north
+        m = vehicle.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+        if m is not None:
+            yaws.append((m.time_boot_ms / 1000.0, m.yaw, m.yawspeed))
+    y = np.array(yaws)
+    assert abs(y[-1, 1] - math.pi / 2) < 0.1  # heading east (towards the point from here)
+    assert np.max(np.abs(y[:, 2])) <= math.radians(34.8) + 1e-3  # kinematics' yaw-rate limit
+    assert np.any(np.abs(y[:, 2]) > 0.1)
+
+
+def test_failsafe_holds_after_timeout_and_resumes(vehicle):
+    arm_guided(vehicle)
+    send_setpoint(vehicle, (400.0, 0.0, 0.0))
+    text = wait(vehicle, "STATUSTEXT", lambda m: "setpoint lost" in m.text, timeout=10)
+    assert "holding position" in text.text
+    hold = wait(vehicle, "LOCAL_POSITION_NED").x
+    time.sleep(3.0 / SPEEDUP * 2)
+    later = [wait(vehicle, "LOCAL_POSITION_NED").x for _ in range(8)]
+    assert max(abs(x - hold) for x in later) < 10.0  # noise and outliers only
+    assert 3.0 <= hold <= 12.0  # ~3 s at 2 m/s before the hold
+    send_setpoint(vehicle, (400.0, 0.0, 0.0))
+    wait(vehicle, "STATUSTEXT", lambda m: "resumed" in m.text)
+
+
+def test_setpoint_outside_area_and_bad_mask_ignored_with_reason(vehicle):
+    arm_guided(vehicle)
+    send_setpoint(vehicle, (-50.0, 0.0, 0.0))
+    assert "outside" in wait(vehicle, "STATUSTEXT", lambda m: "ignored" in m.text).text
+    send_setpoint(vehicle, (50.0, 0.0, 0.0), mask=0x0DFC)
+    assert "0x0DFC" in wait(vehicle, "STATUSTEXT", lambda m: "ignored" in m.text).text
+
+
+def test_parameters_read_and_set(vehicle):
+    vehicle.mav.param_request_list_send(vehicle.target_system, 1)
+    seen = {}
+    while len(seen) < 12:
+        m = wait(vehicle, "PARAM_VALUE")
+        seen[m.param_id] = m.param_value
+    assert seen["SIM_SPEED"] == 2.0 and seen["SIM_SONAR_RNG"] == 100.0
+    assert {"SIM_TURN_MAX", "SIM_SONAR_PD", "SIM_SONAR_PF", "SIM_POS_NOISE",
+            "SIM_SP_LOSS_T"} <= set(seen)
+    vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SP_LOSS_T", 5.0,
+                               mavlink.MAV_PARAM_TYPE_REAL32)
+    assert wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SP_LOSS_T").param_value == 5
+    vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SONAR_PD", 1.5,
+                               mavlink.MAV_PARAM_TYPE_REAL32)
+    assert "rejected" in wait(vehicle, "STATUSTEXT", lambda m: "SIM_SONAR_PD" in m.text).text
+    m = wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SONAR_PD")
+    assert m.param_value == pytest.approx(0.9)  # unchanged
+    vehicle.mav.param_request_read_send(vehicle.target_system, 1, b"SIM_SPEED", -1)
+    assert wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SPEED").param_value == 2.0
+
+
+def test_scans_and_contacts_decode_with_the_dialect(vehicle):
+    # from the start (0,0,0) obstacles Obj1/Obj2 are 137 m / 108 m away: widen the sonar
+    vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SONAR_RNG", 150.0,
+                               mavlink.MAV_PARAM_TYPE_REAL32)
+    wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SONAR_RNG")
+    wait(vehicle, "AUV_SONAR_SCAN")
+    scans = [wait(vehicle, "AUV_SONAR_SCAN") for _ in range(3)]
+    assert all(s.get_srcComponent() == mavlink.MAV_COMP_ID_PERIPHERAL for s in scans)
+    ids = [s.scan_id for s in scans]
+    assert ids == sorted(ids) and all(s.time_boot_ms % 1000 == 0 for s in scans)
+    assert scans[0].range == 150.0 and scans[0].pd == pytest.approx(0.9)
+    kinds = set()
+    for _ in range(40):
+        c = wait(vehicle, "AUV_SONAR_CONTACT")
+        kinds.add(c.kind)
+        if kinds == {0, 1}:
+            break
+    assert mavlink.AUV_CONTACT_KIND_OBSTACLE in kinds
+    vehicle.mav.auv_camera_request_send(0, vehicle.target_system, 158, 7, 300.0, 300.0, 300.0)
+    v = wait(vehicle, "AUV_CAMERA_VERDICT", lambda m: m.request_id == 7)
+    assert v.result == mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE
+
+
+def test_lockstep_waits_for_the_companion():
+    proc, gcs = start_vehicle("--lockstep")
+    try:
+        scans = []
+        for _ in range(4):
+            s = wait(gcs, "AUV_SONAR_SCAN")
+            scans.append(s.time_boot_ms)
+            # nothing newer arrives until we answer
+            assert gcs.recv_match(type="AUV_SONAR_SCAN", blocking=True, timeout=0.3) is None
+            gcs.mav.auv_step_done_send(s.time_boot_ms, 1, 1)
+        assert scans == [0, 1000, 2000, 3000]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+        gcs.close()
+
+
+# --- the plain cores ---------------------------------------------------------------------------
+
+def test_param_store_rejects_out_of_range_and_keeps_value():
+    store = ParamStore(MissionConfig())
+    with pytest.raises(ParamRejected):
+        store.set("SIM_SPEED", 50.0)
+    assert store.get("SIM_SPEED") == 2.0
+    with pytest.raises(KeyError):
+        store.get("NOPE")
+
+
+def test_autopilot_ignores_setpoints_outside_guided():
+    ap = Autopilot(MissionConfig().area, 3.0)
+    here = np.zeros(3)
+    assert "GUIDED" in ap.set_position_target(1, POSITION_ONLY, np.ones(3), np.zeros(3), 0.0)
+    assert ap.setpoint is None
+    ap.arm(True, 0.0, here)
+    ap.set_mode(SubMode.GUIDED, 0.0, here)
+    assert ap.set_position_target(1, POSITION_ONLY, np.ones(3), np.zeros(3), 0.5) == ""
+    assert ap.guidance(1.0, here).target.tolist() == [1.0, 1.0, 1.0]
+    assert "lost" in ap.update(3.6, here)
+    assert ap.guidance(4.0, here).target.tolist() == [0.0, 0.0, 0.0]
