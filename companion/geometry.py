@@ -27,6 +27,7 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -100,20 +101,27 @@ class Grid:
 
     def contains(self, pos: np.ndarray) -> bool:
         """True when the NED point ``pos`` (m) lies inside the area (faces included)."""
-        p = np.asarray(pos, dtype=float)
-        return bool(np.all(p >= self.lo - 1e-9) and np.all(p <= self.hi + 1e-9))
+        (a, b, c), (x, y, z) = self.origin, self.size
+        n, e, d = (float(v) for v in pos)
+        eps = 1e-9
+        return (a - eps <= n <= a + x + eps and b - eps <= e <= b + y + eps
+                and c - eps <= d <= c + z + eps)
 
     def index_of(self, pos: np.ndarray) -> tuple[int, int, int]:
         """Cell index ``(m, n, k)`` holding NED point ``pos``; faces belong to the inner cell."""
-        p = np.asarray(pos, dtype=float)
-        idx = np.floor((p - self.lo) / self.cell).astype(np.int64)
-        idx = np.clip(idx, 0, np.asarray(self.shape) - 1)
-        return int(idx[0]), int(idx[1]), int(idx[2])
+        out = []
+        for v, o, count in zip(pos, self.origin, self.shape, strict=True):
+            i = math.floor((float(v) - o) / self.cell)
+            out.append(0 if i < 0 else count - 1 if i >= count else i)
+        return out[0], out[1], out[2]
 
     def flat(self, idx: np.ndarray | tuple[int, int, int]) -> np.ndarray | int:
         """Flat index of cell index ``idx`` (shape (..., 3) or a triple)."""
+        _, n, k = self.shape
+        if isinstance(idx, tuple):
+            return (int(idx[0]) * n + int(idx[1])) * k + int(idx[2])
         a = np.asarray(idx)
-        out = np.ravel_multi_index(tuple(np.moveaxis(a, -1, 0)), self.shape)
+        out = (a[..., 0] * n + a[..., 1]) * k + a[..., 2]
         return int(out) if a.ndim == 1 else out
 
     def unflat(self, flat: np.ndarray | int) -> np.ndarray:

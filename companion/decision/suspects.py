@@ -100,52 +100,53 @@ class SuspectTracker:
 
     def observe(self, contacts: tuple[Contact, ...], view: View, step: int,
                 position: np.ndarray, sensor_range: float) -> None:
-        """Fold one scan's TARGET contacts into the clusters (hits, misses, new clusters)."""
-        hit = np.zeros(len(self), dtype=bool)
-        fresh: list[np.ndarray] = []
-        for contact in contacts:
-            if contact.kind != ContactKind.TARGET:
-                continue
-            p = np.asarray(contact.position, dtype=float)
-            j = self._nearest(p)
-            if j is None:
-                fresh.append(p)
-            elif not hit[j]:
-                hit[j] = True
-                self.hits[j] += 1
-                self.last_hit[j] = step
-                if not self.confirmed[j]:
-                    self.pos[j] += (p - self.pos[j]) / self.hits[j]
-        in_view = ((self.pos - position) ** 2).sum(axis=1) <= sensor_range**2
-        upd = in_view & ~self.confirmed
+        """Fold one scan's TARGET contacts into the clusters (hits, misses, new clusters).
+
+        A contact joins the nearest cluster within ``cluster_radius`` (within
+        ``confirm_distance`` of a confirmed one); a cluster counts at most one
+        hit per scan. Contacts that join none start new clusters.
+        """
+        pts = [c.position for c in contacts if c.kind == ContactKind.TARGET]
+        P = np.asarray(pts, dtype=float).reshape(-1, 3)
+        n = len(self)
+        hit = np.zeros(n, dtype=bool)
+        fresh = P
+        if n and len(P):
+            d2 = ((P[:, None, :] - self.pos[None, :, :]) ** 2).sum(axis=2)
+            j = np.argmin(d2, axis=1)
+            r = np.where(self.confirmed, max(self.params.cluster_radius,
+                                             self.params.confirm_distance),
+                         self.params.cluster_radius)[j]
+            joined = d2[np.arange(len(P)), j] <= r * r
+            fresh = P[~joined]
+            # the first contact of a scan that joins a cluster is its hit
+            cl, first = np.unique(j[joined], return_index=True)
+            hit[cl] = True
+            self.hits[cl] += 1
+            self.last_hit[cl] = step
+            move = cl[~self.confirmed[cl]]
+            if len(move):
+                src = P[joined][first][~self.confirmed[cl]]
+                self.pos[move] += (src - self.pos[move]) / self.hits[move][:, None]
+        upd = ~self.confirmed & (((self.pos - position) ** 2).sum(axis=1) <= sensor_range**2)
         if upd.any():
             q = self._false_rate(self.pos[upd], view)
-            h = hit[upd]
             # Eq. 16 / Eq. 17 with the local false rate q in place of pf
             self.log_odds[upd] += np.where(
-                h, np.log(self._pd / q), np.log((1.0 - self._pd) / (1.0 - q))
+                hit[upd], np.log(self._pd / q), np.log((1.0 - self._pd) / (1.0 - q))
             )
-        if fresh:
-            new = np.array(fresh)
-            q = self._false_rate(new, view)
-            self.pos = np.vstack([self.pos, new])
-            self.hits = np.append(self.hits, np.ones(len(new), dtype=np.int64))
+        if len(fresh):
+            q = self._false_rate(fresh, view)
+            k = len(fresh)
+            self.pos = np.vstack([self.pos, fresh])
+            self.hits = np.append(self.hits, np.ones(k, dtype=np.int64))
             self.log_odds = np.append(self.log_odds, self._prior + np.log(self._pd / q))
-            self.last_hit = np.append(self.last_hit, np.full(len(new), step))
-            self.confirmed = np.append(self.confirmed, np.zeros(len(new), dtype=bool))
-            self.ids = np.append(self.ids, np.arange(self._next_id, self._next_id + len(new)))
-            self._next_id += len(new)
-        self._forget(step)
-
-    def _nearest(self, p: np.ndarray) -> int | None:
-        if not len(self):
-            return None
-        d2 = ((self.pos - p) ** 2).sum(axis=1)
-        j = int(np.argmin(d2))
-        r = self.params.cluster_radius
-        if self.confirmed[j]:
-            r = max(r, self.params.confirm_distance)
-        return j if d2[j] <= r * r else None
+            self.last_hit = np.append(self.last_hit, np.full(k, step))
+            self.confirmed = np.append(self.confirmed, np.zeros(k, dtype=bool))
+            self.ids = np.append(self.ids, np.arange(self._next_id, self._next_id + k))
+            self._next_id += k
+        if step % 10 == 0:
+            self._forget(step)
 
     def _suspect_mask(self) -> np.ndarray:
         return (~self.confirmed & (self.hits >= self.params.min_hits)

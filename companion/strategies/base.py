@@ -91,6 +91,7 @@ class Searcher:
         self.mode = Mode.SEARCH
         self.goal: np.ndarray | None = None
         self.heading: np.ndarray | None = None
+        self.last_position: np.ndarray | None = None
         self.suspect: Cluster | None = None
         self.approach_steps = 0
         self.found: list[np.ndarray] = []
@@ -114,6 +115,7 @@ class Searcher:
         events: list[str] = []
         if self.mode is Mode.DONE:
             return StepOutput(pos.copy(), Mode.DONE)
+        self._track_heading(pos)
         if inp.verdict is not None:
             events.append(self._on_verdict(inp.verdict))
         if inp.scan is not None:
@@ -140,11 +142,16 @@ class Searcher:
                     return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
             target = self.goal
         nxt = self.planner.step(pos, self.heading, target, self.obstacles)
-        move = nxt - pos
-        n = float(np.linalg.norm(move))
-        if n > 1e-9:
-            self.heading = move / n
         return StepOutput(nxt, self.mode, request, tuple(events))
+
+    def _track_heading(self, pos: np.ndarray) -> None:
+        """The heading is the direction the vehicle really moved last (Eq. 29's v1)."""
+        if self.last_position is not None:
+            move = pos - self.last_position
+            n = float(np.linalg.norm(move))
+            if n > 1e-6:
+                self.heading = move / n
+        self.last_position = pos
 
     def _approach(self, pos: np.ndarray, events: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
         assert self.suspect is not None
