@@ -109,14 +109,15 @@ class SimSonar:
     ) -> np.ndarray:
         """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids)."""
         view = self.lattice.in_view(p)
-        order = np.argsort(view.cells, kind="stable")
-        cells, start, count = np.unique(view.cells[order], return_index=True, return_counts=True)
-        fire = (rng.random(len(cells)) < self.params.pf) & ~np.isin(cells, held)
+        cells, start, count = view.groups  # points are grouped by cell, cells sorted
+        fire = rng.random(len(cells)) < self.params.pf
+        if len(held):
+            fire &= ~np.isin(cells, held)
         # a uniformly chosen in-view sample point of each firing cell
         pick = start[fire] + np.minimum(
             (rng.random(int(fire.sum())) * count[fire]).astype(np.int64), count[fire] - 1
         )
-        centre = view.points[order[pick]]
+        centre = view.points[pick]
         half = self.lattice.h / 2.0
         out = centre + rng.uniform(-half, half, size=centre.shape)
         for _ in range(_REDRAWS):

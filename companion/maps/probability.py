@@ -213,13 +213,19 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     in view is attributed to nothing. Raises ValueError on a non-finite
     contact position.
     """
-    positions = [check_vector(c.position, "contact position") for c in scan.contacts
-                 if c.kind == ContactKind.TARGET]
-    inside = [p for p in positions if grid.contains(p)]
-    if not inside:
+    pts = [c.position for c in scan.contacts if c.kind == ContactKind.TARGET]
+    if not pts:
         return np.empty(0, dtype=np.int64)
-    cells = np.unique([grid.flat(grid.index_of(p)) for p in inside])
-    return cells[np.isin(cells, view.cells)]
+    P = np.asarray(pts, dtype=float).reshape(-1, 3)
+    if not np.all(np.isfinite(P)):
+        raise ValueError("contact position must be a finite NED 3-vector (m)")
+    rel = np.floor((P - grid.lo) / grid.cell).astype(np.int64)
+    shape = np.asarray(grid.shape)
+    # faces belong to the inner cell (as Grid.index_of); outside the area: no cell
+    rel = np.where((P >= grid.lo - 1e-9) & (P <= grid.hi + 1e-9), np.minimum(rel, shape - 1), -1)
+    inside = np.all(rel >= 0, axis=1)
+    cells = np.unique(grid.flat(rel[inside])) if inside.any() else np.empty(0, dtype=np.int64)
+    return cells[view.seen_count(cells) > 0]
 
 
 class ProbabilityMap:
@@ -288,13 +294,15 @@ class ProbabilityMap:
         for arr, hi, what in ((cells, n, "cell"), (samples, per, "sample"), (det, n, "cell")):
             if arr.size and (arr.min() < 0 or arr.max() >= hi):
                 raise ValueError(f"{what} index outside [0, {hi})")
-        live = ~self.confirmed[cells]
-        cells, samples = cells[live], samples[live]
+        groups, start, count = view.groups
+        live = ~self.confirmed[groups]
         # Eq. 16 at in-view points of cells with a contact, Eq. 17 at the others
-        step = np.where(np.isin(cells, det), self.l_hit, self.l_miss)
+        per_cell = np.where(np.isin(groups, det), self.l_hit, self.l_miss) if len(det) \
+            else np.full(len(groups), self.l_miss)
+        step = np.repeat(np.where(live, per_cell, 0.0), count)
         # Eq. 14 per point: no hypothesis above p_max before confirmation
         self.L[cells, samples] = np.minimum(self.L[cells, samples] + step, self.l_max)
-        touched = np.unique(cells)
+        touched = groups[live]
         self._refresh(touched)
         return touched
 
