@@ -164,8 +164,11 @@ class View:
         if len(c) == 0:
             e = np.zeros(0, dtype=np.int64)
             return e, e, e
-        start = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
-        count = np.diff(np.r_[start, len(c)])
+        edge = np.empty(len(c), dtype=bool)
+        edge[0] = True
+        np.not_equal(c[1:], c[:-1], out=edge[1:])
+        start = np.flatnonzero(edge)
+        count = np.diff(start, append=len(c))
         return c[start], start, count
 
     def cells_in_view(self) -> np.ndarray:
@@ -258,18 +261,20 @@ class SampleLattice:
         p = np.asarray(pos, dtype=float)
         lo = self.grid.lo
         base = np.floor((p - lo) / self.h - 0.5).astype(np.int64)
-        bc = base // self.s
-        t = self._table((int(base[0] - bc[0] * self.s), int(base[1] - bc[1] * self.s),
-                         int(base[2] - bc[2] * self.s)))
+        b0, b1, b2 = int(base[0]), int(base[1]), int(base[2])
+        s = self.s
+        c0, c1, c2 = b0 // s, b1 // s, b2 // s
+        t = self._table((b0 - c0 * s, b1 - c1 * s, b2 - c2 * s))
         origin = lo + (base + 0.5) * self.h
         delta = origin - p
         d2 = t.oo + 2.0 * (t.oh @ delta) + float(delta @ delta)
         sel = d2 <= self.range**2
-        shape = np.asarray(self.shape)
-        if np.any(base + self._reach[0] < 0) or np.any(base + self._reach[1] >= shape):
-            sel &= np.all((t.off >= -base) & (t.off < shape - base), axis=1)
+        r0, r1 = self._reach
+        g0, g1, g2 = self.shape
+        if min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2:
+            sel &= np.all((t.off >= -base) & (t.off < np.asarray(self.shape) - base), axis=1)
         idx = np.flatnonzero(sel)
         _, n, k = self.grid.shape
         # cells of points below the base cell get negative dflat; flat(bc) + dflat stays valid
-        cells = (bc[0] * n + bc[1]) * k + bc[2] + t.dflat[idx]
+        cells = (c0 * n + c1) * k + c2 + t.dflat[idx]
         return View(cells=cells, samples=t.sample[idx], points=origin + t.oh[idx])
