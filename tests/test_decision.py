@@ -130,8 +130,14 @@ def test_misses_erase_a_cluster_and_old_clusters_are_forgotten():
     tr.observe((_contact([450, 420, 410]),), view, 0, pos, 100.0)
     for k in range(1, 5):
         tr.observe((), view, k, pos, 100.0)
-    assert tr.log_odds[0] < tr._prior
-    tr.observe((), view, cfg.suspect.forget_after + 10, pos, 100.0)
+    assert len(tr) == 0  # one hit, then misses: below the prior, forgotten
+    t = np.array([450.0, 420.0, 410.0])
+    tr.observe((_contact(t),), view, 10, pos, 100.0)
+    tr.observe((_contact(t),), view, 11, pos, 100.0)
+    far = np.array([50.0, 50.0, 50.0])  # the cluster is out of view from here: no misses
+    tr.observe((), lat.in_view(far), 12, far, 100.0)
+    assert len(tr) == 1
+    tr.observe((), lat.in_view(far), 11 + cfg.suspect.forget_after + 1, far, 100.0)
     assert len(tr) == 0
 
 

@@ -21,8 +21,10 @@ rule at the scale of a contact instead of a 100 m cell:
   camera at ``confirm_distance``. Confirmed clusters become targets (and absorb
   later contacts); rejected ones are dropped.
 
-Clusters that are not suspects and were not hit for ``forget_after`` steps are
-forgotten, so memory stays bounded by the recent false contacts.
+A cluster that is not a suspect is forgotten as soon as the evidence turns
+against it (log-odds below the prior: one hit then three misses at 100 m
+cells) or when it was not hit for ``forget_after`` steps, so memory stays
+bounded by the last few scans' false contacts.
 
 A real target within range is hit ~90 % of scans: three scans make it a
 suspect. Two false contacts must fall within 15 m of each other within a
@@ -112,12 +114,15 @@ class SuspectTracker:
         hit = np.zeros(n, dtype=bool)
         fresh = P
         if n and len(P):
-            d2 = ((P[:, None, :] - self.pos[None, :, :]) ** 2).sum(axis=2)
-            j = np.argmin(d2, axis=1)
+            # |p - c|^2 = |p|^2 - 2 p.c + |c|^2 as one matrix product (k x n)
+            cross = (P @ self.pos.T) * -2.0
+            cross += (self.pos**2).sum(axis=1)
+            j = np.argmin(cross, axis=1)
+            d2 = (P**2).sum(axis=1) + cross[np.arange(len(P)), j]
             r = np.where(self.confirmed, max(self.params.cluster_radius,
                                              self.params.confirm_distance),
                          self.params.cluster_radius)[j]
-            joined = d2[np.arange(len(P)), j] <= r * r
+            joined = d2 <= r * r
             fresh = P[~joined]
             # the first contact of a scan that joins a cluster is its hit
             cl, first = np.unique(j[joined], return_index=True)
@@ -145,16 +150,16 @@ class SuspectTracker:
             self.confirmed = np.append(self.confirmed, np.zeros(k, dtype=bool))
             self.ids = np.append(self.ids, np.arange(self._next_id, self._next_id + k))
             self._next_id += k
-        if step % 10 == 0:
-            self._forget(step)
+        self._forget(step)
 
     def _suspect_mask(self) -> np.ndarray:
         return (~self.confirmed & (self.hits >= self.params.min_hits)
                 & (self.log_odds >= self._threshold))
 
     def _forget(self, step: int) -> None:
-        recent = step - self.last_hit <= self.params.forget_after
-        keep = self.confirmed | self._suspect_mask() | recent
+        # evidence has turned against the cluster (below its prior): a false contact
+        alive = (self.log_odds >= self._prior) & (step - self.last_hit <= self.params.forget_after)
+        keep = self.confirmed | self._suspect_mask() | alive
         if not keep.all():
             self._select(keep)
 
