@@ -155,6 +155,11 @@ class Searcher:
 
     def _approach(self, pos: np.ndarray, events: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
         assert self.suspect is not None
+        if self.suspect.id not in self.tracker:
+            # later scans erased the evidence before the camera could look
+            events.append("suspect faded")
+            self.suspect, self.mode = None, Mode.SEARCH
+            return pos, None
         self.approach_steps += 1
         target = self.tracker.position_of(self.suspect.id)
         if self.approach_steps > self.cfg.suspect.max_approach_steps:
@@ -166,7 +171,7 @@ class Searcher:
         return target, None
 
     def _on_verdict(self, verdict: Verdict) -> str:
-        if self.suspect is None:
+        if self.suspect is None or self.suspect.id not in self.tracker:
             return "verdict ignored (no suspect)"
         near = self.tracker.position_of(self.suspect.id)
         off = float(np.linalg.norm(np.asarray(verdict.position) - near))
