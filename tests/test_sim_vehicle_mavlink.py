@@ -31,29 +31,40 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def start_vehicle(*extra: str) -> tuple[subprocess.Popen, object]:
-    port = free_udp_port()
-    gcs = connect(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    proc = subprocess.Popen(
+def spawn_vehicle(*args: str) -> subprocess.Popen:
+    """``python -m sim_vehicle`` on the paper's mission and world with ``args``."""
+    return subprocess.Popen(
         [sys.executable, "-m", "sim_vehicle", "--mission", str(MISSION), "--world", str(WORLD),
-         "--connect", f"udpout:127.0.0.1:{port}", *extra],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+         *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )
-    return proc, gcs
 
 
-@pytest.fixture
-def vehicle():
-    proc, gcs = start_vehicle("--speedup", str(SPEEDUP))
-    hb = gcs.wait_heartbeat(timeout=10)
-    assert hb is not None, proc.stderr.read1().decode() if proc.poll() is not None else ""
-    yield gcs
+def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within 5 s."""
     proc.terminate()
     try:
         proc.wait(timeout=5)
     except subprocess.TimeoutExpired:
         proc.kill()
-    gcs.close()
+        proc.wait()
+
+
+def start_vehicle(*extra: str) -> tuple[subprocess.Popen, object]:
+    port = free_udp_port()
+    gcs = connect(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    return spawn_vehicle("--connect", f"udpout:127.0.0.1:{port}", *extra), gcs
+
+
+@pytest.fixture
+def vehicle():
+    proc, gcs = start_vehicle("--speedup", str(SPEEDUP))
+    try:
+        hb = gcs.wait_heartbeat(timeout=10)
+        assert hb is not None, proc.stderr.read1().decode() if proc.poll() is not None else ""
+        yield gcs
+    finally:
+        stop(proc)
+        gcs.close()
 
 
 def wait(gcs, type_, cond=lambda m: True, timeout=10.0):
@@ -222,8 +233,7 @@ def test_lockstep_waits_for_the_companion():
             gcs.mav.auv_step_done_send(s.time_boot_ms, 1, 1)
         assert scans == [0, 1000, 2000, 3000]
     finally:
-        proc.terminate()
-        proc.wait(timeout=5)
+        stop(proc)
         gcs.close()
 
 

@@ -123,7 +123,11 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         pass
     finally:
         link.close()
-    summary = sim.summary() | {"scans": suite.scan_id, "seed": opts.seed}
+    return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed}, opts)
+
+
+def _report(summary: dict, opts: RunOptions) -> dict:
+    """Write ``summary`` to ``opts.report`` (when given) and return it."""
     if opts.report is not None:
         opts.report.write_text(json.dumps(summary, indent=2) + "\n")
     return summary
@@ -145,12 +149,13 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
     sensors = SensorNode(suite, out.encoder(SENSOR_COMPONENT), lambda _t: pose.get("p"))
     step_ms = int(round(mission.planner.step * 1000))
     last_step, last_beat, asked = -1, 0.0, 0.0
+    links = (auto,) if out is auto else (auto, out)
     try:
         while True:
-            links = (auto,) if out is auto else (auto, out)
             for link in links:
-                for msg in link.poll(0.02):
+                for msg in link.poll(0.02 if link is auto else 0.0):
                     if msg.get_type() == "LOCAL_POSITION_NED" and \
+                            msg.get_srcSystem() == opts.sysid and \
                             msg.get_srcComponent() == AUTOPILOT_COMPONENT:
                         pose["p"] = np.array([msg.x, msg.y, msg.z], dtype=float)
                         step = msg.time_boot_ms // step_ms
@@ -176,4 +181,4 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
         auto.close()
         if out is not auto:
             out.close()
-    return {"scans": suite.scan_id, "seed": opts.seed}
+    return _report({"scans": suite.scan_id, "seed": opts.seed}, opts)
