@@ -135,7 +135,7 @@ class GainParams:
         0.05, lo=0.0, doc="total-uncertainty drop over stall_decisions that counts as progress",
     )
     done_uncertainty: float = param(
-        1e-3, lo=0.0, doc="the search has nowhere left to go when no cell's mu exceeds this",
+        1e-3, lo=0.0, doc="the search has nowhere left to go when the total uncertainty is below this",
     )
 
     def check(self) -> None:

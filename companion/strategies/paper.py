@@ -80,6 +80,8 @@ class PaperSearch(Searcher):
         return tuple(int(v) for v in self.grid.unflat(best))  # type: ignore[return-value]
 
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
+        if self.maps.total_uncertainty <= self.cfg.gain.done_uncertainty:
+            return None  # every cell is known: nothing left to learn
         cell = self.grid.index_of(position)
         self.maps.decide_update(step, position)
         self.history.append((self.maps.coverage, self.maps.total_uncertainty))

@@ -1,0 +1,108 @@
+"""Search strategies: the end-game watchdog of the paper strategy and the baseline patterns."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.strategies import CoverageSearch, LawnmowerSearch, PaperSearch, StepInput
+from companion.strategies.patterns import coverage_waypoints, lawnmower_waypoints
+from sim_vehicle.kinematics import VehicleState, step_toward
+from sim_vehicle.sonar import SimSonar
+from sim_vehicle.world import World
+
+EMPTY = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
+              obstacle_radii=np.zeros(0))
+
+
+def _fly(searcher, cfg, steps, start, stop=None):
+    sonar = SimSonar(cfg, EMPTY)
+    rng = np.random.default_rng(0)
+    state = VehicleState(position=np.asarray(start, dtype=float))
+    for k in range(steps):
+        pos = np.array(state.position)
+        out = searcher.step(StepInput(k, float(k), pos, sonar.scan(pos, float(k), rng)))
+        if out.done or (stop is not None and stop(searcher)):
+            return k
+        state = step_toward(state, out.setpoint, cfg.planner.step, cfg.planner)
+    return steps
+
+
+def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left():
+    """DESIGN trap "end-game cycling": at cov >= 80 % with nothing uncertain nearby, Eq. 25's
+    third row has no steering cost and equal gains everywhere; the vehicle must still go and
+    look at the one uncertain cell left, 500 m away."""
+    cfg = MissionConfig()
+    s = PaperSearch(cfg)
+    maps = s.maps
+    far = s.grid.flat((7, 7, 7))
+    maps.probability.L[:] = -60.0  # every cell confidently empty, but one
+    maps.probability.L[far] = 0.0
+    maps.probability._refresh(np.arange(s.grid.n_cells))
+    st = maps.status
+    st.seen[:] = True
+    st.counts[:] = st.per_cell
+    st.searched[:] = True
+    st.n_searched = s.grid.n_cells
+    assert maps.coverage == 1.0 and maps.mu[far] == 1.0
+    steps = _fly(s, cfg, 4000, (50.0, 50.0, 50.0), stop=lambda x: x.maps.mu[far] < 0.05)
+    assert maps.mu[far] < 0.05, "the last uncertain cell was never looked at"
+    assert steps < 1500
+
+
+def test_watchdog_fires_after_decisions_without_progress():
+    cfg = MissionConfig()
+    s = PaperSearch(cfg)
+    n = cfg.gain.stall_decisions
+    s.history = [(0.9, 10.0)] * n
+    assert not s._stalled()
+    s.history.append((0.9, 10.0 - cfg.gain.stall_uncertainty / 2))
+    assert s._stalled()
+    s.history[-1] = (0.91, 10.0)  # new coverage is progress
+    assert not s._stalled()
+    target = s.grid.flat((7, 0, 3))
+    s.maps.probability.L[:] = -60.0
+    s.maps.probability.L[target] = 0.0
+    s.maps.probability._refresh(np.arange(s.grid.n_cells))
+    assert s._most_uncertain(np.array([50.0, 50.0, 50.0])) == (7, 0, 3)
+
+
+def test_paper_search_ends_when_nothing_is_uncertain():
+    cfg = MissionConfig()
+    s = PaperSearch(cfg)
+    s.maps.probability.L[:] = -60.0
+    s.maps.probability._refresh(np.arange(s.grid.n_cells))
+    steps = _fly(s, cfg, 2000, (50.0, 50.0, 50.0))
+    assert steps < 2000 and s.mode.value == "done"
+
+
+def test_coverage_pattern_visits_every_cell_centre_layer_by_layer():
+    cfg = MissionConfig()
+    s = CoverageSearch(cfg)
+    wps = coverage_waypoints(cfg, s.grid)
+    assert len(wps) == 512
+    centres = {tuple(np.round(w, 6)) for w in wps}
+    assert len(centres) == 512
+    downs = [w[2] for w in wps]
+    assert downs[:64] == [50.0] * 64 and downs[-64:] == [750.0] * 64  # from the start layer
+    steps = [np.linalg.norm(b - a) for a, b in zip(wps, wps[1:], strict=False)]
+    assert max(steps) <= 100.0 + 1e-9  # neighbouring centres, no long transits
+
+
+def test_lawnmower_lanes_cover_the_cross_section():
+    cfg = MissionConfig()
+    s = LawnmowerSearch(cfg)
+    wps = np.array(lawnmower_waypoints(cfg, s.grid))
+    assert len(wps) == 72  # 36 lanes, two ends each
+    lanes = {(round(w[0], 3), round(w[2], 3)) for w in wps}
+    assert len(lanes) == 36
+    norths = sorted({n for n, _ in lanes})
+    gaps = np.diff(norths)
+    assert gaps.max() <= math.sqrt(2) * cfg.sonar.range + 1e-9
+    # every point of the cross-section is within R of some lane
+    grid = np.stack(np.meshgrid(np.linspace(0, 800, 41), np.linspace(0, 800, 41)), -1).reshape(-1, 2)
+    lane_xy = np.array(sorted(lanes))
+    d = np.linalg.norm(grid[:, None, :] - lane_xy[None, :, :], axis=2).min(axis=1)
+    assert d.max() <= cfg.sonar.range
