@@ -120,7 +120,9 @@ def describe(cls: type) -> list[tuple[str, Any, str, str, str]]:
     rows = []
     for f in dataclasses.fields(cls):
         lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
-        rng = "" if lo is None and hi is None else f"[{'' if lo is None else lo}, " \
-            f"{'' if hi is None else hi}]"
+        left = "(" if f.metadata.get("lo_open") else "["
+        rng = "" if lo is None and hi is None else \
+            f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}" \
+            f"{']' if hi is not None else ')'}"
         rows.append((f.name, f.default, f.metadata.get("units", ""), rng, f.metadata.get("doc", "")))
     return rows

@@ -92,3 +92,10 @@ def test_every_command_has_help():
     for args in (("--help",), ("batch", "--help"), ("params", "--help")):
         p = _cli(*args)
         assert p.returncode == 0 and "usage" in p.stdout.lower()
+
+
+def test_mission_reference_page_is_current():
+    from companion.cli import params_markdown
+
+    page = (ROOT / "docs" / "mission-reference.md").read_text()
+    assert page.strip() == params_markdown().strip(), "run: python -m companion params > docs/mission-reference.md"
