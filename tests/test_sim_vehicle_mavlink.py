@@ -14,9 +14,12 @@ import pytest
 
 from companion.config import MissionConfig
 from companion.dialect import connect, mavlink, mavutil
+from companion.mission import load_mission
 from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.modes import SubMode
 from sim_vehicle.mavlink.params import ParamRejected, ParamStore
+from sim_vehicle.mavlink.simulation import Simulation
+from sim_vehicle.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "paper_7_1.mission.toml"
@@ -155,16 +158,26 @@ def test_turn_limit_respected(vehicle):
     assert np.any(np.abs(y[:, 2]) > 0.1)
 
 
-def test_failsafe_holds_after_timeout_and_resumes(vehicle):
+def test_failsafe_holds_within_a_tick_of_the_timeout_and_resumes(vehicle):
     arm_guided(vehicle)
-    send_setpoint(vehicle, (400.0, 0.0, 0.0))
-    text = wait(vehicle, "STATUSTEXT", lambda m: "setpoint lost" in m.text, timeout=10)
-    assert "holding position" in text.text
-    hold = wait(vehicle, "LOCAL_POSITION_NED").x
-    time.sleep(3.0 / SPEEDUP * 2)
-    later = [wait(vehicle, "LOCAL_POSITION_NED").x for _ in range(8)]
-    assert max(abs(x - hold) for x in later) < 10.0  # noise and outliers only
-    assert 3.0 <= hold <= 12.0  # ~3 s at 2 m/s before the hold
+    command(vehicle, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50000)  # every 50 ms tick
+    t0 = wait(vehicle, "LOCAL_POSITION_NED").time_boot_ms
+    send_setpoint(vehicle, (400.0, 0.0, 0.0), t_ms=t0)
+    fixes = []  # (time ms, true speed) from the setpoint until 2 s after the failsafe
+    while not fixes or fixes[-1][0] < t0 + 5000:
+        m = wait(vehicle, ["LOCAL_POSITION_NED", "STATUSTEXT"])
+        if m.get_type() == "STATUSTEXT":
+            assert "setpoint lost" in m.text and "holding position" in m.text, m.text
+        else:
+            fixes.append((m.time_boot_ms, math.hypot(m.vx, m.vy, m.vz)))
+    moving = [t for t, v in fixes if v > 0.0]
+    assert moving, "the setpoint was not flown"
+    stopped = [t for t, v in fixes if t > moving[-1]]
+    # the failsafe is checked every tick: the vehicle stops 3 s (SIM_SP_LOSS_T) after the
+    # setpoint, within two ticks plus the loopback latency (was: up to one 1 s step late)
+    assert 3000 <= stopped[0] - t0 <= 3250, (t0, stopped[0])
+    assert stopped[-1] >= t0 + 5000  # and holds
     send_setpoint(vehicle, (400.0, 0.0, 0.0))
     wait(vehicle, "STATUSTEXT", lambda m: "resumed" in m.text)
 
@@ -259,3 +272,22 @@ def test_autopilot_ignores_setpoints_outside_guided():
     assert ap.guidance(1.0, here).target.tolist() == [1.0, 1.0, 1.0]
     assert "lost" in ap.update(3.6, here)
     assert ap.guidance(4.0, here).target.tolist() == [0.0, 0.0, 0.0]
+
+
+def test_failsafe_in_mid_step_stops_the_vehicle_there():
+    mission = load_mission(MISSION)
+    sim = Simulation(mission, load_world(WORLD, mission.area), seed=0)
+    sim.set_param("SIM_SP_LOSS_T", 2.5)
+    ap, here = sim.autopilot, np.zeros(3)
+    ap.arm(True, 0.0, here)
+    ap.set_mode(SubMode.GUIDED, 0.0, here)
+    ap.set_position_target(1, POSITION_ONLY, np.array([100.0, 0.0, 0.0]), np.zeros(3), 0.0)
+    for k in range(3):
+        sim.begin_step(float(k))
+    assert sim.check_setpoints(2.45) == []
+    assert "lost" in sim.check_setpoints(2.5)[0]  # a tick in the middle of the step from 2 s
+    stop_at = sim.true_position(2.5)
+    assert stop_at[0] == pytest.approx(5.0)  # 2.5 s at 2 m/s
+    assert sim.true_position(2.9).tolist() == stop_at.tolist() and not sim.velocity.any()
+    sim.begin_step(3.0)
+    assert sim.true_position(3.5).tolist() == stop_at.tolist()

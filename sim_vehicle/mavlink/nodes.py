@@ -121,6 +121,10 @@ class VehicleNode:
         for text in self.sim.begin_step(now):
             self.text(text, M.MAV_SEVERITY_WARNING)
 
+    def check_setpoints(self, now: float) -> None:
+        for text in self.sim.check_setpoints(now):
+            self.text(text, M.MAV_SEVERITY_WARNING)
+
     def check_safety(self, now: float) -> None:
         for text in self.sim.check_safety(now):
             self.text(text, M.MAV_SEVERITY_CRITICAL)

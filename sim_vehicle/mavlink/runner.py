@@ -100,13 +100,16 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     last_beat = time.monotonic()
     try:
         while opts.duration is None or clock.now <= opts.duration + 1e-9:
-            dispatch(0.0)
+            if not opts.lockstep:  # in lockstep messages are handled at step starts only
+                dispatch(0.0)
             now = clock.now
             if clock.t_ms % step_ms == 0:
                 vehicle.send_due(now)
                 sensors.send_scan(now)
                 if now % 1.0 == 0.0:
                     sensors.heartbeat()
+                if opts.lockstep:
+                    dispatch(0.0)
                 while opts.lockstep and answered[0] < clock.t_ms:
                     dispatch(0.05)
                     if time.monotonic() - last_beat >= _HEARTBEAT_WALL:
@@ -114,6 +117,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                         last_beat = time.monotonic()
                 vehicle.begin_step(now)
             else:
+                vehicle.check_setpoints(now)
                 vehicle.send_due(now)
             vehicle.check_safety(now)
             clock.t_ms += clock.tick_ms

@@ -7,8 +7,10 @@ At the start of each step the autopilot's guidance is fixed and
 Eq. 2 integrated that way is a straight segment, so positions in between (for
 telemetry at any rate, and for collision checks) are exact linear
 interpolations. A setpoint that arrives during a step is flown from the next
-step. Ground truth (``true_position``, the counters, the trajectory) is kept
-here; only :meth:`position_fix` adds the report errors of :mod:`.noise`.
+step. The setpoint-loss failsafe is checked every tick (:meth:`check_setpoints`);
+when it fires during a step the vehicle stops where it is. Ground truth
+(``true_position``, the counters, the trajectory) is kept here; only
+:meth:`position_fix` adds the report errors of :mod:`.noise`.
 
 Random streams: ``SeedSequence(seed).spawn(3)`` gives the generators for
 (world draw, sonar, position reports), in that order, so changing telemetry
@@ -41,7 +43,7 @@ class Simulation:
 
     Attributes: ``world`` (with any random targets drawn), ``params``
     (:class:`ParamStore`), ``autopilot``, ``state`` (VehicleState at the start
-    of the current step), ``step_start`` (s), ``collisions``, ``area_exits``
+    of the current step, or where a failsafe stopped it), ``step_start`` (s), ``collisions``, ``area_exits``
     (counts of entering an obstacle / leaving the area), ``trajectory`` (true
     positions at step starts), ``rng_sonar``.
     """
@@ -88,7 +90,7 @@ class Simulation:
         self.step_start = now
         self.trajectory.append(self.state.position)
         p = self.state.position
-        texts = [t for t in [self.autopilot.update(now, p)] if t]
+        texts = self.check_setpoints(now)
         target = self.autopilot.guidance(now, p).target
         dt = self.step_length
         if target is None:
@@ -96,6 +98,18 @@ class Simulation:
         else:
             self._end = step_toward(self.state, target, dt, self.mission.planner)
         return texts
+
+    def check_setpoints(self, now: float) -> list[str]:
+        """Setpoint-loss failsafe check at ``now`` (every tick); STATUSTEXTs.
+
+        When it fires during a step the vehicle stops where it is at ``now`` for
+        the rest of the step (the segment collapses to that point).
+        """
+        here = self.true_position(now)
+        text = self.autopilot.update(now, here)
+        if text and now > self.step_start:
+            self.state = self._end = VehicleState(position=here, psi=self._end.psi)
+        return [text] if text else []
 
     def true_position(self, t: float) -> np.ndarray:
         """Ground-truth NED position (m) at ``t`` within the current step."""
