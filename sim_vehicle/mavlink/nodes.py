@@ -86,7 +86,9 @@ class VehicleNode:
         elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
-            e.sys_status_send(sensors, sensors, sensors, 100, 16000, 1000, 100, 0, 0, 0, 0, 0, 0)
+            # as ArduPilot: the geofence health bit is set while no fence has failed
+            health = sensors | M.MAV_SYS_STATUS_GEOFENCE
+            e.sys_status_send(sensors, sensors, health, 100, 16000, 1000, 100, 0, 0, 0, 0, 0, 0)
         elif msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             e.system_time_send(int((self.unix_start + now) * 1e6), t)
         elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
