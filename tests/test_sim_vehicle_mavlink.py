@@ -250,6 +250,46 @@ def test_lockstep_waits_for_the_companion():
         gcs.close()
 
 
+
+def lockstep_run(seed: int, steps: int) -> list[tuple]:
+    """Fly a scripted lockstep mission; every scan, contact and position report, in order."""
+    proc, gcs = start_vehicle("--lockstep", "--seed", str(seed))
+    waypoints = [(20.0, 40.0, 20.0), (40.0, 70.0, 30.0), (10.0, 80.0, 10.0)]
+    kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED"]
+    stream: list[tuple] = []
+    try:
+        for k in range(steps):
+            while (m := wait(gcs, kinds)).get_type() != "AUV_SONAR_SCAN":
+                stream.append(tuple(m.to_dict().items()))
+            stream.append(tuple(m.to_dict().items()))
+            if k == 0:
+                gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          1, 0, 0, 0, 0, 0, 0)
+                gcs.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                      SubMode.GUIDED)
+            send_setpoint(gcs, waypoints[k * len(waypoints) // steps], t_ms=m.time_boot_ms)
+            gcs.mav.auv_step_done_send(m.time_boot_ms, 1, 1)
+    finally:
+        stop(proc)
+        gcs.close()
+    return stream
+
+
+def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
+    steps = 45
+    first, second = lockstep_run(3, steps), lockstep_run(3, steps)
+    assert first == second
+    counts = {kind: sum(1 for m in first if m[0] == ("mavpackettype", kind))
+              for kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED")}
+    assert counts["AUV_SONAR_SCAN"] == steps and counts["AUV_SONAR_CONTACT"] > 10, counts
+    assert counts["LOCAL_POSITION_NED"] > 3 * steps  # 4 Hz minus dropouts
+    obstacles = [m for m in first if ("kind", mavlink.AUV_CONTACT_KIND_OBSTACLE) in m]
+    assert obstacles  # the route passes within sonar range of Obj1/Obj2
+    scans = [dict(m) for m in first if m[0] == ("mavpackettype", "AUV_SONAR_SCAN")]
+    assert max(math.hypot(m["x"], m["y"]) for m in scans) > 40.0  # the setpoints were flown
+    assert lockstep_run(4, steps) != first  # the seed matters
+
+
 # --- the plain cores ---------------------------------------------------------------------------
 
 def test_param_store_rejects_out_of_range_and_keeps_value():
