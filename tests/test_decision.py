@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.config import GainParams, MissionConfig
 from companion.decision.gain import (
@@ -15,7 +17,7 @@ from companion.decision.gain import (
     uncertainty_gain,
 )
 from companion.decision.suspects import SuspectTracker
-from companion.geometry import Grid, SampleLattice, ball_offsets
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
 from companion.observations import Contact, ContactKind
 
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
@@ -153,3 +155,40 @@ def test_confirmed_cluster_absorbs_later_contacts():
     for k in range(3, 8):
         tr.observe((_contact(t + 3.0),), view, k, pos, 100.0)
     assert len(tr) == 1 and tr.nearest_suspect(pos) is None and tr.n_confirmed == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    cell=st.tuples(*[st.integers(0, 7)] * 3),
+    prev=st.sampled_from([tuple(int(v) for v in o) for o in NEIGHBOUR_OFFSETS]),
+    seed=st.integers(0, 2**16),
+    cov=st.floats(0, 1),
+    blocked_share=st.floats(0, 1),
+)
+def test_any_decision_is_an_allowed_neighbour(cell, prev, seed, cov, blocked_share):
+    """Fig. 4: one of the 26 neighbours, inside the area, never the previous cell, never a
+    blocked cell while an unblocked one exists; gain 0 for blocked cells (section 4.1)."""
+    rng = np.random.default_rng(seed)
+    n = GRID.n_cells
+    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    previous = tuple(int(a + b) for a, b in zip(cell, prev, strict=True))
+    previous = previous if GRID.in_bounds(np.array(previous)) else None
+    block_mask = rng.random(n) < blocked_share
+
+    def blocked(pts):
+        return block_mask[np.asarray(GRID.flat(np.array([GRID.index_of(p) for p in pts])))]
+
+    d = gain.evaluate(
+        cell=cell, previous_cell=previous, previous_move=np.array(prev) * -1,
+        mu=rng.random(n), searched=rng.random(n) < 0.5, coverage=cov,
+        attraction=rng.random(n), attraction_active=bool(seed % 2), pheromone=rng.random(n),
+        blocked=blocked,
+    )
+    assert d is not None
+    chosen = np.array(d.cell)
+    assert GRID.in_bounds(chosen) and np.abs(chosen - np.array(cell)).max() == 1
+    assert previous is None or d.cell != previous
+    if not d.blocked.all():
+        assert not d.blocked[d.chosen]
+    assert np.all(d.gain[d.blocked] == 0.0)
+    assert d.gain[d.chosen] == pytest.approx(d.terms[d.chosen] @ d.weights) or d.blocked[d.chosen]

@@ -7,9 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.mission import load_mission
+from companion.planning.turn_limits import turn_ok
 from companion.runner import run_trial
 from sim_vehicle.world import load_world
 
@@ -26,8 +28,17 @@ def paper_7_1():
 
 def test_section_7_1_finds_all_15_targets_without_collision(paper_7_1):
     cfg, world = paper_7_1
-    r = run_trial(cfg, world, seed=1, strategy="paper")
+    track: list[np.ndarray] = []
+    r = run_trial(cfg, world, seed=1, strategy="paper",
+                  on_step=lambda step, s: track.append(s.last_position.copy()))
     assert r.steps_to_all is not None, r.found_steps
+    # the flown path obeys Eq. 29-32 and the climb limit at every step, never exceeds 2 m/step
+    moves = np.diff(np.array(track), axis=0)
+    lengths = np.linalg.norm(moves, axis=1)
+    assert lengths.max() <= cfg.step_length + 1e-9
+    dirs = [m / n for m, n in zip(moves, lengths, strict=True) if n > 1e-6]
+    bad = [i for i in range(1, len(dirs)) if not turn_ok(dirs[i - 1], dirs[i], cfg.planner)]
+    assert not bad and r.turn_violations == 0
     assert all(s is not None for s in r.found_steps) and r.targets == 15
     assert r.collisions == 0 and r.left_area == 0
     assert r.min_clearance > cfg.planner.safety_margin - 1.0
@@ -98,4 +109,5 @@ def test_mission_reference_page_is_current():
     from companion.cli import params_markdown
 
     page = (ROOT / "docs" / "mission-reference.md").read_text()
-    assert page.strip() == params_markdown().strip(), "run: python -m companion params > docs/mission-reference.md"
+    hint = "regenerate: python -m companion params > docs/mission-reference.md"
+    assert page.strip() == params_markdown().strip(), hint
