@@ -52,8 +52,8 @@ PAPER_TABLE6 = {"on": [512, 467.456, 426.458, 389.529, 341.693, 306.947, 274.044
                 "off": [512, 467.456, 426.458, 389.529, 347.223, 315.897, 287.273]}
 
 
-def _cfg(mission: str, **changes):
-    cfg = load_mission(MISSIONS / mission)
+def _cfg(mission_file: str, **changes):
+    cfg = load_mission(MISSIONS / mission_file)
     for section, values in changes.items():
         cfg = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section),
                                                                        **values)})
@@ -163,25 +163,29 @@ def table5(seeds: int, workers: int) -> tuple[str, dict]:
 
 def table6(scenarios: int, workers: int) -> tuple[str, dict]:
     raw = {}
-    for label, enabled in (("on", True), ("off", False)):
-        jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", 1000 + s, "paper",
-                 {"attraction": {"enabled": enabled}, "mission": {"max_steps": 3600}})
-                for s in range(scenarios)]
-        raw[label] = _run_many(jobs, workers)
-    lines = ["| step | paper, attraction on | ours, on | paper, off | ours, off |",
-             "|---|---|---|---|---|"]
+    readings = {"sub-cell": {}, "centre": {"sonar": {"sample_spacing": 100.0}}}
+    for reading, extra in readings.items():
+        for label, enabled in (("on", True), ("off", False)):
+            changes = {"attraction": {"enabled": enabled}, "mission": {"max_steps": 3600}, **extra}
+            jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", 1000 + s, "paper",
+                     changes) for s in range(scenarios)]
+            raw[f"{reading} {label}"] = _run_many(jobs, workers)
+    keys = list(raw)
+    lines = ["| step | paper, attraction on | paper, off | ours (sub-cell), on | ours (sub-cell), off "
+             "| cell-centre reading, on | cell-centre reading, off |", "|---|---|---|---|---|---|---|"]
     for i in range(7):
-        ours = {}
-        for label in ("on", "off"):
-            vals = [r["uncertainty"][i] for r in raw[label] if len(r["uncertainty"]) > i]
-            ours[label] = f"{statistics.fmean(vals):.1f}" if len(vals) == scenarios else "-"
-        lines.append(f"| {600 * i} | {PAPER_TABLE6['on'][i]} | {ours['on']} | "
-                     f"{PAPER_TABLE6['off'][i]} | {ours['off']} |")
+        ours = []
+        for key in keys:
+            vals = [r["uncertainty"][i] for r in raw[key] if len(r["uncertainty"]) > i]
+            ours.append(f"{statistics.fmean(vals):.1f}" if len(vals) == scenarios else "-")
+        lines.append(f"| {600 * i} | {PAPER_TABLE6['on'][i]} | {PAPER_TABLE6['off'][i]} | "
+                     + " | ".join(ours) + " |")
     text = "\n".join([
         f"Table 6: total uncertainty (sum of mu, Eq. 18 with k = 1) every 600 steps, mean of "
-        f"{scenarios} random 15-target scenarios (seeds 1000..{1000 + scenarios - 1}), attraction "
-        "on and off. A trial that finds all targets before 3600 steps stops early and is left out "
-        "of later rows (shown as '-' when any is missing).",
+        f"{scenarios} random 15-target scenarios (Table 3 protocol, seeds 1000..{1000 + scenarios - 1}), "
+        "attraction on and off, for the default sub-cell map and for the paper's literal "
+        "cell-centre reading (`[sonar] sample_spacing = 100`). A trial that finds all targets "
+        "before 3600 steps stops early ('-' when any value is missing).",
         "", *lines])
     return text, raw
 
