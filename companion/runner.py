@@ -11,9 +11,9 @@ One step is 1 s and at most 2 m of travel (section 7). Each step:
 
 The simulation's own bookkeeping (which true target was confirmed when,
 path length, clearance, collisions, total uncertainty every 600 steps) never
-feeds back into the strategy. Random streams: targets are drawn from
-``default_rng([seed, 0])`` and the sonar noise from ``default_rng([seed, 1])``,
-so a trial is reproducible from its seed alone.
+feeds back into the strategy. Random streams come from
+:func:`sim_vehicle.randomness.rng_streams` (world draw, sonar), the same as the
+MAVLink vehicle's, so a trial is reproducible from its seed alone.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from companion.config import MissionConfig
 from companion.strategies import STRATEGIES, StepInput
 from sim_vehicle.camera import Camera
 from sim_vehicle.kinematics import VehicleState, step_toward
+from sim_vehicle.randomness import rng_streams
 from sim_vehicle.sonar import SimSonar
 from sim_vehicle.world import World, clearance
 
@@ -81,8 +82,8 @@ def run_trial(
     """
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r} (known: {', '.join(STRATEGIES)})")
-    world = world.draw_targets(np.random.default_rng([seed, 0]), cfg.area)
-    rng = np.random.default_rng([seed, 1])
+    rng_world, rng, _ = rng_streams(seed)
+    world = world.draw_targets(rng_world, cfg.area)
     limit = cfg.mission.max_steps if max_steps is None else max_steps
     searcher = STRATEGIES[strategy](cfg)
     sonar = SimSonar(cfg, world)

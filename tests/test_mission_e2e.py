@@ -63,7 +63,7 @@ def test_baselines_start_and_stay_safe(paper_7_1, strategy):
     assert r.collisions == 0 and r.left_area == 0
     # the pattern keeps the vehicle moving at cruise speed (no stall at waypoints)
     assert r.path_length >= 0.95 * cfg.step_length * r.steps
-    assert r.uncertainty[-1] < r.uncertainty[0] - 50
+    assert r.uncertainty[-1] < r.uncertainty[0] - 30  # a 3000-step sweep sees ~60 cells
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

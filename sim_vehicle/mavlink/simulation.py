@@ -28,14 +28,10 @@ from sim_vehicle.kinematics import VehicleState, step_toward
 from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.noise import position_fix
 from sim_vehicle.mavlink.params import ParamStore, VehicleParams
+from sim_vehicle.randomness import rng_streams
 from sim_vehicle.world import World, clearance
 
 __all__ = ["Simulation", "rng_streams"]
-
-
-def rng_streams(seed: int) -> tuple[np.random.Generator, ...]:
-    """Generators for (world draw, sonar, position reports) from one ``seed``."""
-    return tuple(np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
 
 
 class Simulation:
