@@ -104,6 +104,11 @@ class AttractionParams:
     corner_index: int = param(2, lo=1, doc="sources at 1-indexed cells (c, M-c) per axis (Eq. 20)")
     influence: float = param(200.0, units="m", lo=0.0, lo_open=True, doc="influence radius")
     min_unsearched: int = param(13, lo=0, doc="unsearched cells in range needed to activate")
+    min_coverage: float = param(
+        0.5, lo=0.0, hi=1.0,
+        doc="sources activate only from this coverage on (section 3.3: middle and late stages; "
+        "Table 6 is identical with and without sources up to step 1800)",
+    )
 
 
 @dataclass(frozen=True)

@@ -360,8 +360,23 @@ def test_select_source_rules():
     assert select_source(np.array([12, 12]), far, 1, 13) is None
 
 
-def test_attraction_gradient_and_switch():
+EARLY = AttractionParams(min_coverage=0.0)  # sources active from the start
+
+
+def test_attraction_only_from_the_middle_stage():
+    """Section 3.3: sources attract in the middle and late stages (cov >= 50 %)."""
     am = AttractionMap(GRID, AttractionParams())
+    searched = np.zeros(GRID.n_cells, dtype=bool)
+    searched[: GRID.n_cells // 2 - 1] = True
+    am.update(searched, np.zeros(3))
+    assert am.active is None and not am.values.any()
+    searched[: GRID.n_cells // 2] = True
+    am.update(searched, np.zeros(3))
+    assert am.active is not None
+
+
+def test_attraction_gradient_and_switch():
+    am = AttractionMap(GRID, EARLY)
     searched = np.zeros(GRID.n_cells, dtype=bool)
     assert am.update(searched, np.zeros(3))
     first = am.active
@@ -385,7 +400,7 @@ def test_attraction_disabled_and_fine_grid_gradient():
     off = AttractionMap(GRID, AttractionParams(enabled=False))
     assert not off.update(np.zeros(GRID.n_cells, dtype=bool), np.zeros(3)) and off.active is None
     fine = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 25.0)
-    am = AttractionMap(fine, AttractionParams())
+    am = AttractionMap(fine, EARLY)
     assert am.factor == 4
     am.update(np.zeros(fine.n_cells, dtype=bool), np.zeros(3))
     src = tuple(fine.unflat(am.active))
@@ -449,7 +464,7 @@ def test_revisit_release_rule():
 
 
 def test_perception_maps_end_to_end():
-    m = maps()
+    m = maps(attraction=EARLY)
     assert m.total_uncertainty == 512 and m.coverage == 0.0
     m.observe(scan([50.0, 50.0, 50.0], [[60.0, 60.0, 60.0]]), 0)
     obstacle = Contact(np.array([400.0, 400.0, 400.0]), 1.0, ContactKind.OBSTACLE, 5.0)
@@ -466,7 +481,8 @@ def test_perception_maps_end_to_end():
 
 @pytest.mark.parametrize("cell", [100.0, 10.0])
 def test_observe_runs_on_coarse_and_fine_grids(cell):
-    m = maps(cell=cell, revisit=dataclasses.replace(RevisitParams(), min_coverage=0.0))
+    m = maps(cell=cell, revisit=dataclasses.replace(RevisitParams(), min_coverage=0.0),
+             attraction=EARLY)
     for step, x in enumerate(np.linspace(20.0, 780.0, 5)):
         pos = np.array([x, 400.0, 300.0])
         view = m.observe(scan(pos, [pos + 30.0]), step)
