@@ -86,6 +86,11 @@ class ScanAssembler:
         self._last_id: int | None = None
         self.lost_scans = self.lost_contacts = self.orphans = 0
 
+    @property
+    def pending_time_ms(self) -> int | None:
+        """``time_boot_ms`` of the scan still waiting for contacts, None if none."""
+        return None if self._pending is None else self._pending.summary.time_boot_ms
+
     def add(self, msg: Any) -> list[AssembledScan]:
         """Fold one ``AUV_SONAR_SCAN`` or ``AUV_SONAR_CONTACT`` in (other types: ignored)."""
         kind = msg.get_type()
