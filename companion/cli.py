@@ -1,7 +1,8 @@
-"""Command line of the companion: ``python -m companion {batch,params} ...``.
+"""Command line of the companion: ``python -m companion {batch,run,params} ...``.
 
 * ``batch`` runs missions in-process (the search core with the simulator's
   models), prints a progress bar and a summary table, and can write JSON.
+* ``run`` is the companion process over MAVLink (:mod:`companion.run_command`).
 * ``params`` prints every mission parameter table (the mission-file reference).
 
 Errors in files or arguments are one line on stderr and exit status 2.
@@ -20,6 +21,7 @@ from companion.config import TABLES, MissionConfig
 from companion.mission import load_mission
 from companion.params import ConfigError, describe
 from companion.progress import Progress
+from companion.run_command import add_run_arguments, run_command
 from companion.runner import TrialResult, run_trial
 from companion.strategies import STRATEGIES
 
@@ -61,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--max-steps", type=_positive_int, help="give up after this many steps")
     b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_run_arguments(sub.add_parser(
+        "run", help="the companion process over MAVLink (against a vehicle or SITL)",
+        description="Search over MAVLink: GUIDED position setpoints from sonar scans."))
     sub.add_parser("params", help="print every mission parameter table (markdown)",
                    description="Print the mission-file reference generated from the parameter tables.")
     return p
@@ -181,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "batch":
             return _batch(args)
+        if args.command == "run":
+            return run_command(args)
         print(params_markdown())
         return 0
     except ConfigError as exc:

@@ -1,0 +1,104 @@
+"""``python -m companion run``: the companion process against a vehicle, with progress and a summary.
+
+The arguments are declared here and added to the main parser by
+:mod:`companion.cli`; :func:`run_command` runs :func:`companion.process.run_companion`
+and prints the summary. Link failures (no heartbeat, a command refused or
+unanswered) are one ``error:`` line and exit status 1; bad files or values
+exit 2 (as every subcommand).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from companion.link import LinkError
+from companion.mission import load_mission
+from companion.process import CompanionOptions, run_companion
+from companion.progress import Progress
+from companion.strategies import STRATEGIES
+
+__all__ = ["add_run_arguments", "run_command"]
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}") from None
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``run`` subcommand's options."""
+    from companion.cli import _positive_int  # the shared validator (cli imports this module)
+
+    p.add_argument("--mission", required=True, type=Path, help="mission file (TOML)")
+    p.add_argument("--connect", required=True,
+                   help="pymavlink connection string, e.g. udpin:127.0.0.1:14550")
+    p.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
+                   help="paper (default), coverage or lawnmower")
+    p.add_argument("--lockstep", action="store_true",
+                   help="answer every step of a --lockstep software vehicle")
+    p.add_argument("--tlog", type=Path, metavar="OUT", help="write every message sent and received")
+    p.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
+    p.add_argument("--sysid", type=int, help="vehicle system id (default: the first autopilot's)")
+    p.add_argument("--planner-pose", choices=("scan", "filter"), default="scan",
+                   help="position the planner uses: the scan's sensor pose (default) or the "
+                        "fused LOCAL_POSITION_NED estimate")
+    p.add_argument("--watchdog", type=float, default=3.0, metavar="S",
+                   help="hold after S vehicle seconds without scan or position (default 3)")
+    p.add_argument("--on-done", choices=("hold", "surface"), default="hold",
+                   help="what the vehicle does when the search is done (default hold)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="PARAM_SET before starting (repeatable), e.g. SIM_POS_NOISE=0")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="wall seconds to wait for the heartbeat and each command answer")
+    p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the companion as the parsed ``args`` say; print the summary; exit status."""
+    cfg = load_mission(args.mission)
+    if args.max_steps is not None:
+        cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                                   max_steps=args.max_steps))
+    opts = CompanionOptions(
+        connect=args.connect, strategy=args.strategy, sysid=args.sysid, lockstep=args.lockstep,
+        tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
+        on_done=args.on_done, params=tuple(args.param), timeout=args.timeout)
+    n = cfg.mission.expected_targets
+    with Progress(cfg.mission.max_steps, f"{args.strategy} over MAVLink",
+                  enabled=False if args.quiet else None) as bar:
+        def tick(step: int, searcher) -> None:
+            if step % 20 == 0:
+                bar.set(step, f"found {len(searcher.found)}/{n} cov {searcher.maps.coverage:.0%}")
+        try:
+            result = run_companion(cfg, opts, on_step=tick)
+        except LinkError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+    summary = result.summary()
+    print(f"mission {cfg.name}, strategy {args.strategy}, vehicle system {summary['sysid']}: "
+          f"{summary['steps']} steps ({summary['end']}), {summary['targets_confirmed']}/{n} "
+          f"targets confirmed, {summary['false_suspects']} false suspects, coverage "
+          f"{summary['coverage']:.0%}, path {summary['path_m']:.0f} m")
+    print(f"link: {summary['messages_sent']} sent, {summary['messages_received']} received, "
+          f"{summary['incomplete_scans']} incomplete scans, {summary['lost_scans']} lost; pose "
+          f"reports fused {summary['pose_accepted']}, gated out {summary['pose_rejected']}; "
+          f"watchdog holds {summary['watchdog_trips']}")
+    critical = [t for _, sev, t in result.statustexts if sev <= 2]
+    if critical:
+        print("vehicle CRITICAL: " + "; ".join(critical))
+    if args.json is not None:
+        args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    return 0
