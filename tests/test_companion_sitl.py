@@ -1,0 +1,185 @@
+"""The companion process against the software vehicle over real loopback sockets (lockstep).
+
+* the CLI flies 300 steps of the 7.1 mission: no collision or area exit in the
+  vehicle's ground-truth report, and the ``.tlog`` reads with ``mavlogdump.py``;
+* DESIGN.md's requirement: the lockstep MAVLink mission and
+  :func:`companion.runner.run_trial` with the same mission, world and seed are
+  the same mission step for step. The wire carries float32 (positions,
+  contacts, setpoints); the runner keeps float64. The reference is therefore
+  the batch runner driving the same searcher through a float32 *wire model*
+  (inputs and outputs rounded as MAVLink rounds them, nothing else changed),
+  and the two must agree exactly — see docs/companion.md for why the raw
+  float64 runner drifts apart at the first vertical move;
+* the command API against the real vehicle: a denied mode, a rejected
+  parameter and an unanswered one raise their typed errors.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.dialect import mavlink
+from companion.link import CommandDenied, Commands, LinkTimeout, ParamRejected, Transport
+from companion.mission import load_mission
+from companion.observations import Contact
+from companion.process import Companion, CompanionOptions
+from companion.runner import run_trial
+from companion.strategies import STRATEGIES
+from sim_vehicle.world import load_world
+from tests.test_sim_vehicle_mavlink import MISSION, ROOT, WORLD, free_udp_port, spawn_vehicle, stop
+
+STEPS = 300
+ZERO_NOISE = (("SIM_POS_NOISE", 0.0), ("SIM_POS_OUTL_P", 0.0), ("SIM_POS_DROP_P", 0.0))
+
+
+@pytest.fixture
+def lockstep_vehicle(tmp_path: Path) -> Iterator[tuple[int, Path, list[str]]]:
+    """``(port, report path, extra args)``; the vehicle is started by ``start()`` and always killed."""
+    procs: list[subprocess.Popen] = []
+    port, report = free_udp_port(), tmp_path / "vehicle.json"
+
+    def start(seed: int) -> subprocess.Popen:
+        p = spawn_vehicle("--connect", f"udpout:127.0.0.1:{port}", "--lockstep", "--seed", str(seed),
+                          "--report", str(report))
+        procs.append(p)
+        return p
+
+    try:
+        yield port, report, start
+    finally:
+        for p in procs:
+            stop(p)
+
+
+def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, tmp_path):
+    port, report, start = lockstep_vehicle
+    tlog, summary = tmp_path / "companion.tlog", tmp_path / "summary.json"
+    comp = subprocess.Popen(
+        [sys.executable, "-m", "companion", "run", "--mission", str(MISSION),
+         "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--max-steps", str(STEPS),
+         "--tlog", str(tlog), "--json", str(summary), "--quiet"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    vehicle = start(1)
+    try:
+        out, err = comp.communicate(timeout=60)
+    finally:
+        stop(comp)
+    assert comp.returncode == 0, err
+    s = json.loads(summary.read_text())
+    assert s["steps"] == STEPS and s["end"] == "max_steps" and s["incomplete_scans"] == 0
+    assert f"{STEPS} steps (max_steps)" in out
+    stop(vehicle)  # writes the ground-truth report
+    truth = json.loads(report.read_text())
+    assert truth["collisions"] == 0 and truth["area_exits"] == 0
+    assert truth["steps"] >= STEPS and truth["distance_m"] > 0.9 * 2.0 * STEPS
+    assert truth["mode"] == "GUIDED" and truth["armed"]
+
+    dump = subprocess.run(
+        [str(Path(sys.executable).parent / "mavlogdump.py"), "--show-source",
+         "--types", "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT,COMMAND_ACK", str(tlog)],
+        capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
+    setpoints = [ln for ln in dump if "SET_POSITION_TARGET_LOCAL_NED" in ln]
+    assert len(setpoints) == STEPS
+    assert all("type_mask : 3576" in ln and "coordinate_frame : 1" in ln for ln in setpoints)
+    ours = [ln for ln in dump if "HEARTBEAT" in ln and "type : 18" in ln and "autopilot : 8" in ln]
+    assert ours and all("srcSystem=1 srcComponent=191" in ln for ln in ours)
+    assert sum("COMMAND_ACK" in ln and "result : 0" in ln for ln in dump) >= 2  # GUIDED, arm
+    vehicle_beats = [ln for ln in dump if "HEARTBEAT" in ln and "type : 12" in ln]
+    assert any("custom_mode : 4" in ln for ln in vehicle_beats)  # GUIDED
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    return np.asarray(a, dtype=np.float32).astype(float)
+
+
+def _g32(v: float) -> float:
+    return float(np.float32(v))
+
+
+class WireModel(STRATEGIES["paper"]):
+    """The paper searcher seeing and saying only what float32 MAVLink fields can carry."""
+
+    name = "paper-wire"
+
+    def __init__(self, cfg) -> None:
+        super().__init__(cfg)
+        self.outputs: list = []
+        self.positions: list[np.ndarray] = []
+
+    def step(self, inp):
+        scan, verdict = inp.scan, inp.verdict
+        if scan is not None:
+            scan = replace(scan, position=_f32(scan.position), range=_g32(scan.range),
+                           contacts=tuple(Contact(_f32(c.position), _g32(c.sigma), c.kind,
+                                                  _g32(c.radius)) for c in scan.contacts))
+        if verdict is not None:
+            verdict = replace(verdict, position=_f32(verdict.position))
+        self.positions.append(_f32(inp.position))
+        out = super().step(replace(inp, position=self.positions[-1], scan=scan, verdict=verdict))
+        req = None if out.confirm_request is None else _f32(out.confirm_request)
+        out = replace(out, setpoint=_f32(out.setpoint), confirm_request=req)
+        self.outputs.append(out)
+        return out
+
+
+def test_lockstep_mavlink_mission_equals_batch_runner_step_for_step(lockstep_vehicle, monkeypatch):
+    port, _, start = lockstep_vehicle
+    seed = 2
+    cfg = load_mission(MISSION)
+    opts = CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True, max_steps=STEPS,
+                            params=ZERO_NOISE, timeout=15.0)
+    companion = Companion(cfg, opts)  # listening before the vehicle's first scan goes out
+    start(seed)
+    res = companion.run()
+    assert res.steps == STEPS and res.incomplete_scans == 0
+
+    monkeypatch.setitem(STRATEGIES, WireModel.name, WireModel)
+    searchers = []
+    run_trial(cfg, load_world(WORLD, cfg.area), seed=seed, strategy=WireModel.name,
+              max_steps=STEPS, on_step=lambda step, s: searchers.append(s) if step == 0 else None)
+    ref = searchers[0].outputs
+    assert len(ref) == STEPS
+    pos = np.array([r.position for r in res.records])
+    np.testing.assert_array_equal(pos, np.array(searchers[0].positions))
+    np.testing.assert_array_equal(_f32(np.array([r.setpoint for r in res.records])),
+                                  np.array([o.setpoint for o in ref]))
+    assert [r.mode for r in res.records] == [o.mode.value for o in ref]
+    # the vehicle flew the setpoints: each step starts where the last one was sent (2 m moves)
+    moves = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+    assert moves.max() <= 2.0 + 1e-3 and moves.mean() > 1.5
+    # with the noise off every position report passes the gate and the estimate is the truth
+    assert res.pose_rejected == 0 and res.pose_accepted >= 4 * (STEPS - 1)
+    np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time_ms / 1000.0),
+                               pos[-1], atol=0.05)
+
+
+def test_command_api_typed_errors_against_the_vehicle(lockstep_vehicle):
+    port, _, start = lockstep_vehicle
+    link = Transport(f"udpin:127.0.0.1:{port}", system=1, component=191)
+    start(0)
+    try:
+        link.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 15.0,
+                      "heartbeat")
+        cmd = Commands(link, target_system=1)
+        with pytest.raises(CommandDenied) as denied:
+            cmd.set_mode("AUTO", timeout=5.0)  # ArduSub mode the sim does not fly
+        assert denied.value.result == mavlink.MAV_RESULT_DENIED
+        with pytest.raises(ValueError):
+            cmd.set_mode("LOITER", timeout=5.0)  # not an ArduSub mode
+        cmd.set_mode("GUIDED", timeout=5.0)
+        cmd.arm(timeout=5.0)
+        assert cmd.param_set(name="SIM_POS_NOISE", value=0.25, timeout=5.0) == pytest.approx(0.25)
+        with pytest.raises(ParamRejected):
+            cmd.param_set(name="SIM_SONAR_PD", value=2.0, timeout=5.0)
+        with pytest.raises(LinkTimeout):
+            cmd.param_set(name="NO_SUCH_PARAM", value=1.0, timeout=0.6)
+    finally:
+        link.close()
