@@ -33,7 +33,7 @@ def test_uncertainty_gain_is_phi_mean_and_clips_at_faces():
     mu[GRID.flat((3, 3, 3))] = 0.0
     g = uncertainty_gain(mu, GRID, np.array([(3, 3, 3), (0, 0, 0), (3, 3, 4)]), PHI)
     assert g[0] == pytest.approx(6 / 7)
-    assert g[1] == pytest.approx(1.0)  # 4 in-area cells of phi, all uncertain
+    assert g[1] == pytest.approx(4 / 7)  # 4 in-area cells of phi: a corner scores less
     assert g[2] == pytest.approx(6 / 7)
 
 

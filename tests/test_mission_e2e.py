@@ -44,7 +44,8 @@ def test_section_7_1_finds_all_15_targets_without_collision(paper_7_1):
     assert r.min_clearance > cfg.planner.safety_margin - 1.0
     # Table 6 sampling: one value every 600 steps, starting at 512 cells of uncertainty 1
     assert r.uncertainty[0] == pytest.approx(512.0)
-    assert all(a >= b for a, b in zip(r.uncertainty, r.uncertainty[1:], strict=False))
+    # (a contact can make a cell uncertain again, so the curve need not be monotone)
+    assert all(0.0 <= u <= 512.0 for u in r.uncertainty) and r.uncertainty[-1] < 100.0
 
 
 def test_same_seed_same_mission(paper_7_1):

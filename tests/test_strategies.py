@@ -49,7 +49,8 @@ def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left(
     assert maps.coverage == 1.0 and maps.mu[far] == 1.0
     steps = _fly(s, cfg, 4000, (50.0, 50.0, 50.0), stop=lambda x: x.maps.mu[far] < 0.05)
     assert maps.mu[far] < 0.05, "the last uncertain cell was never looked at"
-    assert steps < 1500
+    # at most: the watchdog's 12 decisions of ~50 steps, then twice the direct flight of 606 steps
+    assert steps < 12 * 50 + 2 * 606
 
 
 def test_watchdog_fires_after_decisions_without_progress():

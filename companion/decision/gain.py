@@ -17,8 +17,11 @@ Interpretations (DESIGN.md section 4 and errata):
 * phi(a) of Eq. 26-27 is the set of in-area cells whose centres are within the
   sonar range of a's centre (7 cells for 100 m cells, R = 100 m).
 * Eq. 26 sums the uncertainty over phi(a), which ranges 0..|phi| (0..7) while
-  the other terms range 0..1; we divide by |phi(a)| (the same N(b) as Eq. 27)
-  so the phase weights of Eq. 25 compare like with like.
+  the other terms range 0..1; we divide the sum by the full |phi| (a constant)
+  so the phase weights of Eq. 25 compare like with like, while a candidate
+  whose sonar sphere pokes out of the area still scores lower, as with the
+  plain sum (dividing by the in-area count instead would favour the faces,
+  where half the sonar looks outside, and slows the search by ~10 %).
 * Eq. 27 as printed sums S_b (searched); the text means the *unsearched*
   fraction, which is what we compute.
 * I_C (steering cost) is 1 when the move's direction differs from the previous
@@ -58,26 +61,31 @@ __all__ = [
 TERMS = ("A", "B", "C", "D", "E")
 
 
-def _phi_mean(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Mean of ``values`` (flat, per cell) over phi(a) for each candidate cell index (c, 3)."""
+def _phi_sum(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of ``values`` (flat, per cell) over the in-area part of phi(a), and its size,
+    for each candidate cell index (c, 3)."""
     idx = cells[:, None, :] + phi[None, :, :]
     ok = grid.in_bounds(idx)
     flat = np.ravel_multi_index(tuple(np.moveaxis(np.where(ok[..., None], idx, 0), -1, 0)),
                                 grid.shape)
-    total = np.where(ok, values[flat], 0.0).sum(axis=1)
-    return total / np.maximum(ok.sum(axis=1), 1)
+    return np.where(ok, values[flat], 0.0).sum(axis=1), ok.sum(axis=1)
 
 
 def uncertainty_gain(mu: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """I_A of Eq. 26 (normalised by |phi(a)|): mean uncertainty mu(b, k-1) over phi(a)."""
-    return _phi_mean(mu, grid, cells, phi)
+    """I_A of Eq. 26, the sum of mu(b, k-1) over phi(a), divided by the full |phi| (7 for the
+    paper's grid) so it ranges 0..1 and, as the plain sum does, values a candidate near a face
+    (part of its sonar sphere outside the area) less than an inner one."""
+    total, _ = _phi_sum(mu, grid, cells, phi)
+    return total / len(phi)
 
 
 def exploration_gain(
     searched: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
 ) -> np.ndarray:
-    """I_B of Eq. 27 (text reading): unsearched fraction of phi(a) at k-1."""
-    return _phi_mean(1.0 - searched.astype(float), grid, cells, phi)
+    """I_B of Eq. 27 (text reading): unsearched fraction of the in-area cells of phi(a) at k-1."""
+    total, n = _phi_sum(1.0 - searched.astype(float), grid, cells, phi)
+    return total / np.maximum(n, 1)
 
 
 def steering_cost(moves: np.ndarray, previous_move: np.ndarray | None) -> np.ndarray:
