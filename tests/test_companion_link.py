@@ -1,0 +1,147 @@
+"""The companion's link layer without the vehicle: scan assembly, verdicts, the cache, and the
+process's watchdog against a scripted vehicle over loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from companion.dialect import connect, mavlink
+from companion.link import MessageCache, ScanAssembler, verdict_from_msg
+from companion.mission import load_mission
+from companion.observations import ContactKind
+from companion.process import Companion, CompanionOptions
+from tests.test_sim_vehicle_mavlink import MISSION, free_udp_port
+
+
+def _msg(m, system: int = 1, component: int = 158):
+    """A message as if received from (system, component)."""
+    m.pack(mavlink.MAVLink(None, srcSystem=system, srcComponent=component))
+    return m
+
+
+def _scan(scan_id: int, count: int, t: int = 1000):
+    return _msg(mavlink.MAVLink_auv_sonar_scan_message(t, scan_id, 1.0, 2.0, 3.0, 100.0, 0.9, 0.1, count))
+
+
+def _contact(scan_id: int, index: int, kind: int = mavlink.AUV_CONTACT_KIND_TARGET, t: int = 1000):
+    return _msg(mavlink.MAVLink_auv_sonar_contact_message(t, scan_id, index, kind, 10.0 + index,
+                                                          0.0, 5.0, 1.5, 0.0))
+
+
+def test_scan_assembled_from_summary_and_contacts_in_index_order():
+    a = ScanAssembler()
+    assert a.add(_scan(0, 0)) and a.pending_time_ms is None  # no contacts: complete at once
+    assert a.add(_scan(1, 2)) == [] and a.pending_time_ms == 1000
+    assert a.add(_contact(1, 1, mavlink.AUV_CONTACT_KIND_OBSTACLE)) == []
+    (done,) = a.add(_contact(1, 0))
+    assert done.complete and done.scan_id == 1 and done.scan.time == 1.0
+    assert done.scan.position.tolist() == [1.0, 2.0, 3.0] and done.scan.range == 100.0
+    kinds = [c.kind for c in done.scan.contacts]
+    assert kinds == [ContactKind.TARGET, ContactKind.OBSTACLE]
+    assert done.scan.contacts[0].position.tolist() == [10.0, 0.0, 5.0]
+
+
+def test_lost_contacts_and_scans_are_counted_and_never_reach_the_map():
+    a = ScanAssembler()
+    a.add(_scan(0, 3))
+    a.add(_contact(0, 0))
+    (late,) = a.add(_scan(4, 0))[:1]  # the next summary finishes scan 0 incomplete
+    assert not late.complete and late.scan is None and late.lost_contacts == 2
+    assert a.lost_contacts == 2 and a.lost_scans == 3  # ids 1, 2, 3 never came
+    a.add(_contact(9, 0))
+    assert a.orphans == 1
+
+
+def test_verdicts():
+    def v(result):
+        return verdict_from_msg(_msg(mavlink.MAVLink_auv_camera_verdict_message(
+            5000, 1, result, 1.0, 2.0, 3.0, 4.0)))
+    assert v(mavlink.AUV_CAMERA_RESULT_CONFIRMED).confirmed
+    nothing = v(mavlink.AUV_CAMERA_RESULT_NOTHING)
+    assert not nothing.confirmed and nothing.time == 5.0 and nothing.position.tolist() == [1, 2, 3]
+    assert v(mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE) is None
+
+
+def test_cache_stamps_untimed_messages_with_the_latest_vehicle_time():
+    c = MessageCache(system=1)
+    c.update(_msg(mavlink.MAVLink_attitude_message(2500, 0, 0, 0, 0, 0, 0), component=1))
+    c.update(_msg(mavlink.MAVLink_heartbeat_message(12, 3, 0, 4, 4, 3), component=1))
+    c.update(_msg(mavlink.MAVLink_attitude_message(9999, 0, 0, 0, 0, 0, 0), system=2))
+    assert c.now == 2.5 and c.latest("HEARTBEAT").time_ms == 2500
+    c.update(_msg(mavlink.MAVLink_attitude_message(4000, 0, 0, 0, 0, 0, 0), component=1))
+    assert c.age("HEARTBEAT") == 1.5 and c.latest("ATTITUDE").time_ms == 4000
+    assert c.latest("SYS_STATUS") is None and c.age("SYS_STATUS") is None
+
+
+class ScriptedVehicle(threading.Thread):
+    """Autopilot + sonar on one socket: ACKs every command, positions at 4 Hz of its own clock,
+    scans at whole seconds except during ``gap`` (s); records what the companion sends."""
+
+    def __init__(self, port: int, gap: tuple[float, float], end: float) -> None:
+        super().__init__(daemon=True)
+        self.conn = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        self.sensor = mavlink.MAVLink(self.conn, srcSystem=1, srcComponent=158)
+        self.gap, self.end = gap, end
+        self.got: list = []
+        self.armed = threading.Event()
+        self.stop = threading.Event()
+
+    def _receive(self, t: float) -> None:
+        while (m := self.conn.recv_msg()) is not None:
+            self.got.append((t, m))
+            if m.get_type() == "COMMAND_LONG":
+                self.conn.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
+                if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                    self.armed.set()
+
+    def run(self) -> None:
+        mav, t = self.conn.mav, 0.0
+        while not self.armed.is_set() and not self.stop.is_set():
+            mav.heartbeat_send(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 19, 3)
+            time.sleep(0.05)
+            self._receive(0.0)
+        while t <= self.end and not self.stop.is_set():
+            ms, p = int(t * 1000), (2.0 * t, 0.0, 10.0)
+            if t % 1.0 == 0:
+                mav.heartbeat_send(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                   mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1, 4, 4)
+            mav.local_position_ned_send(ms, *p, 2.0, 0.0, 0.0)
+            if t % 1.0 == 0 and not self.gap[0] <= t < self.gap[1]:
+                self.sensor.auv_sonar_scan_send(ms, int(t), *p, 100.0, 0.9, 0.1, 0)
+            time.sleep(0.01)
+            self._receive(t)
+            t += 0.25
+
+
+def test_watchdog_holds_at_the_estimate_when_scans_stop_and_resumes():
+    port = free_udp_port()
+    cfg = load_mission(MISSION)
+    comp = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", max_steps=6,
+                                           watchdog=2.0, timeout=5.0, link_timeout=5.0))
+    vehicle = ScriptedVehicle(port, gap=(3.0, 8.0), end=12.0)
+    vehicle.start()
+    try:
+        res = comp.run()
+    finally:
+        vehicle.stop.set()
+        vehicle.join(5)
+    assert res.steps == 6 and res.watchdog_trips == 1
+    texts = [m.text for _, m in vehicle.got if m.get_type() == "STATUSTEXT"]
+    assert any("no scan" in t and "holding" in t for t in texts)
+    assert any("search resumed" in t for t in texts)
+    holds = [(t, m) for t, m in vehicle.got if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+             and 4.0 < m.time_boot_ms / 1000.0 < 8.0]
+    assert holds, "no hold setpoint during the gap"
+    for _, m in holds:  # the estimate at the time it was sent: the vehicle's track (x = 2 t)
+        assert m.type_mask == 0x0DF8 and m.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+        assert [m.x, m.y, m.z] == pytest.approx([2.0 * m.time_boot_ms / 1000.0, 0.0, 10.0],
+                                                abs=0.05)
+    beats = [m for _, m in vehicle.got if m.get_type() == "HEARTBEAT"]
+    assert beats and all(m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+                         and m.autopilot == mavlink.MAV_AUTOPILOT_INVALID for m in beats)
+    assert len(beats) >= 5  # ~1 Hz of vehicle time while the clock ran
+    assert np.isfinite(res.path_length)
