@@ -164,11 +164,8 @@ class View:
         if len(c) == 0:
             e = np.zeros(0, dtype=np.int64)
             return e, e, e
-        edge = np.empty(len(c), dtype=bool)
-        edge[0] = True
-        np.not_equal(c[1:], c[:-1], out=edge[1:])
-        start = np.flatnonzero(edge)
-        count = np.diff(start, append=len(c))
+        start = np.concatenate(([0], np.flatnonzero(c[1:] != c[:-1]) + 1))
+        count = np.diff(np.concatenate((start, [len(c)])))
         return c[start], start, count
 
     def cells_in_view(self) -> np.ndarray:
