@@ -27,7 +27,21 @@ measured in; the software vehicle's sensor pose is its true position, which is
 also what the batch runner uses, so the two give the same mission.
 ``planner_pose="filter"`` plans from the fused estimate of
 ``LOCAL_POSITION_NED`` instead (:class:`~companion.estimation.PoseFilter`,
-predicted to the scan's time), for sonar drivers that stamp a raw, noisy pose.
+predicted to the scan's time and clipped into the area — near the start
+corner an estimate can lie a few decimetres outside the box, which the maps
+cannot index), for sonar drivers that stamp a raw, noisy pose.
+
+**Latency (real time only).** A setpoint that reaches the vehicle during a step
+is flown from the next step (ArduSub likewise flies from where it is when the
+target arrives). Planning each step from where the vehicle *is* would then
+lose half the speed (measured: 398 m in 400 steps at ``--speedup 20``
+instead of ~800 m). Outside lockstep the planner therefore plans from the
+last setpoint sent — where the vehicle will be when the new setpoint starts
+to be flown — as long as the vehicle is tracking: its position (scan pose or
+estimate, as above) within ``TRACKING_TOLERANCE`` of the setpoint before last.
+Otherwise (a failsafe stopped it, a command was not flown) it plans from the
+position itself. In lockstep the vehicle waits for each answer, so there is
+no latency and the planner uses the position as it is.
 Either way the filter runs on every position report: it gives the hold
 position of the watchdog and of a step whose scan was incomplete, and its
 statistics (reports fused, outliers gated) are in the result.
@@ -87,6 +101,8 @@ COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 SENSORS = mavlink.MAV_COMP_ID_PERIPHERAL  # 158
 GUIDED = 4  # ArduSub custom_mode
+#: m: off the setpoint before last by at most this, the vehicle is taken to be tracking the setpoints
+TRACKING_TOLERANCE = 1.0
 
 
 @dataclass(frozen=True)
@@ -203,6 +219,7 @@ class Companion:
         self.cmd: Commands | None = None
         self.result = CompanionResult(sysid=0)
         self.scans: deque[AssembledScan] = deque()
+        self.sent_setpoints: deque[np.ndarray] = deque(maxlen=2)
         self.verdict: Verdict | None = None
         self.request_id = 0
         self.step = 0
@@ -335,9 +352,7 @@ class Companion:
                 self.cmd.step_done(time_ms=a.time_ms)
             return
         t = a.time_ms / 1000.0
-        pos = a.position
-        if (self.opts.planner_pose == "filter" or not a.complete) and self.filter.initialised:
-            pos = self.filter.position_at(t)
+        pos = self._planner_position(a, t)
         out = self.searcher.step(StepInput(step=self.step, time=t, position=pos, scan=a.scan,
                                            verdict=self.verdict))
         self.verdict = None
@@ -355,8 +370,22 @@ class Companion:
             self._stop(out.setpoint, a.time_ms)
             return
         self.cmd.setpoint(position=out.setpoint, time_ms=a.time_ms)
+        self.sent_setpoints.append(out.setpoint)
         if self.step >= self.limit:
             self.result.end = "max_steps"
+
+    def _planner_position(self, a: AssembledScan, t: float) -> np.ndarray:
+        """The position the planner plans this step from (NED m; see the module docstring)."""
+        pos = a.position
+        if (self.opts.planner_pose == "filter" or not a.complete) and self.filter.initialised:
+            area = self.cfg.area
+            lo = np.asarray(area.origin, dtype=float)
+            pos = np.clip(self.filter.position_at(t), lo, lo + np.asarray(area.size, dtype=float))
+        sp = self.sent_setpoints
+        if not self.opts.lockstep and len(sp) >= 2 and \
+                float(np.linalg.norm(pos - sp[-2])) <= TRACKING_TOLERANCE:
+            return sp[-1]
+        return pos
 
     def _stop(self, hold: np.ndarray, time_ms: int) -> None:
         """End of search: hold at ``hold`` or surface (answering the step in lockstep)."""
