@@ -10,6 +10,9 @@
   (inputs and outputs rounded as MAVLink rounds them, nothing else changed),
   and the two must agree exactly — see docs/companion.md for why the raw
   float64 runner drifts apart at the first vertical move;
+* the camera request/verdict path: with one expected target the search ends
+  at the runner's step with the runner's target, and the vehicle surfaces;
+* real time (``--speedup 10``): the one-step setpoint latency is compensated;
 * the command API against the real vehicle: a denied mode, a rejected
   parameter and an unanswered one raise their typed errors.
 """
@@ -159,6 +162,49 @@ def test_lockstep_mavlink_mission_equals_batch_runner_step_for_step(lockstep_veh
     assert res.pose_rejected == 0 and res.pose_accepted >= 4 * (STEPS - 1)
     np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time_ms / 1000.0),
                                pos[-1], atol=0.05)
+
+
+def test_first_target_confirmed_over_mavlink_then_surface(lockstep_vehicle, tmp_path, monkeypatch):
+    """Camera request and verdict over the link: with one expected target the search ends
+    when it is confirmed (same step and target as the batch runner), and the vehicle surfaces."""
+    port, report, start = lockstep_vehicle
+    mission = tmp_path / "one.mission.toml"
+    mission.write_text(MISSION.read_text().replace("expected_targets = 15", "expected_targets = 1"))
+    cfg = load_mission(mission)
+    assert cfg.mission.expected_targets == 1
+    companion = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True,
+                                                on_done="surface", max_steps=1000, timeout=15.0))
+    vehicle = start(1)
+    res = companion.run()
+    monkeypatch.setitem(STRATEGIES, WireModel.name, WireModel)
+    ref = run_trial(cfg, load_world(WORLD, cfg.area), seed=1, strategy=WireModel.name,
+                    max_steps=1000)
+    assert res.end == "done" and res.steps == ref.steps
+    assert any(r.camera_request is not None for r in res.records)
+    (i,) = [k for k, f in enumerate(ref.found_steps) if f is not None]
+    np.testing.assert_allclose(res.found[0], load_world(WORLD, cfg.area).targets[i], atol=0.01)
+    stop(vehicle)
+    assert json.loads(report.read_text())["mode"] == "SURFACE"
+
+
+def test_real_time_mission_keeps_full_speed(tmp_path):
+    """Outside lockstep a setpoint is flown from the next step; planning from the last setpoint
+    keeps ~2 m per step (planning from the current position gave ~1 m)."""
+    port, report = free_udp_port(), tmp_path / "rt.json"
+    cfg = load_mission(MISSION)
+    companion = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", max_steps=60,
+                                                timeout=15.0))
+    vehicle = spawn_vehicle("--connect", f"udpout:127.0.0.1:{port}", "--speedup", "10",
+                            "--report", str(report))
+    try:
+        res = companion.run()
+    finally:
+        stop(vehicle)
+    pos = np.array([r.position for r in res.records])
+    per_step = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+    assert res.steps == 60 and per_step[5:].mean() > 1.6
+    truth = json.loads(report.read_text())
+    assert truth["collisions"] == 0 and truth["area_exits"] == 0
 
 
 def test_command_api_typed_errors_against_the_vehicle(lockstep_vehicle):
