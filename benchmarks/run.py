@@ -146,6 +146,17 @@ def table5(seeds: int, workers: int) -> tuple[str, dict]:
                 med[label] += f" ({len(vals) - len(got)} missed)"
         lines.append(f"| Tar{i + 1} | {tuple(int(v) for v in t)} | {PAPER_TABLE5['on'][i]} | "
                      f"{med['on']} | {PAPER_TABLE5['off'][i]} | {med['off']} |")
+    lines += ["", "The same runs by order of discovery (the paper's rows are in this order: its "
+              "Tar2 at 123 steps cannot be Table 4's (434, 349, 238), 600 m from the start):", "",
+              "| k-th target found | paper exp. 1 (on) | ours, on (median) | paper exp. 2 (off) | "
+              "ours, off (median) |", "|---|---|---|---|---|"]
+    ordered = {label: [sorted(v for v in r["found_steps"] if v is not None) for r in raw[label]]
+               for label in ("on", "off")}
+    for k in range(len(world.targets)):
+        med = {label: [o[k] for o in ordered[label] if len(o) > k] for label in ordered}
+        cell = {label: f"{statistics.median(v):.0f}" if v else "-" for label, v in med.items()}
+        lines.append(f"| {k + 1} | {PAPER_TABLE5['on'][k]} | {cell['on']} | "
+                     f"{PAPER_TABLE5['off'][k]} | {cell['off']} |")
     alls = {k: [r["steps_to_all"] for r in v] for k, v in raw.items()}
     summ = []
     for k, v in alls.items():
@@ -155,8 +166,7 @@ def table5(seeds: int, workers: int) -> tuple[str, dict]:
     text = "\n".join([
         f"Section 7.3, Table 4 world (Table 1 obstacles), {seeds} sonar-noise seeds each; the "
         "paper's Table 5 is one run each. Per-target steps are the step at which that target was "
-        "confirmed (median over seeds). Note the paper's rows are sorted by time of discovery "
-        "while ours follow Table 4's numbering.",
+        "confirmed (median over seeds), in Table 4's numbering.",
         "", *lines, "", "; ".join(summ) + "."])
     return text, raw
 
