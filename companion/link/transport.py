@@ -29,10 +29,26 @@ from typing import Any, BinaryIO
 from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
 
-__all__ = ["Transport", "Listener"]
+__all__ = ["Transport", "Listener", "drain"]
 
 Listener = Callable[[Any], None]
 
+
+
+def drain(conn: Any, timeout: float) -> list[Any]:
+    """Every message ``conn`` holds after waiting at most ``timeout`` s for data to arrive
+    (returns as soon as something did); BAD_DATA is dropped."""
+    fd = getattr(conn, "fd", None)
+    if timeout > 0:
+        if fd is not None:
+            select.select([fd], [], [], timeout)
+        else:  # pragma: no cover - transports without a selectable descriptor
+            time.sleep(timeout)
+    out = []
+    while (msg := conn.recv_msg()) is not None:
+        if msg.get_type() != "BAD_DATA":
+            out.append(msg)
+    return out
 
 class Transport:
     """A pymavlink connection (``url``: any connection string) as ``system``/``component``.
@@ -73,21 +89,12 @@ class Transport:
 
     def pump(self, timeout: float) -> list[Any]:
         """Wait at most ``timeout`` wall seconds for data; dispatch and return every message."""
-        fd = getattr(self.conn, "fd", None)
-        if timeout > 0:
-            if fd is not None:
-                select.select([fd], [], [], timeout)
-            else:  # pragma: no cover - transports without a selectable descriptor
-                time.sleep(timeout)
-        out = []
-        while (msg := self.conn.recv_msg()) is not None:
-            if msg.get_type() == "BAD_DATA":
-                continue
+        out = drain(self.conn, timeout)
+        for msg in out:
             self.received += 1
             self._write_log(msg)
             for listener in self.listeners:
                 listener(msg)
-            out.append(msg)
         return out
 
     def wait_for(self, match: Callable[[Any], bool], timeout: float, what: str) -> Any:

@@ -8,11 +8,10 @@ time) for incoming data and returns every message decoded.
 
 from __future__ import annotations
 
-import select
-import time
 from typing import Any
 
 from companion.dialect import connect, mavlink
+from companion.link.transport import drain
 
 __all__ = ["Link", "send_statustext", "STATUSTEXT_LEN"]
 
@@ -33,17 +32,7 @@ class Link:
 
     def poll(self, timeout: float) -> list[Any]:
         """Messages received within ``timeout`` s (returns as soon as something arrived)."""
-        fd = getattr(self.conn, "fd", None)
-        if timeout > 0:
-            if fd is not None:
-                select.select([fd], [], [], timeout)
-            else:  # pragma: no cover - transports without a selectable descriptor
-                time.sleep(timeout)
-        out = []
-        while (msg := self.conn.recv_msg()) is not None:
-            if msg.get_type() != "BAD_DATA":
-                out.append(msg)
-        return out
+        return drain(self.conn, timeout)
 
     def close(self) -> None:
         self.conn.close()
