@@ -11,7 +11,9 @@ One step is 1 s and at most 2 m of travel (section 7). Each step:
 
 The simulation's own bookkeeping (which true target was confirmed when,
 path length, clearance, collisions, total uncertainty every 600 steps) never
-feeds back into the strategy. Random streams come from
+feeds back into the strategy; the run ends when the strategy says it is done
+(``expected_targets`` confirmed, nothing left to search), when every true
+target has been confirmed (``steps_to_all``), or at ``max_steps``. Random streams come from
 :func:`sim_vehicle.randomness.rng_streams` (world draw, sonar), the same as the
 MAVLink vehicle's, so a trial is reproducible from its seed alone.
 """
