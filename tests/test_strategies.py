@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from companion.config import MissionConfig
+from companion.observations import Contact, Scan
 from companion.strategies import CoverageSearch, LawnmowerSearch, PaperSearch, StepInput
 from companion.strategies.patterns import coverage_waypoints, lawnmower_waypoints
 from sim_vehicle.kinematics import VehicleState, step_toward
@@ -107,3 +109,20 @@ def test_lawnmower_lanes_cover_the_cross_section():
     lane_xy = np.array(sorted(lanes))
     d = np.linalg.norm(grid[:, None, :] - lane_xy[None, :, :], axis=2).min(axis=1)
     assert d.max() <= cfg.sonar.range
+
+
+def test_bad_input_is_rejected_without_changing_state():
+    cfg = MissionConfig()
+    s = PaperSearch(cfg)
+    pos = np.array([10.0, 10.0, 10.0])
+    sonar = SimSonar(cfg, EMPTY)
+    s.step(StepInput(0, 0.0, pos, sonar.scan(pos, 0.0, np.random.default_rng(0))))
+    before = (s.maps.total_uncertainty, s.heading, s.last_position.copy(), len(s.tracker))
+    bad_scan = Scan(1.0, pos, 100.0, (Contact(np.array([np.nan, 0.0, 0.0]), 2.0),))
+    for inp in (StepInput(1, 1.0, np.array([np.nan, 0.0, 0.0])),
+                StepInput(1, 1.0, pos + 2.0, bad_scan)):
+        with pytest.raises(ValueError):
+            s.step(inp)
+        after = (s.maps.total_uncertainty, s.heading, s.last_position, len(s.tracker))
+        assert after[0] == before[0] and after[1] is before[1] and after[3] == before[3]
+        assert np.array_equal(after[2], before[2])

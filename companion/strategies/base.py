@@ -75,6 +75,31 @@ class StepOutput:
         return self.mode is Mode.DONE
 
 
+def _finite3(v: object, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be a finite NED 3-vector (m), got {v!r}")
+    return a
+
+
+def _check_input(inp: StepInput) -> np.ndarray:
+    """The step's NED position; ValueError, before any state changes, on unusable input."""
+    pos = _finite3(inp.position, "position")
+    if inp.scan is not None:
+        _finite3(inp.scan.position, "scan position")
+        contacts = inp.scan.contacts
+        if contacts:
+            where = np.array([c.position for c in contacts], dtype=float)
+            radius = np.array([c.radius for c in contacts], dtype=float)
+            if where.shape != (len(contacts), 3) or not np.isfinite(where).all():
+                raise ValueError("every contact position must be a finite NED 3-vector (m)")
+            if not (np.isfinite(radius).all() and (radius >= 0).all()):
+                raise ValueError("every contact radius must be a finite number >= 0 m")
+    if inp.verdict is not None:
+        _finite3(inp.verdict.position, "verdict position")
+    return pos
+
+
 class Searcher:
     """Shared search shell; subclasses implement :meth:`next_goal`."""
 
@@ -111,7 +136,7 @@ class Searcher:
     # -- the step -------------------------------------------------------------
     def step(self, inp: StepInput) -> StepOutput:
         """Fold one step's observations in and return the next setpoint."""
-        pos = np.asarray(inp.position, dtype=float)
+        pos = _check_input(inp)
         events: list[str] = []
         if self.mode is Mode.DONE:
             return StepOutput(pos.copy(), Mode.DONE)
