@@ -59,6 +59,7 @@ class TrialResult:
     coverage: float = 0.0
     stall_goals: int = 0
     turn_violations: int = 0
+    infeasible_setpoints: int = 0
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -97,7 +98,7 @@ def run_trial(
     verdict = None
     path = 0.0
     min_clear = clearance(state.position, world)
-    collisions = left = 0
+    collisions = left = infeasible = 0
     inside_obstacle = False
     uncertainty: list[float] = []
     step = 0
@@ -123,6 +124,8 @@ def run_trial(
             step += 1
             break
         state = step_toward(state, out.setpoint, dt, cfg.planner)
+        if not np.array_equal(state.position, out.setpoint):
+            infeasible += 1  # the kinematics could not fly the planner's step exactly
         path += float(np.linalg.norm(state.position - pos))
         c = clearance(state.position, world)
         min_clear = min(min_clear, c)
@@ -148,5 +151,6 @@ def run_trial(
         uncertainty=uncertainty,
         coverage=round(float(searcher.maps.coverage), 4),
         stall_goals=getattr(searcher, "stall_goals", 0),
-        turn_violations=getattr(searcher.planner, "violations", 0),
+        turn_violations=searcher.planner.turn_violations,
+        infeasible_setpoints=infeasible,
     )

@@ -166,15 +166,22 @@ class Searcher:
                     events.append("search has nowhere left to go")
                     return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
             target = self.goal
-        nxt = self.planner.step(pos, self.heading, target, self.obstacles)
+        # a vehicle reported just outside the area (noise, a drift) plans from the nearest
+        # point inside it, which brings it back in
+        nxt = self.planner.step(self.grid.clamp(pos), self.heading, target, self.obstacles)
         return StepOutput(nxt, self.mode, request, tuple(events))
 
     def _track_heading(self, pos: np.ndarray) -> None:
-        """The heading is the direction the vehicle really moved last (Eq. 29's v1)."""
+        """The heading is the direction the vehicle really moved last (Eq. 29's v1).
+
+        A purely vertical move keeps the previous heading: the vehicle's yaw does
+        not change while it only climbs or dives (Eq. 2: psi' = r), so the next
+        horizontal move is turn-limited from the yaw it really has.
+        """
         if self.last_position is not None:
             move = pos - self.last_position
             n = float(np.linalg.norm(move))
-            if n > 1e-6:
+            if n > 1e-6 and (float(np.hypot(move[0], move[1])) > 1e-6 * n or self.heading is None):
                 self.heading = move / n
         self.last_position = pos
 
