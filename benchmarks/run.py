@@ -64,7 +64,10 @@ def _job(args: tuple) -> dict:
     mission, world, seed, strategy, changes = args
     cfg = _cfg(mission, **changes)
     w = load_world(MISSIONS / world, cfg.area)
-    return run_trial(cfg, w, seed=seed, strategy=strategy).to_json()
+    try:
+        return run_trial(cfg, w, seed=seed, strategy=strategy).to_json()
+    except Exception as exc:  # a crashed trial is reported, not allowed to end the benchmark
+        return {"seed": seed, "strategy": strategy, "error": f"{type(exc).__name__}: {exc}"}
 
 
 def _run_many(jobs: list[tuple], workers: int) -> list[dict]:
@@ -74,9 +77,16 @@ def _run_many(jobs: list[tuple], workers: int) -> list[dict]:
         return list(pool.map(_job, jobs, chunksize=1))
 
 
+def _ok(records: list[dict]) -> list[dict]:
+    """The records of trials that ran to the end (crashed ones carry an "error")."""
+    return [r for r in records if "error" not in r]
+
+
 def _results(records: list[dict]) -> list[TrialResult]:
     out = []
     for r in records:
+        if "error" in r:
+            continue
         r = dict(r)
         r["min_clearance"] = float("inf") if r["min_clearance"] is None else r["min_clearance"]
         out.append(TrialResult(**r))
@@ -99,8 +109,11 @@ def table3(trials: int, workers: int) -> tuple[str, dict]:
         recs = _run_many(jobs, workers)
         raw[label] = recs
         s = summarise(_results(recs))
+        crashed = [r["seed"] for r in recs if "error" in r]
+        if crashed:
+            label += f" (crashed: seeds {crashed})"
         rows.append(
-            f"| {label} | {s['all_found']}/{s['trials']} | {s['steps_mean']} | "
+            f"| {label} | {s['all_found']}/{len(recs)} | {s['steps_mean']} | "
             f"{s['steps_median']} | {s['steps_p90']} | {s['collisions']} | {s['left_area']} | "
             f"{s['false_suspects_mean']} | {s['min_clearance']} | {time.perf_counter() - t0:.0f} s |"
         )
@@ -139,7 +152,7 @@ def table5(seeds: int, workers: int) -> tuple[str, dict]:
     for i, t in enumerate(world.targets):
         med = {}
         for label in ("on", "off"):
-            vals = [r["found_steps"][i] for r in raw[label]]
+            vals = [r["found_steps"][i] for r in _ok(raw[label])]
             got = [v for v in vals if v is not None]
             med[label] = f"{statistics.median(got):.0f}" if got else "-"
             if len(got) < len(vals):
@@ -150,14 +163,14 @@ def table5(seeds: int, workers: int) -> tuple[str, dict]:
               "Tar2 at 123 steps cannot be Table 4's (434, 349, 238), 600 m from the start):", "",
               "| k-th target found | paper exp. 1 (on) | ours, on (median) | paper exp. 2 (off) | "
               "ours, off (median) |", "|---|---|---|---|---|"]
-    ordered = {label: [sorted(v for v in r["found_steps"] if v is not None) for r in raw[label]]
-               for label in ("on", "off")}
+    ordered = {label: [sorted(v for v in r["found_steps"] if v is not None)
+                       for r in _ok(raw[label])] for label in ("on", "off")}
     for k in range(len(world.targets)):
         med = {label: [o[k] for o in ordered[label] if len(o) > k] for label in ordered}
         cell = {label: f"{statistics.median(v):.0f}" if v else "-" for label, v in med.items()}
         lines.append(f"| {k + 1} | {PAPER_TABLE5['on'][k]} | {cell['on']} | "
                      f"{PAPER_TABLE5['off'][k]} | {cell['off']} |")
-    alls = {k: [r["steps_to_all"] for r in v] for k, v in raw.items()}
+    alls = {k: [r.get("steps_to_all") for r in v] for k, v in raw.items()}
     summ = []
     for k, v in alls.items():
         got = [x for x in v if x is not None]
@@ -186,7 +199,7 @@ def table6(scenarios: int, workers: int) -> tuple[str, dict]:
     for i in range(7):
         ours = []
         for key in keys:
-            vals = [r["uncertainty"][i] for r in raw[key] if len(r["uncertainty"]) > i]
+            vals = [r["uncertainty"][i] for r in _ok(raw[key]) if len(r["uncertainty"]) > i]
             ours.append(f"{statistics.fmean(vals):.1f}" if len(vals) == scenarios else "-")
         lines.append(f"| {600 * i} | {PAPER_TABLE6['on'][i]} | {PAPER_TABLE6['off'][i]} | "
                      + " | ".join(ours) + " |")
