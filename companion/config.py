@@ -228,11 +228,6 @@ class MissionConfig:
     name: str = "unnamed"
 
     @property
-    def p_max(self) -> float:
-        """Eq. 14 with this mission's pd and pf."""
-        return self.probability.p_max(self.sonar.pd, self.sonar.pf)
-
-    @property
     def step_length(self) -> float:
         """Metres flown per step (section 7: 2 m)."""
         return self.planner.speed * self.planner.step
