@@ -483,3 +483,45 @@ def test_reset_clears_escape_state():
     assert pl.unreachable
     pl.reset()
     assert not pl.unreachable and not pl.escaping
+
+
+def fly_keeping_heading(planner, om, p, h, goal, max_steps):
+    """As the searcher flies: a purely vertical move keeps the heading. Returns (p, h, steps)."""
+    for n in range(max_steps):
+        if planner.reached(p, goal):
+            return p, h, n
+        q = planner.step(p, h, goal, om)
+        assert GRID.contains(q)
+        assert turn_ok(h, q - p, P)
+        move = q - p
+        if np.hypot(move[0], move[1]) > 1e-9:
+            h = move
+        p = q
+    return p, h, max_steps
+
+
+@pytest.mark.parametrize("face", ["north", "east", "south", "west", "corner"])
+@pytest.mark.parametrize("approach", [0.0, 20.0, 60.0])
+@pytest.mark.parametrize("dz", [0.0, -40.0])
+def test_goal_behind_after_running_at_a_wall_is_reached(face, approach, dz):
+    """Regression: a vehicle that ran at a wall could end where every turn-limited
+    horizontal move left the area, and then only climbed and dived there (Table 3
+    trials stalled for 40,000 steps at an east face)."""
+    wall = {"north": (800, 400), "east": (400, 800), "south": (0, 400), "west": (400, 0),
+            "corner": (800, 800)}[face]
+    inward = np.array([400.0, 400.0]) - wall
+    inward /= np.linalg.norm(inward)
+    a = math.radians(approach)
+    out = -np.array([inward[0] * math.cos(a) - inward[1] * math.sin(a),
+                     inward[0] * math.sin(a) + inward[1] * math.cos(a)])
+    start = np.array([*np.clip(np.array(wall) - 120 * out, 0.0, 800.0), 300.0])
+    goal1 = np.array([*np.clip(start[:2] + 200 * out, 0.0, 800.0), 300.0])
+    pl = Planner(P, GRID)
+    om = ObstacleMap()
+    p, h, n = fly_keeping_heading(pl, om, start, np.array([*out, 0.0]), goal1, 200)
+    assert n < 200
+    # the goal is now behind, slightly to one side
+    goal2 = np.array([*(p[:2] + 50 * inward + 10 * out[::-1]), p[2] + dz])
+    goal2 = np.clip(goal2, 0.0, 800.0)
+    _, _, n = fly_keeping_heading(pl, om, p, h, goal2, 300)
+    assert n < 300

@@ -26,12 +26,22 @@ Pipeline
    orbit with the goal on the circle's edge), after which the limited turn
    keeps the goal outside the circle and brings it into the direct-turn cone.
 4. **Safety.** The move is accepted when the next position is inside the
-   area and outside every known safety sphere (or, for a sphere the vehicle is
-   already inside, farther from its centre than now). Otherwise the best safe
-   direction among a fixed set of turn-limit-respecting candidates (the
-   ``direct_turn`` cone around the heading, pure vertical moves) is taken:
-   the one closest to the wanted direction. Only when none is safe, a last
-   resort picks the safe candidate with the smallest turn (counted in
+   area, outside every known safety sphere (or, for a sphere the vehicle is
+   already inside, farther from its centre than now) and *roomy*: a circle
+   the vehicle can fly from there, turning ``direct_turn`` every step to one
+   side, lies inside the area's side walls (the circle's centre is at least
+   its radius ``L / (2 sin(direct_turn / 2))``, 3.9 m, from every wall).
+   Flying along that circle keeps the next state roomy, so a vehicle that is
+   roomy can always turn away from a wall; without this it could run at a
+   wall until every turn-limited move left the area, and then only climb and
+   dive there for ever (pure vertical moves keep the heading). Otherwise the
+   best safe direction among a fixed set of turn-limit-respecting candidates
+   (the ``direct_turn`` cone around the heading, pure vertical moves) is
+   taken: the roomy one closest to the wanted direction, a vertical move only
+   when no horizontal one is safe (it makes no horizontal progress and does
+   not turn); when none is roomy (leaving the start corner), the safe one
+   closest to the wanted direction. Only when none is safe, a last resort
+   picks the safe candidate with the smallest turn (counted in
    :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
    holds its position (counted in :attr:`Planner.holds`).
 5. **Local minima.** The best distance to the goal so far is tracked; when it
@@ -96,6 +106,14 @@ class Planner:
         self._lo = tuple(float(x) for x in grid.lo)
         self._hi = tuple(float(x) for x in grid.hi)
         self._turn_radius = self._L / (2.0 * math.sin(math.radians(params.azimuth_step) / 2.0))
+        # the roomy circle (module notes, item 4): radius, and the centre's offset from the chord
+        beta = math.radians(params.direct_turn)
+        self._room = (
+            None
+            if beta <= 0.0
+            else (self._L / (2.0 * math.sin(beta / 2.0)), self._L / (2.0 * math.tan(beta / 2.0)),
+                  math.cos(beta), math.sin(beta))
+        )
         # the climb band: azimuth every 15 deg, five elevations, and the two vertical moves
         mc = params.max_climb
         self._band: tuple[Vec, ...] = tuple(
@@ -159,7 +177,10 @@ class Planner:
         self._watch(dg)
         L = self._L
         if dg <= L:
-            if dg <= 1e-9 or (_turn_ok(h, unit(sub(g, p)), self.params) and self._safe(p, g, spheres)):
+            if dg <= 1e-9:
+                return np.array(g)
+            v = unit(sub(g, p))
+            if _turn_ok(h, v, self.params) and self._safe(p, g, spheres) and self._roomy(g, v, h):
                 return np.array(g)
         w = self._wanted(p, h, g, spheres, quiet)
         d = _limit(h, w, self.params)
@@ -170,7 +191,7 @@ class Planner:
             else:
                 self._holding = False
         q = (p[0] + L * d[0], p[1] + L * d[1], p[2] + L * d[2])
-        if self._inside(q) and self._safe(p, q, spheres):
+        if self._inside(q) and self._safe(p, q, spheres) and self._roomy(q, d, h):
             return np.array(q)
         return np.array(self._fallback(p, h, w, spheres))
 
@@ -196,6 +217,31 @@ class Planner:
                 if dp >= s[3] + m or dq <= dp:
                     return False
         return True
+
+    def _roomy(self, q: Vec, v: Vec, h: Vec | None) -> bool:
+        """After moving along ``v`` to ``q``, a direct-turn circle fits inside the side walls.
+
+        The heading there is ``v`` (``h`` for a vertical move, which keeps it;
+        no heading at all counts as not roomy). The circle to either side
+        passes through ``q`` and the next moves turned by ``direct_turn`` each;
+        its centre is found from the first of them.
+        """
+        if self._room is None:
+            return True
+        d = h if is_vertical(v) else v
+        if d is None or is_vertical(d):
+            return False
+        n = math.hypot(d[0], d[1])
+        R, k, cb, sb = self._room
+        dn, de = d[0] / n, d[1] / n
+        lo, hi, t = self._lo, self._hi, 1e-9
+        for s in (1.0, -1.0):
+            un, ue = dn * cb - s * de * sb, s * dn * sb + de * cb
+            cn = q[0] + 0.5 * self._L * un - s * k * ue
+            ce = q[1] + 0.5 * self._L * ue + s * k * un
+            if lo[0] + R - t <= cn <= hi[0] - R + t and lo[1] + R - t <= ce <= hi[1] - R + t:
+                return True
+        return False
 
     def _holds_goal(self, s: Sphere, g: Vec) -> bool:
         """True when goal ``g`` lies in the influence zone (rho <= rho0) of sphere ``s``."""
@@ -295,7 +341,7 @@ class Planner:
         for v in self._candidates(h):
             q = (p[0] + L * v[0], p[1] + L * v[1], p[2] + L * v[2])
             if self._inside(q) and self._safe(p, q, spheres):
-                key = dot(v, w)
+                key = (self._roomy(q, v, h), not is_vertical(v), dot(v, w))
                 if best_key is None or key > best_key:
                     best, best_key = q, key
         if best is not None:
