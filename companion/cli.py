@@ -1,8 +1,9 @@
-"""Command line of the companion: ``python -m companion {batch,run,params} ...``.
+"""Command line of the companion: ``python -m companion {batch,run,review,params} ...``.
 
 * ``batch`` runs missions in-process (the search core with the simulator's
   models), prints a progress bar and a summary table, and can write JSON.
 * ``run`` is the companion process over MAVLink (:mod:`companion.run_command`).
+* ``review`` turns a mission's ``.tlog`` into a report (:mod:`companion.review.command`).
 * ``params`` prints every mission parameter table (the mission-file reference).
 
 Errors in files or arguments are one line on stderr and exit status 2.
@@ -21,6 +22,7 @@ from companion.config import TABLES, MissionConfig
 from companion.mission import load_mission
 from companion.params import ConfigError, describe
 from companion.progress import Progress
+from companion.review.command import add_review_arguments, review_command
 from companion.run_command import add_run_arguments, run_command
 from companion.runner import TrialResult, run_trial
 from companion.strategies import STRATEGIES
@@ -66,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(sub.add_parser(
         "run", help="the companion process over MAVLink (against a vehicle or SITL)",
         description="Search over MAVLink: GUIDED position setpoints from sonar scans."))
+    add_review_arguments(sub.add_parser(
+        "review", help="turn a mission log (.tlog) into a report with plots",
+        description="Review a mission from its .tlog: figures, events, an HTML page with plots."))
     sub.add_parser("params", help="print every mission parameter table (markdown)",
                    description="Print the mission-file reference generated from the parameter tables.")
     return p
@@ -188,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
             return _batch(args)
         if args.command == "run":
             return run_command(args)
+        if args.command == "review":
+            return review_command(args)
         print(params_markdown())
         return 0
     except ConfigError as exc:
