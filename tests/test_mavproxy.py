@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from companion.dialect import mavlink, mavutil
+from companion.review import read_tlog
 from tests.test_sim_vehicle_mavlink import free_udp_port, spawn_vehicle, stop
 
 BIN = Path(sys.executable).parent
@@ -88,3 +89,8 @@ def test_mavproxy_sees_a_sub_sets_guided_and_logs_it(tmp_path):
                           capture_output=True, text=True, timeout=30, check=True, env=plain).stdout
     subs = [line for line in dump.splitlines() if "type : 12," in line]
     assert subs and "custom_mode : 19," in subs[0] and "custom_mode : 4," in subs[-1], dump
+    # the mission review reads a ground station's log as well as the companion's
+    gcs = read_tlog(tlog)
+    assert gcs.vehicle == "MAV_TYPE_SUBMARINE" and gcs.sysid == 1
+    assert gcs.modes[0][1] == "MANUAL" and gcs.modes[-1][1] == "GUIDED"
+    assert gcs.scans and len(gcs.positions) == len(positions)
