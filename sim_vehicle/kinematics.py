@@ -35,7 +35,8 @@ Interpretations
     limit, and the vehicle moves along its new heading only as far as that
     brings it closer to the setpoint (the projection), possibly 0: an ArduSub
     vehicle can turn on the spot.
-  - a move with no horizontal part (at most 1 nm) keeps the heading (r = 0).
+  - a move with no horizontal part (at most ``STEER_MIN`` = 1 mm, below which
+    float32 wire positions round) keeps the heading (r = 0).
 """
 
 from __future__ import annotations
@@ -48,9 +49,13 @@ import numpy as np
 from companion.config import PlannerParams
 from sim_vehicle.world import as_point
 
-__all__ = ["VehicleState", "yaw_rate_limit", "step_toward", "step_velocity"]
+__all__ = ["STEER_MIN", "VehicleState", "yaw_rate_limit", "step_toward", "step_velocity"]
 
 _EPS = 1e-9  # rad, and relative: numerical slack when checking that a step is feasible
+#: m: a smaller horizontal offset is carried along a vertical move without steering. Over
+#: MAVLink a setpoint straight below the vehicle is float32 (~1e-4 m resolution at 800 m),
+#: so it is a few 1e-5 m off horizontally; yawing towards that would turn the vehicle at random.
+STEER_MIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -120,7 +125,7 @@ def step_toward(
 
     # heading: psi+ = psi + r dt with |r| <= yaw_rate_limit (Eq. 2, psi' = r)
     psi = state.psi
-    steer = h > _EPS  # a smaller horizontal offset (<= 1 nm) is carried along a vertical move
+    steer = h > STEER_MIN
     if steer:
         turn = _wrap(math.atan2(horiz[1], horiz[0]) - state.psi)
         max_turn = yaw_rate_limit(limits) * dt

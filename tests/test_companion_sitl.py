@@ -8,8 +8,8 @@
   contacts, setpoints); the runner keeps float64. The reference is therefore
   the batch runner driving the same searcher through a float32 *wire model*
   (inputs and outputs rounded as MAVLink rounds them, nothing else changed),
-  and the two must agree exactly — see docs/companion.md for why the raw
-  float64 runner drifts apart at the first vertical move;
+  and the two must agree exactly; the plain float64 runner must agree
+  within 1 mm (docs/companion.md);
 * the camera request/verdict path: with one expected target the search ends
   at the runner's step with the runner's target, and the vehicle surfaces;
 * real time (``--speedup 10``): the one-step setpoint latency is compensated;
@@ -155,6 +155,11 @@ def test_lockstep_mavlink_mission_equals_batch_runner_step_for_step(lockstep_veh
     np.testing.assert_array_equal(_f32(np.array([r.setpoint for r in res.records])),
                                   np.array([o.setpoint for o in ref]))
     assert [r.mode for r in res.records] == [o.mode.value for o in ref]
+    # and the plain float64 runner flies the same mission within float32 rounding
+    plain: list[np.ndarray] = []
+    run_trial(cfg, load_world(WORLD, cfg.area), seed=seed, max_steps=STEPS,
+              on_step=lambda step, s: plain.append(s.last_position.copy()))
+    np.testing.assert_allclose(pos, np.array(plain), rtol=0, atol=1e-3)
     # the vehicle flew the setpoints: each step starts where the last one was sent (2 m moves)
     moves = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     assert moves.max() <= 2.0 + 1e-3 and moves.mean() > 1.5

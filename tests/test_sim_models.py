@@ -17,7 +17,7 @@ from companion.mission import load_mission
 from companion.observations import ContactKind
 from companion.params import ConfigError
 from sim_vehicle.camera import Camera
-from sim_vehicle.kinematics import VehicleState, step_toward, step_velocity, yaw_rate_limit
+from sim_vehicle.kinematics import STEER_MIN, VehicleState, step_toward, step_velocity, yaw_rate_limit
 from sim_vehicle.sonar import MIN_OBSTACLE_RADIUS, SimSonar
 from sim_vehicle.world import World, clearance, collision, load_world, random_targets
 
@@ -327,7 +327,7 @@ def test_limits_are_never_exceeded(psi, target, dt):
     assert np.linalg.norm(move) <= PLANNER.speed * dt * (1 + 1e-9)
     assert out.speed <= PLANNER.speed * (1 + 1e-9)
     h = np.hypot(move[0], move[1])
-    if h > 1e-9:  # smaller offsets count as vertical moves
+    if h > STEER_MIN:  # smaller offsets count as vertical moves
         assert abs(math.degrees(math.atan2(move[2], h))) <= PLANNER.max_climb + 1e-6
         turn = math.atan2(move[1], move[0]) - out.psi
         assert math.remainder(turn, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
@@ -379,3 +379,13 @@ def test_velocity_setpoint_and_bad_input():
         step_toward(VehicleState(np.zeros(3)), np.array([1.0, math.nan, 0.0]), 1.0, PLANNER)
     with pytest.raises(ValueError):
         VehicleState(np.zeros(3), psi=math.inf)
+
+
+def test_float32_rounding_of_a_vertical_setpoint_does_not_yaw_the_vehicle():
+    """Over MAVLink a setpoint straight below is float32: a few 1e-5 m off horizontally."""
+    s = VehicleState(np.array([789.123456789, 456.987654321, 300.0]), psi=1.0)
+    sp = np.asarray(s.position + [0.0, 0.0, 2.0], dtype=np.float32).astype(float)
+    assert 0 < np.hypot(*(sp - s.position)[:2]) < STEER_MIN
+    out = step_toward(s, sp, PLANNER.step, PLANNER)
+    assert out.psi == pytest.approx(1.0) and out.r == 0.0
+    np.testing.assert_array_equal(out.position, sp)

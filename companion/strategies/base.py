@@ -174,14 +174,16 @@ class Searcher:
     def _track_heading(self, pos: np.ndarray) -> None:
         """The heading is the direction the vehicle really moved last (Eq. 29's v1).
 
-        A purely vertical move keeps the previous heading: the vehicle's yaw does
-        not change while it only climbs or dives (Eq. 2: psi' = r), so the next
-        horizontal move is turn-limited from the yaw it really has.
+        A purely vertical move (horizontal part at most 1 mm: float32 wire
+        positions round a vertical move by a few 1e-5 m) keeps the previous
+        heading: the vehicle's yaw does not change while it only climbs or
+        dives (Eq. 2: psi' = r), so the next horizontal move is turn-limited
+        from the yaw it really has.
         """
         if self.last_position is not None:
             move = pos - self.last_position
             n = float(np.linalg.norm(move))
-            if n > 1e-6 and (float(np.hypot(move[0], move[1])) > 1e-6 * n or self.heading is None):
+            if n > 1e-6 and (float(np.hypot(move[0], move[1])) > 1e-3 or self.heading is None):
                 self.heading = move / n
         self.last_position = pos
 
