@@ -117,7 +117,8 @@ class CompanionOptions:
     scan or pose before holding; ``on_done``: ``"hold"`` or ``"surface"``;
     ``params``: PARAM_SETs to apply first; ``timeout``: wall s for each command
     answer and for the first heartbeat; ``link_timeout``: wall s without any
-    message before giving up; ``resend``: wall s between command resends.
+    message before giving up; ``resend``: wall s between command resends;
+    ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`).
     """
 
     connect: str
@@ -134,6 +135,7 @@ class CompanionOptions:
     timeout: float = 10.0
     link_timeout: float = 30.0
     resend: float = 0.5
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -214,7 +216,7 @@ class Companion:
         self.assembler = ScanAssembler()
         self.cache = MessageCache()
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
-                              tlog=opts.tlog)
+                              tlog=opts.tlog, signing_key=opts.signing_key)
         self.link.listeners += [self.cache.update, self._on_message]
         self.cmd: Commands | None = None
         self.result = CompanionResult(sysid=0)

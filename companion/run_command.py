@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from companion.link import LinkError
+from companion.link.signing import load_key
 from companion.mission import load_mission
 from companion.process import CompanionOptions, run_companion
 from companion.progress import Progress
@@ -59,6 +60,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="PARAM_SET before starting (repeatable), e.g. SIM_POS_NOISE=0")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="wall seconds to wait for the heartbeat and each command answer")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -72,7 +75,8 @@ def run_command(args: argparse.Namespace) -> int:
     opts = CompanionOptions(
         connect=args.connect, strategy=args.strategy, sysid=args.sysid, lockstep=args.lockstep,
         tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
-        on_done=args.on_done, params=tuple(args.param), timeout=args.timeout)
+        on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
+        signing_key=None if args.signing_key is None else load_key(args.signing_key))
     n = cfg.mission.expected_targets
     with Progress(cfg.mission.max_steps, f"{args.strategy} over MAVLink",
                   enabled=False if args.quiet else None) as bar:

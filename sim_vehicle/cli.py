@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="LAT,LON,ALT of the local origin for GLOBAL_POSITION_INT")
     p.add_argument("--duration", type=_positive, help="stop after this many vehicle seconds")
     p.add_argument("--report", type=Path, help="write the ground-truth summary (JSON) here")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
     p.add_argument("--sensors-only", action="store_true",
                    help="run only the sonar/camera component against --autopilot")
     p.add_argument("--autopilot", help="connection string of the external autopilot "
@@ -81,16 +83,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--sensors-only and --autopilot go together")
     if not args.sensors_only and not args.connect:
         parser.error("--connect is required (except with --sensors-only)")
+    from companion.link.signing import load_key
     from sim_vehicle.mavlink.runner import RunOptions, run_sensors_only, run_vehicle
 
     try:
         mission = load_mission(args.mission)
         world = load_world(args.world, mission.area)
-    except ConfigError as exc:
+        key = None if args.signing_key is None else load_key(args.signing_key)
+    except (ConfigError, ValueError) as exc:
         parser.exit(2, f"error: {exc}\n")
     opts = RunOptions(connect=args.connect, sysid=args.sysid, speedup=args.speedup,
                       lockstep=args.lockstep, seed=args.seed, origin=args.origin,
-                      duration=args.duration, report=args.report, autopilot=args.autopilot)
+                      duration=args.duration, report=args.report, autopilot=args.autopilot,
+                      signing_key=key)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         run = run_sensors_only if args.sensors_only else run_vehicle

@@ -28,6 +28,7 @@ from typing import Any, BinaryIO
 
 from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
+from companion.link.signing import sign
 
 __all__ = ["Transport", "Listener", "drain"]
 
@@ -53,13 +54,18 @@ def drain(conn: Any, timeout: float) -> list[Any]:
 class Transport:
     """A pymavlink connection (``url``: any connection string) as ``system``/``component``.
 
-    ``tlog``: path of the telemetry log to write (None: no log).
+    ``tlog``: path of the telemetry log to write (None: no log); ``signing_key``:
+    sign everything sent and accept only messages signed with it
+    (:mod:`companion.link.signing`; None: no signing).
     """
 
-    def __init__(self, url: str, *, system: int, component: int, tlog: Path | None = None) -> None:
+    def __init__(self, url: str, *, system: int, component: int, tlog: Path | None = None,
+                 signing_key: bytes | None = None) -> None:
         self.url = url
         self.conn = connect(url, source_system=system, source_component=component)
         self.mav: mavlink.MAVLink = self.conn.mav
+        if signing_key is not None:
+            sign(self.mav, signing_key)
         self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
         self.mav.set_send_callback(self._sent)
         self.listeners: list[Listener] = []

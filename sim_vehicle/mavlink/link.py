@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from companion.dialect import connect, mavlink
+from companion.link.signing import sign
 from companion.link.transport import drain
 
 __all__ = ["Link", "send_statustext", "STATUSTEXT_LEN"]
@@ -19,16 +20,26 @@ STATUSTEXT_LEN = 50  #: characters per STATUSTEXT chunk
 
 
 class Link:
-    """A pymavlink connection (``url``: any connection string) for system ``sysid``."""
+    """A pymavlink connection (``url``: any connection string) for system ``sysid``.
 
-    def __init__(self, url: str, sysid: int, component: int) -> None:
+    ``signing_key``: sign every encoder's messages and accept only messages
+    signed with it (:mod:`companion.link.signing`; None: no signing).
+    """
+
+    def __init__(self, url: str, sysid: int, component: int, signing_key: bytes | None = None) -> None:
         self.url = url
         self.sysid = sysid
+        self.signing_key = signing_key
         self.conn = connect(url, source_system=sysid, source_component=component)
+        if signing_key is not None:
+            sign(self.conn.mav, signing_key)
 
     def encoder(self, component: int) -> mavlink.MAVLink:
         """An encoder sending as ``component`` of this system over this connection."""
-        return mavlink.MAVLink(self.conn, srcSystem=self.sysid, srcComponent=component)
+        enc = mavlink.MAVLink(self.conn, srcSystem=self.sysid, srcComponent=component)
+        if self.signing_key is not None:
+            sign(enc, self.signing_key)
+        return enc
 
     def poll(self, timeout: float) -> list[Any]:
         """Messages received within ``timeout`` s (returns as soon as something arrived)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +48,7 @@ class RunOptions:
     duration: float | None = None
     report: Path | None = None
     autopilot: str | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
 
 
 class _Clock:
@@ -74,7 +75,7 @@ class _Clock:
 def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     """Run the full software vehicle until ``opts.duration`` (vehicle s) or KeyboardInterrupt."""
     sim = Simulation(mission, world, opts.seed)
-    link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT)
+    link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT, opts.signing_key)
     suite = SensorSuite(sim.mission, sim.world, sim.rng_sonar)
     vehicle = VehicleNode(sim, link.encoder(AUTOPILOT_COMPONENT), opts.origin,
                           on_params=lambda: suite.configure(sim.mission))
@@ -144,8 +145,8 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
     one per ``planner.step`` of the autopilot's own ``time_boot_ms``.
     """
     assert opts.autopilot is not None
-    auto = Link(opts.autopilot, opts.sysid, SENSOR_COMPONENT)
-    out = Link(opts.connect, opts.sysid, SENSOR_COMPONENT) if opts.connect else auto
+    auto = Link(opts.autopilot, opts.sysid, SENSOR_COMPONENT, opts.signing_key)
+    out = Link(opts.connect, opts.sysid, SENSOR_COMPONENT, opts.signing_key) if opts.connect else auto
     rng_world, rng_sonar, _ = rng_streams(opts.seed)
     world = world.draw_targets(rng_world, mission.area)
     suite = SensorSuite(mission, world, rng_sonar)
