@@ -83,7 +83,7 @@ def test_unsigned_companion_is_ignored_by_a_signed_vehicle(tmp_path):
     finally:
         stop(comp)
         stop(vehicle)
-    assert comp.returncode == 1 and err.startswith("error: ")
+    assert comp.returncode == 1 and err.startswith("error: no COMMAND_ACK")
     truth = json.loads(report.read_text())
     assert truth["mode"] != "GUIDED" and not truth["armed"]
 
