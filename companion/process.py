@@ -355,8 +355,10 @@ class Companion:
             return
         t = a.time_ms / 1000.0
         pos = self._planner_position(a, t)
+        att = self.cache.latest("ATTITUDE")
         out = self.searcher.step(StepInput(step=self.step, time=t, position=pos, scan=a.scan,
-                                           verdict=self.verdict))
+                                           verdict=self.verdict,
+                                           yaw=None if att is None else float(att.msg.yaw)))
         self.verdict = None
         if out.confirm_request is not None:
             self.request_id = (self.request_id + 1) & 0xFFFF

@@ -110,7 +110,8 @@ def run_trial(
         t = step * dt
         pos = np.array(state.position)
         scan = sonar.scan(pos, t, rng)
-        out = searcher.step(StepInput(step=step, time=t, position=pos, scan=scan, verdict=verdict))
+        out = searcher.step(StepInput(step=step, time=t, position=pos, scan=scan, verdict=verdict,
+                                      yaw=state.psi))
         verdict = None
         if out.confirm_request is not None:
             verdict = camera.verdict(pos, out.confirm_request, t)

@@ -39,7 +39,7 @@ def test_section_7_1_finds_all_15_targets_without_collision(paper_7_1):
     dirs = [m / n for m, n in zip(moves, lengths, strict=True) if n > 1e-6]
     bad = [i for i in range(1, len(dirs)) if not turn_ok(dirs[i - 1], dirs[i], cfg.planner)]
     assert not bad and r.turn_violations == 0
-    assert r.infeasible_setpoints <= 1  # every step flown exactly (but maybe the first: yaw 0)
+    assert r.infeasible_setpoints == 0  # every step flown exactly, the first from the start yaw too
     assert all(s is not None for s in r.found_steps) and r.targets == 15
     assert r.collisions == 0 and r.left_area == 0
     assert r.min_clearance > cfg.planner.safety_margin - 1.0

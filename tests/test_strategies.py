@@ -126,3 +126,16 @@ def test_bad_input_is_rejected_without_changing_state():
         after = (s.maps.total_uncertainty, s.heading, s.last_position, len(s.tracker))
         assert after[0] == before[0] and after[1] is before[1] and after[3] == before[3]
         assert np.array_equal(after[2], before[2])
+
+
+def test_first_move_is_turn_limited_from_the_reported_yaw():
+    """At the start the heading is the vehicle's yaw, so the first setpoint is flown exactly."""
+    cfg = MissionConfig()
+    pos = np.array([400.0, 400.0, 400.0])
+    for yaw in (0.0, 2.0, -2.5):
+        out = PaperSearch(cfg).step(StepInput(step=0, time=0.0, position=pos, yaw=yaw))
+        assert np.linalg.norm(out.setpoint - pos) > 1.0
+        flown = step_toward(VehicleState(pos, psi=yaw), out.setpoint, cfg.planner.step, cfg.planner)
+        np.testing.assert_array_equal(flown.position, out.setpoint)
+    with pytest.raises(ValueError, match="yaw"):
+        PaperSearch(cfg).step(StepInput(step=0, time=0.0, position=pos, yaw=float("nan")))

@@ -52,13 +52,20 @@ class Mode(Enum):
 
 @dataclass(frozen=True)
 class StepInput:
-    """One step's observations: vehicle time (s), step index, NED position (m), scan, verdict."""
+    """One step's observations: vehicle time (s), step index, NED position (m), scan, verdict.
+
+    ``yaw`` is the vehicle's reported heading (rad, from north towards east, as
+    MAVLink's ATTITUDE.yaw); it gives the heading the first move is
+    turn-limited from, until the vehicle has moved (None: no turn limit on the
+    first move).
+    """
 
     step: int
     time: float
     position: np.ndarray
     scan: Scan | None = None
     verdict: Verdict | None = None
+    yaw: float | None = None
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,8 @@ def _check_input(inp: StepInput) -> np.ndarray:
                 raise ValueError("every contact radius must be a finite number >= 0 m")
     if inp.verdict is not None:
         _finite3(inp.verdict.position, "verdict position")
+    if inp.yaw is not None and not np.isfinite(inp.yaw):
+        raise ValueError(f"yaw must be a finite angle (rad), got {inp.yaw!r}")
     return pos
 
 
@@ -140,7 +149,7 @@ class Searcher:
         events: list[str] = []
         if self.mode is Mode.DONE:
             return StepOutput(pos.copy(), Mode.DONE)
-        self._track_heading(pos)
+        self._track_heading(pos, inp.yaw)
         if inp.verdict is not None:
             events.append(self._on_verdict(inp.verdict))
         if inp.scan is not None:
@@ -171,8 +180,10 @@ class Searcher:
         nxt = self.planner.step(self.grid.clamp(pos), self.heading, target, self.obstacles)
         return StepOutput(nxt, self.mode, request, tuple(events))
 
-    def _track_heading(self, pos: np.ndarray) -> None:
+    def _track_heading(self, pos: np.ndarray, yaw: float | None) -> None:
         """The heading is the direction the vehicle really moved last (Eq. 29's v1).
+
+        Before the vehicle has moved it is the reported ``yaw`` (level), if any.
 
         A purely vertical move (horizontal part at most 1 mm: float32 wire
         positions round a vertical move by a few 1e-5 m) keeps the previous
@@ -185,6 +196,8 @@ class Searcher:
             n = float(np.linalg.norm(move))
             if n > 1e-6 and (float(np.hypot(move[0], move[1])) > 1e-3 or self.heading is None):
                 self.heading = move / n
+        if self.heading is None and yaw is not None:
+            self.heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         self.last_position = pos
 
     def _approach(self, pos: np.ndarray, events: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
