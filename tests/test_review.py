@@ -65,6 +65,7 @@ def test_review_tells_the_flight_as_the_companion_and_the_vehicle_saw_it(flight,
     assert r["path_m"] == pytest.approx(truth["distance_m"], abs=0.5)
     assert r["max_speed_mps"] <= 2.0 + 1e-3
     assert r["area_exits"] == 0 and truth["area_exits"] == 0
+    assert r["turn_violations"] == 0
     assert r["coverage"] == pytest.approx(summary["coverage"], abs=2e-3)
     assert r["setpoint_miss_median_m"] == 0.0  # lockstep: feasible setpoints are flown exactly
     # the confirmed targets are real targets of the world file
@@ -144,3 +145,20 @@ def test_review_help():
     res = subprocess.run([sys.executable, "-m", "companion", "review", "--help"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and "--html" in res.stdout and "--mission" in res.stdout
+
+
+def test_turn_violations_are_counted_from_the_track():
+    from companion.config import MissionConfig
+    from companion.link.codec import AssembledScan
+    from companion.observations import Scan
+    from companion.review.tlog import MissionLog
+
+    moves = [(2, 0, 0)] * 3 + [(0, 0, 2)] + [(2 * np.cos(0.35), 2 * np.sin(0.35), 0)]  # 20 deg: ok
+    moves += [(0, 2, 0)]  # ~70 deg at once: breaks Eq. 29-32
+    p = np.array([400.0, 400.0, 400.0])
+    scans = []
+    for i, m in enumerate([(0, 0, 0), *moves]):
+        p = p + np.array(m, dtype=float)
+        scans.append(AssembledScan(i, 1000 * i, p.copy(), 0, 0, Scan(float(i), p.copy(), 100.0)))
+    r = review(MissionLog(Path("synthetic.tlog"), scans=scans), MissionConfig())
+    assert r.turn_violations == 1 and r.area_exits == 0 and r.path_length == pytest.approx(12.0)

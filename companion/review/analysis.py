@@ -13,6 +13,11 @@ Interpretations
   them (:class:`~companion.planning.obstacles.ObstacleMap`); the clearance is
   the track's distance to those estimated surfaces. Ground truth is not in a
   log.
+* **Turn violations** (with the mission): moves of the track that break the
+  turn and climb limits of Eq. 29-32 relative to the last horizontal move
+  (a purely vertical move keeps the heading, as the vehicle's yaw does),
+  checked with :func:`~companion.planning.turn_limits.turn_ok`; moves shorter
+  than 1 cm (a hold) are skipped.
 * **Setpoint miss**: for each setpoint, the distance from it to the track
   pose of the first scan after it. In lockstep a feasible setpoint is flown
   exactly (0 m); in real time it includes one step of latency.
@@ -27,6 +32,7 @@ Interpretations
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +40,7 @@ import numpy as np
 from companion.config import MissionConfig
 from companion.maps.perception import PerceptionMaps
 from companion.planning.obstacles import ObstacleMap
+from companion.planning.turn_limits import turn_ok
 from companion.review.tlog import MissionLog
 
 __all__ = ["Review", "review", "area_box"]
@@ -65,6 +72,7 @@ class Review:
     setpoint_miss_median: float | None
     setpoint_miss_max: float | None
     area_exits: int | None = None
+    turn_violations: int | None = None
     max_speed_limit: float | None = None
     safety_margin: float | None = None
     curve: list[tuple[int, float, float]] = field(default_factory=list)
@@ -87,7 +95,7 @@ class Review:
             "min_clearance_m": None if self.min_clearance is None else round(self.min_clearance, 2),
             "setpoint_miss_median_m": _round(self.setpoint_miss_median),
             "setpoint_miss_max_m": _round(self.setpoint_miss_max),
-            "area_exits": self.area_exits,
+            "area_exits": self.area_exits, "turn_violations": self.turn_violations,
         }
         if self.curve:
             out["coverage"] = round(self.curve[-1][1], 4)
@@ -118,7 +126,21 @@ def _setpoint_miss(times: np.ndarray, track: np.ndarray, setpoints: np.ndarray) 
     return np.linalg.norm(track[nxt[ok]] - setpoints[ok, 1:], axis=1)
 
 
-def _replay(log: MissionLog, cfg: MissionConfig, every: int) -> tuple[list, np.ndarray]:
+def _turn_violations(track: np.ndarray, cfg: MissionConfig) -> int:
+    """Moves of ``track`` that break Eq. 29-32 (see the module notes)."""
+    heading, bad = None, 0
+    for move in np.diff(track, axis=0):
+        if float(np.linalg.norm(move)) < 0.01:
+            continue
+        if heading is not None and not turn_ok(heading, move, cfg.planner):
+            bad += 1
+        if float(np.hypot(move[0], move[1])) > 1e-3 or heading is None:
+            heading = move
+    return bad
+
+
+def _replay(log: MissionLog, cfg: MissionConfig, every: int,
+            on_progress: Callable[[float], None] | None) -> tuple[list, np.ndarray]:
     """Coverage and total uncertainty every ``every`` complete scans; the seen fraction per column."""
     maps = PerceptionMaps(cfg)
     grid = maps.grid
@@ -138,6 +160,8 @@ def _replay(log: MissionLog, cfg: MissionConfig, every: int) -> tuple[list, np.n
         step += 1
         if step % every == 0 or step == len(scans):
             curve.append((step, maps.coverage, maps.total_uncertainty))
+            if on_progress is not None:
+                on_progress(step / len(scans))
     return curve, maps.seen_fraction.reshape(grid.shape).mean(axis=2)
 
 
@@ -147,8 +171,10 @@ def area_box(cfg: MissionConfig) -> tuple[np.ndarray, np.ndarray]:
     return lo, lo + np.asarray(cfg.area.size, dtype=float)
 
 
-def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600) -> Review:
-    """The figures of one mission's log (see the module notes)."""
+def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
+           on_progress: Callable[[float], None] | None = None) -> Review:
+    """The figures of one mission's log (see the module notes); ``on_progress(fraction)``
+    now and then during the map replay."""
     if every < 1:
         raise ValueError(f"every must be >= 1 scan, got {every}")
     times = np.array([a.time_ms / 1000.0 for a in log.scans])
@@ -188,5 +214,6 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600) 
         r.area_exits = int(outside.sum())
         r.max_speed_limit = cfg.planner.speed
         r.safety_margin = cfg.planner.safety_margin
-        r.curve, r.top_view = _replay(log, cfg, every)
+        r.turn_violations = _turn_violations(track, cfg)
+        r.curve, r.top_view = _replay(log, cfg, every, on_progress)
     return r

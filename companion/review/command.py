@@ -39,7 +39,8 @@ def review_command(args: argparse.Namespace) -> int:
     cfg = load_mission(args.mission) if args.mission is not None else None
     with Progress(100, "reading log", enabled=False if args.quiet else None) as bar:
         log = read_tlog(args.log, on_progress=lambda f: bar.set(int(100 * f)))
-    r = review(log, cfg, every=args.every)
+    with Progress(100, "replaying maps", enabled=False if args.quiet or cfg is None else None) as bar:
+        r = review(log, cfg, every=args.every, on_progress=lambda f: bar.set(int(100 * f)))
     print(text_report(r, log))
     if args.json is not None:
         args.json.write_text(json.dumps(r.summary(), indent=1) + "\n")

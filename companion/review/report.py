@@ -47,6 +47,8 @@ def _rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
     ]
     if r.area_exits is not None:
         rows.append(("scans outside the area", str(r.area_exits)))
+    if r.turn_violations is not None:
+        rows.append(("moves breaking the turn limits (Eq. 29-32)", str(r.turn_violations)))
     if r.curve:
         _, cov, unc = r.curve[-1]
         rows.append(("coverage (replayed)", f"{100 * cov:.1f} %"))
