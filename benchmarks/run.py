@@ -228,7 +228,7 @@ def _latency(mission: str, steps: int) -> dict:
         pos = np.array(state.position)
         scan = sonar.scan(pos, float(step), rng)
         t1 = time.perf_counter()
-        out = searcher.step(StepInput(step, float(step), pos, scan, verdict))
+        out = searcher.step(StepInput(step, float(step), pos, scan, verdict, yaw=state.psi))
         t2 = time.perf_counter()
         state = step_toward(state, out.setpoint, cfg.planner.step, cfg.planner)
         t3 = time.perf_counter()

@@ -16,7 +16,7 @@ from companion.decision.gain import (
     steering_cost,
     uncertainty_gain,
 )
-from companion.decision.suspects import SuspectTracker
+from companion.decision.suspects import SuspectTracker, nearest_within
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
 from companion.observations import Contact, ContactKind
 
@@ -192,3 +192,20 @@ def test_any_decision_is_an_allowed_neighbour(cell, prev, seed, cov, blocked_sha
         assert not d.blocked[d.chosen]
     assert np.all(d.gain[d.blocked] == 0.0)
     assert d.gain[d.chosen] == pytest.approx(d.terms[d.chosen] @ d.weights) or d.blocked[d.chosen]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 60), st.integers(1, 200), st.floats(0.5, 40.0), st.integers(0, 2**31))
+def test_nearest_within_hashed_equals_dense(k, n, reach, seed):
+    """The spatial hash (large scans) finds what one dense matrix product finds."""
+    rng = np.random.default_rng(seed)
+    C = rng.uniform(0.0, 100.0, (n, 3))
+    P = np.vstack([rng.uniform(0.0, 100.0, (k, 3)), C[: min(n, 5)] + rng.normal(0, 1, (min(n, 5), 3))])
+    jd, dd = nearest_within(P, C, reach, dense_pairs=10**9)
+    jh, dh = nearest_within(P, C, reach, dense_pairs=0)
+    np.testing.assert_array_equal(jd, jh)
+    np.testing.assert_allclose(dd, dh, rtol=1e-9, atol=1e-9)
+    brute = np.linalg.norm(P[:, None] - C[None], axis=2)
+    best = brute.argmin(axis=1)
+    expect = np.where(brute[np.arange(len(P)), best] <= reach, best, -1)
+    np.testing.assert_array_equal(jh, expect)

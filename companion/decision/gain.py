@@ -65,11 +65,14 @@ def _phi_sum(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
     """Sum of ``values`` (flat, per cell) over the in-area part of phi(a), and its size,
     for each candidate cell index (c, 3)."""
-    idx = cells[:, None, :] + phi[None, :, :]
-    ok = grid.in_bounds(idx)
-    flat = np.ravel_multi_index(tuple(np.moveaxis(np.where(ok[..., None], idx, 0), -1, 0)),
-                                grid.shape)
-    return np.where(ok, values[flat], 0.0).sum(axis=1), ok.sum(axis=1)
+    shape = grid.shape
+    ok = np.ones((len(cells), len(phi)), dtype=bool)
+    for ax in range(3):  # per axis: (c, m) small ints instead of a (c, m, 3) index array
+        v = cells[:, ax, None] + phi[None, :, ax]
+        ok &= (v >= 0) & (v < shape[ax])
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    flat = (cells @ strides)[:, None] + (phi @ strides)[None, :]
+    return np.where(ok, values[np.where(ok, flat, 0)], 0.0).sum(axis=1), ok.sum(axis=1)
 
 
 def uncertainty_gain(mu: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray) -> np.ndarray:

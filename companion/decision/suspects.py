@@ -43,7 +43,64 @@ from companion.config import MissionConfig
 from companion.geometry import Grid, View
 from companion.observations import Contact, ContactKind
 
-__all__ = ["Cluster", "SuspectTracker"]
+__all__ = ["Cluster", "SuspectTracker", "nearest_within"]
+
+#: Up to this many contact-cluster pairs one dense matrix product is the cheapest search.
+DENSE_PAIRS = 4096
+#: The 27 bucket offsets of a cube's neighbourhood (itself included).
+_CUBE = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _pairs_within_buckets(P: np.ndarray, C: np.ndarray, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every (row of P, row of C) pair in the same or neighbouring ``b``-metre buckets."""
+    lo = np.minimum(P.min(axis=0), C.min(axis=0))
+    kp = np.floor((P - lo) / b).astype(np.int64) + 1
+    kc = np.floor((C - lo) / b).astype(np.int64) + 1
+    dims = np.maximum(kp.max(axis=0), kc.max(axis=0)) + 2
+
+    def key(a: np.ndarray) -> np.ndarray:
+        return (a[..., 0] * dims[1] + a[..., 1]) * dims[2] + a[..., 2]
+
+    order = np.argsort(key(kc), kind="stable")
+    sorted_keys = key(kc)[order]
+    q = key(kp[:, None, :] + _CUBE[None, :, :]).ravel()
+    first = np.searchsorted(sorted_keys, q, side="left")
+    count = np.searchsorted(sorted_keys, q, side="right") - first
+    i = np.repeat(np.repeat(np.arange(len(P)), len(_CUBE)), count)
+    within = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    return i, order[np.repeat(first, count) + within]
+
+
+def nearest_within(P: np.ndarray, C: np.ndarray, reach: float, dense_pairs: int = DENSE_PAIRS
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of ``P`` (k, 3): the row of ``C`` (n, 3) nearest to it and the squared
+    distance, where that distance is at most ``reach``; (-1, inf) where no row is.
+
+    Ties go to the lower row. Up to ``dense_pairs`` pairs: one k x n matrix
+    product (``|p|^2 - 2 p.c + |c|^2``); beyond: a spatial hash with
+    ``reach``-sized buckets, so the cost follows the pairs near each other, not
+    k x n (at 10 m cells a scan brings ~400 contacts against ~2,000 clusters).
+    """
+    k, n = len(P), len(C)
+    j = np.full(k, -1, dtype=np.int64)
+    d2 = np.full(k, np.inf)
+    if k == 0 or n == 0:
+        return j, d2
+    if k * n <= dense_pairs or not reach > 0:
+        cross = (P @ C.T) * -2.0
+        cross += (C**2).sum(axis=1)
+        j = np.argmin(cross, axis=1)
+        d2 = (P**2).sum(axis=1) + cross[np.arange(k), j]
+    else:
+        i, jj = _pairs_within_buckets(P, C, reach)
+        dd = ((P[i] - C[jj]) ** 2).sum(axis=1)
+        order = np.lexsort((jj, dd, i))
+        i, jj, dd = i[order], jj[order], dd[order]
+        head = np.concatenate(([True], i[1:] != i[:-1])) if len(i) else np.zeros(0, dtype=bool)
+        j[i[head]], d2[i[head]] = jj[head], dd[head]
+    far = d2 > reach * reach
+    j[far], d2[far] = -1, np.inf
+    return j, d2
 
 
 @dataclass
@@ -114,15 +171,10 @@ class SuspectTracker:
         hit = np.zeros(n, dtype=bool)
         fresh = P
         if n and len(P):
-            # |p - c|^2 = |p|^2 - 2 p.c + |c|^2 as one matrix product (k x n)
-            cross = (P @ self.pos.T) * -2.0
-            cross += (self.pos**2).sum(axis=1)
-            j = np.argmin(cross, axis=1)
-            d2 = (P**2).sum(axis=1) + cross[np.arange(len(P)), j]
-            r = np.where(self.confirmed, max(self.params.cluster_radius,
-                                             self.params.confirm_distance),
-                         self.params.cluster_radius)[j]
-            joined = d2 <= r * r
+            radii = self._radii()
+            j, d2 = nearest_within(P, self.pos, float(radii.max()))
+            joined = j >= 0
+            joined[joined] = d2[joined] <= radii[j[joined]] ** 2
             fresh = P[~joined]
             # the first contact of a scan that joins a cluster is its hit
             cl, first = np.unique(j[joined], return_index=True)
@@ -151,6 +203,11 @@ class SuspectTracker:
             self.ids = np.append(self.ids, np.arange(self._next_id, self._next_id + k))
             self._next_id += k
         self._forget(step)
+
+    def _radii(self) -> np.ndarray:
+        """Join radius of each cluster (m): larger around a confirmed target."""
+        p = self.params
+        return np.where(self.confirmed, max(p.cluster_radius, p.confirm_distance), p.cluster_radius)
 
     def _suspect_mask(self) -> np.ndarray:
         return (~self.confirmed & (self.hits >= self.params.min_hits)
