@@ -66,12 +66,16 @@ def _phi_sum(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
     """Sum of ``values`` (flat, per cell) over the in-area part of phi(a), and its size,
     for each candidate cell index (c, 3)."""
     shape = grid.shape
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    flat = (cells @ strides)[:, None] + (phi @ strides)[None, :]
+    reach = np.abs(phi).max(axis=0)
+    if np.all(cells.min(axis=0) >= reach) and np.all(cells.max(axis=0) + reach < np.asarray(shape)):
+        # every phi(a) lies inside the grid (the usual case on fine grids): no bounds mask
+        return np.asarray(values[flat], dtype=float).sum(axis=1), np.full(len(cells), len(phi))
     ok = np.ones((len(cells), len(phi)), dtype=bool)
     for ax in range(3):  # per axis: (c, m) small ints instead of a (c, m, 3) index array
         v = cells[:, ax, None] + phi[None, :, ax]
         ok &= (v >= 0) & (v < shape[ax])
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    flat = (cells @ strides)[:, None] + (phi @ strides)[None, :]
     return np.where(ok, values[np.where(ok, flat, 0)], 0.0).sum(axis=1), ok.sum(axis=1)
 
 
@@ -87,8 +91,8 @@ def exploration_gain(
     searched: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
 ) -> np.ndarray:
     """I_B of Eq. 27 (text reading): unsearched fraction of the in-area cells of phi(a) at k-1."""
-    total, n = _phi_sum(1.0 - searched.astype(float), grid, cells, phi)
-    return total / np.maximum(n, 1)
+    done, n = _phi_sum(searched, grid, cells, phi)  # gathered first: no full-grid float copy
+    return (n - done) / np.maximum(n, 1)
 
 
 def steering_cost(moves: np.ndarray, previous_move: np.ndarray | None) -> np.ndarray:
