@@ -114,7 +114,11 @@ def test_html_report_has_the_plots_and_renders_in_chromium(flight, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("headless Chromium not installed (apt-get install chromium)")
-    args = [chromium, "--headless", "--no-sandbox", "--disable-gpu"]
+    args = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
+    blank = subprocess.run([*args, "--dump-dom", "about:blank"], capture_output=True, text=True,
+                           timeout=60)
+    if "<html" not in blank.stdout:
+        pytest.skip(f"Chromium does not start here: {blank.stderr.strip()[-200:]}")
     dom = subprocess.run([*args, "--dump-dom", page.as_uri()], capture_output=True, text=True,
                          timeout=60).stdout
     assert dom.count("<svg") == 3 and "<polyline" in dom and "Mission review" in dom
