@@ -360,6 +360,8 @@ class Companion:
                                            verdict=self.verdict,
                                            yaw=None if att is None else float(att.msg.yaw)))
         self.verdict = None
+        for event in out.events:  # suspects approached, targets confirmed, ...: live on the GCS
+            self._text(f"companion: {event}", mavlink.MAV_SEVERITY_INFO)
         if out.confirm_request is not None:
             self.request_id = (self.request_id + 1) & 0xFFFF
             self.cmd.camera_request(request_id=self.request_id, position=out.confirm_request,

@@ -93,6 +93,10 @@ def test_review_counts_agree_with_mavlogdump(flight):
     assert log.counts["HEARTBEAT"] == sum("HEARTBEAT" in ln for ln in lines)
     assert log.vehicle == "MAV_TYPE_SUBMARINE" and log.sysid == 1
     assert [m for _, m, _ in log.modes][-1] == "GUIDED" and log.modes[-1][2]
+    # the companion announced its search events; the confirmation is among them
+    ours = [t.text for t in log.texts if t.component == 191]
+    assert any(t.startswith("companion: approach suspect at") for t in ours)
+    assert any(t.startswith("companion: target confirmed at") for t in ours)
 
 
 class _Tags(HTMLParser):
