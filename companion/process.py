@@ -91,6 +91,7 @@ from companion.link import (
     verdict_from_msg,
 )
 from companion.link.codec import ned
+from companion.link.statustext import StatusTextAssembler
 from companion.observations import Verdict
 from companion.strategies import STRATEGIES, Searcher, StepInput
 
@@ -214,6 +215,7 @@ class Companion:
         self.searcher = STRATEGIES[opts.strategy](cfg)
         self.filter = PoseFilter(opts.pose_filter)
         self.assembler = ScanAssembler()
+        self.texts = StatusTextAssembler()
         self.cache = MessageCache()
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
                               tlog=opts.tlog, signing_key=opts.signing_key)
@@ -251,9 +253,8 @@ class Companion:
             self.scans.extend(self.assembler.add(msg))
         elif comp == SENSORS and kind == "AUV_CAMERA_VERDICT" and msg.request_id == self.request_id:
             self.verdict = verdict_from_msg(msg)
-        elif kind == "STATUSTEXT":
-            now = self.cache.now_ms or 0
-            self.result.statustexts.append((now, msg.severity, msg.text))
+        elif kind == "STATUSTEXT" and (text := self.texts.add(msg)) is not None:
+            self.result.statustexts.append((self.cache.now_ms or 0, msg.severity, text))
 
     def _adopt(self, msg: Any) -> None:
         """Take the system id of the first autopilot HEARTBEAT (of ``opts.sysid`` if given)."""

@@ -145,3 +145,22 @@ def test_watchdog_holds_at_the_estimate_when_scans_stop_and_resumes():
                          and m.autopilot == mavlink.MAV_AUTOPILOT_INVALID for m in beats)
     assert len(beats) >= 5  # ~1 Hz of vehicle time while the clock ran
     assert np.isfinite(res.path_length)
+
+
+def test_long_statustext_goes_in_chunks_and_comes_back_whole():
+    from companion.dialect import mavlink as M
+    from companion.link.statustext import STATUSTEXT_LEN, StatusTextAssembler, send_statustext
+
+    sent: list = []
+    enc = M.MAVLink(None, srcSystem=1, srcComponent=191)
+    enc.statustext_send = lambda sev, text, id=0, chunk_seq=0: sent.append(  # noqa: A006
+        M.MAVLink_statustext_message(sev, text, id, chunk_seq))
+    for text in ("short", "x" * 120, "y" * 100):
+        sent.clear()
+        send_statustext(enc, M.MAV_SEVERITY_INFO, text)
+        assert all(len(m.text) <= STATUSTEXT_LEN for m in sent)
+        for m in sent:
+            m._header = M.MAVLink_header(m.id, srcSystem=1, srcComponent=191)
+        asm = StatusTextAssembler()
+        out = [t for t in (asm.add(m) for m in sent) if t is not None]
+        assert out == [text]

@@ -24,9 +24,10 @@ from typing import Any
 
 from companion.dialect import mavlink, mavutil
 from companion.link.errors import CommandDenied, LinkTimeout, ParamRejected
+from companion.link.statustext import send_statustext
 from companion.link.transport import Transport
 
-__all__ = ["Commands", "POSITION_ONLY", "SUB_MODES", "STATUSTEXT_LEN"]
+__all__ = ["Commands", "POSITION_ONLY", "SUB_MODES"]
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use x, y, z only (ignore velocity,
 #: acceleration, yaw, yaw rate). ArduSub ignores the position when any of bits
@@ -34,7 +35,6 @@ __all__ = ["Commands", "POSITION_ONLY", "SUB_MODES", "STATUSTEXT_LEN"]
 POSITION_ONLY = 0x0DF8
 #: ArduSub mode name -> custom_mode number (pymavlink's table for MAV_TYPE_SUBMARINE)
 SUB_MODES: dict[str, int] = dict(mavutil.mode_mapping_byname(mavlink.MAV_TYPE_SUBMARINE))
-STATUSTEXT_LEN = 50  #: characters in one STATUSTEXT
 
 
 class Commands:
@@ -157,5 +157,5 @@ class Commands:
                                   0, 0, mavlink.MAV_STATE_ACTIVE)
 
     def statustext(self, *, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """One STATUSTEXT (the text is cut to :data:`STATUSTEXT_LEN` characters)."""
-        self.t.mav.statustext_send(severity, text.encode("ascii", "replace")[:STATUSTEXT_LEN])
+        """A STATUSTEXT; longer than 50 characters: in MAVLink 2 chunks."""
+        send_statustext(self.t.mav, severity, text)

@@ -8,7 +8,7 @@ read, by sender:
 * the **vehicle** (the first heartbeat with a real autopilot type, as
   pymavlink locks onto it): ``LOCAL_POSITION_NED`` (the reported track),
   ``HEARTBEAT`` (mode and arming changes, named as pymavlink names them) and
-  ``STATUSTEXT``;
+  ``STATUSTEXT`` (chunked long texts joined again);
 * the **sonar** (``AUV_SONAR_SCAN`` + ``AUV_SONAR_CONTACT``, assembled by the
   companion's own :class:`~companion.link.ScanAssembler`, so lost and
   incomplete scans count as they did in flight) and the **camera**
@@ -32,6 +32,7 @@ import numpy as np
 
 from companion.dialect import mavlink, mavutil
 from companion.link.codec import AssembledScan, ScanAssembler, ned
+from companion.link.statustext import StatusTextAssembler
 
 __all__ = ["Look", "Text", "MissionLog", "read_tlog"]
 
@@ -93,6 +94,7 @@ class _Reader:
         self.log = MissionLog(path)
         self.now = 0.0
         self.assembler = ScanAssembler()
+        self.texts = StatusTextAssembler()
         self.positions: list[tuple[float, float, float, float]] = []
         self.setpoints: list[tuple[float, float, float, float]] = []
         self.looks: dict[int, Look] = {}
@@ -146,7 +148,9 @@ class _Reader:
         look.judged, look.distance = ned(msg), float(msg.distance)
 
     def _statustext(self, msg: Any, src: tuple[int, int]) -> None:
-        self.log.texts.append(Text(self.now, int(msg.severity), str(msg.text), src[1]))
+        text = self.texts.add(msg)
+        if text is not None:
+            self.log.texts.append(Text(self.now, int(msg.severity), text, src[1]))
 
     def finish(self) -> MissionLog:
         log = self.log

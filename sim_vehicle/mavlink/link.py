@@ -14,9 +14,7 @@ from companion.dialect import connect, mavlink
 from companion.link.signing import sign
 from companion.link.transport import drain
 
-__all__ = ["Link", "send_statustext", "STATUSTEXT_LEN"]
-
-STATUSTEXT_LEN = 50  #: characters per STATUSTEXT chunk
+__all__ = ["Link"]
 
 
 class Link:
@@ -47,17 +45,3 @@ class Link:
 
     def close(self) -> None:
         self.conn.close()
-
-
-_chunk_ids = iter(range(1, 1 << 62))
-
-
-def send_statustext(enc: mavlink.MAVLink, severity: int, text: str) -> None:
-    """STATUSTEXT, split into MAVLink 2 chunks (same ``id``, rising ``chunk_seq``) when long."""
-    data = text.encode("ascii", "replace")
-    chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)] or [b""]
-    ident = 0 if len(chunks) == 1 else next(_chunk_ids) % 65535 + 1
-    for seq, chunk in enumerate(chunks):
-        enc.statustext_send(severity, chunk, id=ident, chunk_seq=seq)
-    if len(data) % STATUSTEXT_LEN == 0 and len(chunks) > 1:
-        enc.statustext_send(severity, b"", id=ident, chunk_seq=len(chunks))

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from companion.dialect import mavlink as M
+from companion.link.statustext import send_statustext
 from companion.observations import ContactKind, Scan
-from sim_vehicle.mavlink.link import send_statustext
 from sim_vehicle.mavlink.params import ParamRejected
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation
