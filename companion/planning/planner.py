@@ -37,10 +37,10 @@ Pipeline
    dive there for ever (pure vertical moves keep the heading). Otherwise the
    best safe direction among a fixed set of turn-limit-respecting candidates
    (the ``direct_turn`` cone around the heading, pure vertical moves) is
-   taken: the roomy one closest to the wanted direction, a vertical move only
-   when no horizontal one is safe (it makes no horizontal progress and does
-   not turn); when none is roomy (leaving the start corner), the safe one
-   closest to the wanted direction. Only when none is safe, a last resort
+   taken, preferring in this order: roomy (none is when leaving the start
+   corner), horizontal (a vertical move makes no horizontal progress and
+   does not turn, so climbing and diving cannot trap the vehicle), closest
+   to the wanted direction. Only when none is safe, a last resort
    picks the safe candidate with the smallest turn (counted in
    :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
    holds its position (counted in :attr:`Planner.holds`).
