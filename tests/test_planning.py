@@ -525,3 +525,30 @@ def test_goal_behind_after_running_at_a_wall_is_reached(face, approach, dz):
     goal2 = np.clip(goal2, 0.0, 800.0)
     _, _, n = fly_keeping_heading(pl, om, p, h, goal2, 300)
     assert n < 300
+
+
+def test_climbing_at_a_wall_turns_away_instead_of_climbing_and_diving():
+    """Regression (Table 3, paper seed 39): 5 mm from the west wall, climbing 24 deg and
+    heading 15 deg into it, the state was roomy but no turn-limited horizontal move was,
+    and the safety step chose vertical moves for ever."""
+    pl = Planner(P, GRID)
+    p = np.array([513.2584621540348, 0.004932330816276642, 750.0960884544363])
+    h = np.array([0.8803962223204006, -0.2321847927371, -0.41351265246132174])
+    goal = np.array([650.0, 150.0, 750.0])
+    q = pl.step(p, h, goal, ObstacleMap())
+    assert np.hypot(*(q - p)[:2]) > 1.0
+    _, _, n = fly_keeping_heading(pl, ObstacleMap(), p, h, goal, 300)
+    assert n < 300
+
+
+def test_result_is_exactly_inside_the_area():
+    """Regression: a move along the surface came out at z = -4e-17 and the vehicle's fence
+    rejected it as outside the area (the companion then re-sent it for ever)."""
+    pl = Planner(P, GRID)
+    p, h = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    for _ in range(40):
+        q = pl.step(p, h, (50.0, 50.0, 50.0), ObstacleMap())
+        assert np.all(q >= GRID.lo) and np.all(q <= GRID.hi)
+        if np.linalg.norm(q - p) > 1e-9:
+            h = q - p
+        p = q

@@ -37,10 +37,12 @@ Pipeline
    dive there for ever (pure vertical moves keep the heading). Otherwise the
    best safe direction among a fixed set of turn-limit-respecting candidates
    (the ``direct_turn`` cone around the heading, pure vertical moves) is
-   taken, preferring in this order: roomy (none is when leaving the start
-   corner), horizontal (a vertical move makes no horizontal progress and
-   does not turn, so climbing and diving cannot trap the vehicle), closest
-   to the wanted direction. Only when none is safe, a last resort
+   taken, preferring in this order: horizontal (a vertical move makes no
+   horizontal progress and does not turn, so climbing and diving cannot free
+   a vehicle facing a wall), roomy, or the most room when none is (leaving
+   the start corner; a climbing heading, whose cone of candidates need not
+   hold the circle's next move exactly), closest to the wanted direction.
+   Only when none is safe, a last resort
    picks the safe candidate with the smallest turn (counted in
    :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
    holds its position (counted in :attr:`Planner.holds`).
@@ -108,7 +110,7 @@ class Planner:
         self._turn_radius = self._L / (2.0 * math.sin(math.radians(params.azimuth_step) / 2.0))
         # the roomy circle (module notes, item 4): radius, and the centre's offset from the chord
         beta = math.radians(params.direct_turn)
-        self._room = (
+        self._room_circle = (
             None
             if beta <= 0.0
             else (self._L / (2.0 * math.sin(beta / 2.0)), self._L / (2.0 * math.tan(beta / 2.0)),
@@ -159,8 +161,19 @@ class Planner:
 
         ``heading`` is the direction of the last move (any length > 0), None at
         the start. ``position`` must lie inside the area (ValueError otherwise,
-        as for non-finite input); the result always does too.
+        as for non-finite input); the result always does too, exactly (the
+        candidate checks allow 1e-9 m of round-off; the result is clipped, since
+        an autopilot rejects a setpoint a hair outside its fence).
         """
+        return np.clip(self._step(position, heading, goal, obstacles), self.grid.lo, self.grid.hi)
+
+    def _step(
+        self,
+        position: Sequence[float],
+        heading: Sequence[float] | None,
+        goal: Sequence[float],
+        obstacles: ObstacleMap,
+    ) -> np.ndarray:
         p = as_vec(position, "position")
         if not self._inside(p):
             raise ValueError(f"position {p} lies outside the area {self._lo}..{self._hi}")
@@ -219,29 +232,33 @@ class Planner:
         return True
 
     def _roomy(self, q: Vec, v: Vec, h: Vec | None) -> bool:
-        """After moving along ``v`` to ``q``, a direct-turn circle fits inside the side walls.
+        """After moving along ``v`` to ``q``, a direct-turn circle fits inside the side walls."""
+        return self._room(q, v, h) >= -1e-9
 
-        The heading there is ``v`` (``h`` for a vertical move, which keeps it;
-        no heading at all counts as not roomy). The circle to either side
-        passes through ``q`` and the next moves turned by ``direct_turn`` each;
-        its centre is found from the first of them.
+    def _room(self, q: Vec, v: Vec, h: Vec | None) -> float:
+        """How far (m) the roomier of the two direct-turn circles from ``q`` is from a side wall
+        (negative: it crosses one; -inf without a heading, +inf without a turn limit).
+
+        The heading at ``q`` is ``v`` (``h`` for a vertical move, which keeps
+        it). The circle to either side passes through ``q`` and the next moves
+        turned by ``direct_turn`` each; its centre is found from the first of them.
         """
-        if self._room is None:
-            return True
+        if self._room_circle is None:
+            return math.inf
         d = h if is_vertical(v) else v
         if d is None or is_vertical(d):
-            return False
+            return -math.inf
         n = math.hypot(d[0], d[1])
-        R, k, cb, sb = self._room
+        R, k, cb, sb = self._room_circle
         dn, de = d[0] / n, d[1] / n
-        lo, hi, t = self._lo, self._hi, 1e-9
+        lo, hi = self._lo, self._hi
+        best = -math.inf
         for s in (1.0, -1.0):
             un, ue = dn * cb - s * de * sb, s * dn * sb + de * cb
             cn = q[0] + 0.5 * self._L * un - s * k * ue
             ce = q[1] + 0.5 * self._L * ue + s * k * un
-            if lo[0] + R - t <= cn <= hi[0] - R + t and lo[1] + R - t <= ce <= hi[1] - R + t:
-                return True
-        return False
+            best = max(best, min(cn - lo[0], hi[0] - cn, ce - lo[1], hi[1] - ce) - R)
+        return best
 
     def _holds_goal(self, s: Sphere, g: Vec) -> bool:
         """True when goal ``g`` lies in the influence zone (rho <= rho0) of sphere ``s``."""
@@ -341,7 +358,7 @@ class Planner:
         for v in self._candidates(h):
             q = (p[0] + L * v[0], p[1] + L * v[1], p[2] + L * v[2])
             if self._inside(q) and self._safe(p, q, spheres):
-                key = (self._roomy(q, v, h), not is_vertical(v), dot(v, w))
+                key = (not is_vertical(v), min(self._room(q, v, h), 0.0), dot(v, w))
                 if best_key is None or key > best_key:
                     best, best_key = q, key
         if best is not None:
