@@ -39,6 +39,7 @@ import numpy as np
 
 from companion.config import MissionConfig
 from companion.maps.perception import PerceptionMaps
+from companion.observations import ContactKind
 from companion.planning.obstacles import ObstacleMap
 from companion.planning.turn_limits import turn_ok
 from companion.review.tlog import MissionLog
@@ -60,6 +61,7 @@ class Review:
     duration: float
     path_length: float
     max_speed: float
+    times: np.ndarray
     track: np.ndarray
     confirmed: list[tuple[float, np.ndarray]]
     looks_nothing: int
@@ -196,13 +198,14 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
         duration=float(times[-1] - times[0]) if len(times) else 0.0,
         path_length=float(steps.sum()),
         max_speed=speed,
+        times=times,
         track=track,
         confirmed=[(lk.time, lk.judged) for lk in log.looks if lk.result == "confirmed"],
         looks_nothing=results.count("nothing"),
         looks_out_of_range=results.count("out of range"),
         looks_unanswered=results.count(None),
-        target_contacts=sum(c.kind == 0 for c in contacts),
-        obstacle_contacts=sum(c.kind == 1 for c in contacts),
+        target_contacts=sum(c.kind == ContactKind.TARGET for c in contacts),
+        obstacle_contacts=sum(c.kind == ContactKind.OBSTACLE for c in contacts),
         obstacles=spheres,
         min_clearance=_clearance(track, spheres),
         setpoint_miss_median=float(np.median(miss)) if len(miss) else None,

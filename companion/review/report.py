@@ -180,12 +180,12 @@ def _plan_view(r: Review, log: MissionLog, area: tuple[np.ndarray, np.ndarray] |
     return p.svg()
 
 
-def _depth(r: Review, log: MissionLog, times: np.ndarray) -> str:
+def _depth(r: Review) -> str:
     z = r.track[:, 2] if len(r.track) else np.zeros(1)
-    t = times if len(times) else np.zeros(1)
+    t = r.times if len(r.times) else np.zeros(1)
     p = _Plot("depth over time", (float(t.min()), float(t.max())), (float(z.min()), float(z.max())),
               "vehicle time (s)", "depth (m, down)", flip_y=True)
-    p.line(times, r.track[:, 2], "trk")
+    p.line(r.times, r.track[:, 2], "trk")
     return p.svg()
 
 
@@ -213,9 +213,8 @@ svg { margin: 8px; } svg text { font-size: 11px; } svg text.t { font-size: 13px;
 def html_report(r: Review, log: MissionLog, area: tuple[np.ndarray, np.ndarray] | None = None,
                 title: str = "") -> str:
     """One self-contained HTML page: headline table, plots, events."""
-    times = np.array([a.time_ms / 1000.0 for a in log.scans])
     rows = "\n".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>" for k, v in _rows(r, log))
-    plots = [_plan_view(r, log, area), _depth(r, log, times)]
+    plots = [_plan_view(r, log, area), _depth(r)]
     if r.curve:
         plots.append(_curves(r.curve))
     events = "\n".join(f"<tr><td>{t:.1f}</td><td>{html.escape(e)}</td></tr>" for t, e in _events(r, log))
