@@ -9,16 +9,22 @@ from hypothesis import strategies as st
 
 from companion.config import GainParams, MissionConfig
 from companion.decision.gain import (
+    TERMS,
+    WEIGHT_ORDER,
     SearchGain,
+    Situation,
     attraction_gain,
     exploration_gain,
+    phase_rows,
     phase_weights,
+    revisit_gain,
     steering_cost,
     uncertainty_gain,
 )
 from companion.decision.suspects import SuspectTracker, nearest_within
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
 from companion.observations import Contact, ContactKind
+from companion.strategies import PaperSearch
 
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
 PHI = ball_offsets(1.0)
@@ -58,15 +64,55 @@ def test_attraction_gain_relative_to_best_candidate():
     assert attraction_gain(att, np.array([2, 3]), False).tolist() == [0.0, 0.0]
 
 
+def test_registry_holds_each_term_by_name():
+    """Each behaviour is found by name and is the pure function of its equation."""
+    assert tuple(TERMS) == WEIGHT_ORDER == (
+        "uncertainty", "exploration", "steering", "attraction", "revisit")
+    assert {n: (t.symbol, t.sign) for n, t in TERMS.items()} == {
+        "uncertainty": ("I_A", 1.0), "exploration": ("I_B", 1.0), "steering": ("I_C", -1.0),
+        "attraction": ("I_D", 1.0), "revisit": ("I_E", 1.0)}
+    rng = np.random.default_rng(3)
+    n = GRID.n_cells
+    cells = np.array([(0, 0, 0), (3, 4, 5), (7, 7, 6)])
+    flat = np.asarray(GRID.flat(cells))
+    s = Situation(
+        grid=GRID, cells=cells, moves=np.array([(1, 0, 0), (0, 1, 0), (1, 1, 1)]), flat=flat,
+        phi=PHI, previous_move=np.array([1, 0, 0]), mu=rng.random(n), searched=rng.random(n) < 0.5,
+        attraction=rng.random(n), attraction_active=True, pheromone=rng.random(n), revisit_b=2.0,
+    )
+    expect = {
+        "uncertainty": uncertainty_gain(s.mu, GRID, cells, PHI),
+        "exploration": exploration_gain(s.searched, GRID, cells, PHI),
+        "steering": np.array([0.0, 1.0, 1.0]),
+        "attraction": attraction_gain(s.attraction, flat, True),
+        "revisit": s.pheromone[flat] / 2.0,
+    }
+    for name, values in expect.items():
+        np.testing.assert_array_equal(TERMS[name].score(s), values)
+    np.testing.assert_array_equal(revisit_gain(s.pheromone, flat, 2.0), expect["revisit"])
+
+
+def test_weight_rows_by_name_from_the_mission_rows():
+    p = GainParams(early=(1, 2, 3, 4, 5))
+    early, mid, late = phase_rows(p)
+    assert early == {"uncertainty": 1.0, "exploration": 2.0, "steering": 3.0,
+                     "attraction": 4.0, "revisit": 5.0}
+    assert mid == dict(zip(WEIGHT_ORDER, GainParams().mid, strict=True))
+    assert late["steering"] == 0.0 and late["revisit"] == 0.3
+    assert phase_rows(p)[1]["attraction"] == 0.4  # phase_weights' (1 + cov) does not stick
+
+
 @pytest.mark.parametrize(
     ("cov", "row", "wd"), [(0.0, 0, 0.1), (0.49, 0, 0.1), (0.5, 1, 0.6), (0.79, 1, 0.716), (0.8, 2, 0.72)]
 )
 def test_phase_rows_of_eq25(cov, row, wd):
     r, w = phase_weights(cov, GainParams())
     assert r == row
-    assert w[3] == pytest.approx(wd)
+    assert set(w) == set(TERMS)
+    assert w["attraction"] == pytest.approx(wd)
+    assert w["uncertainty"] == (0.6 if row == 0 else 0.4)
     if row == 2:
-        assert w[2] == 0.0  # third row has no steering term
+        assert w["steering"] == 0.0  # third row has no steering term
 
 
 def _evaluate(gain, cell, prev=None, move=None, blocked=None, mu=None):
@@ -99,7 +145,43 @@ def test_decision_prefers_uncertain_and_skips_blocked():
                   blocked=lambda pts: np.linalg.norm(pts - block, axis=1) < 1)
     assert d.cell != (5, 4, 4)
     assert d.gain[d.blocked].tolist() == [0.0]
-    assert set(d.contributions()) == {"A", "B", "C", "D", "E"}
+    assert tuple(d.contributions()) == d.names == tuple(TERMS)
+
+
+def test_decision_keeps_terms_by_name_and_contributions_sum_to_its_gain():
+    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    d = _evaluate(gain, (4, 4, 4), move=np.array([1, 0, 0]))
+    steer = d.terms[:, d.names.index("steering")]
+    np.testing.assert_array_equal(steer, steering_cost(d.moves, np.array([1, 0, 0])))
+    assert d.weights[d.names.index("steering")] == -GainParams().early[2]  # a cost: minus
+    r = d.record(17)
+    assert (r.step, r.cell, r.phase) == (17, d.cell, 0)
+    assert r.gain == d.gain[d.chosen]
+    assert dict(r.contributions) == d.contributions()
+    assert sum(r.contributions.values()) == pytest.approx(r.gain)
+    assert r.contributions["uncertainty"] == pytest.approx(0.6)  # wA * I_A, all uncertain
+    assert r.contributions["steering"] == 0.0 and str(r.contributions["steering"]) == "0.0"
+
+
+def test_paper_search_keeps_a_bounded_log_of_its_gain_decisions():
+    class Small(PaperSearch):
+        decision_log_size = 5
+
+    s = Small(MissionConfig())
+    assert s.last_decision is None and s.decisions == 0
+    pos = np.array([50.0, 50.0, 50.0])
+    for k in range(30):  # no scans: no progress, so the watchdog steps in now and then
+        goal = s.next_goal(10 * k, pos)
+        last = s.last_decision
+        if last is not None and last.step == 10 * k:  # a gain decision
+            assert s.grid.index_of(goal) == last.cell
+            assert sum(last.contributions.values()) == pytest.approx(last.gain)
+        pos = goal
+    assert s.decisions == 30 and s.stall_goals >= 1  # the watchdog's decisions leave no record
+    assert len(s.decision_log) == 5 and s.decision_log[-1] is s.last_decision
+    steps = [r.step for r in s.decision_log]
+    assert steps == sorted(steps) and len(set(steps)) == 5
+    assert all(tuple(r.contributions) == tuple(TERMS) and r.phase == 0 for r in s.decision_log)
 
 
 def _tracker():
@@ -192,6 +274,9 @@ def test_any_decision_is_an_allowed_neighbour(cell, prev, seed, cov, blocked_sha
         assert not d.blocked[d.chosen]
     assert np.all(d.gain[d.blocked] == 0.0)
     assert d.gain[d.chosen] == pytest.approx(d.terms[d.chosen] @ d.weights) or d.blocked[d.chosen]
+    r = d.record(0)
+    assert r.phase == phase_weights(cov, GainParams())[0]
+    assert sum(r.contributions.values()) == pytest.approx(r.gain, abs=1e-12) or d.blocked[d.chosen]
 
 
 @settings(max_examples=60, deadline=None)

@@ -1,10 +1,14 @@
 """The search gain function, Eq. 25-28: five terms and the arbiter that weighs them.
 
-Following MOOS-IvP's helm, each term ("behaviour") is a pure function that
-scores the candidate moves and knows nothing of the others; :class:`SearchGain`
-is the arbiter that holds the phase weights of Eq. 25 in one place, adds the
-weighted terms, picks the best move and reports every term's contribution
-(the review tool plots them).
+Following MOOS-IvP's helm, each term ("behaviour") is a pure scoring function
+registered by name in :data:`TERMS`; it reads the candidate moves and the k-1
+maps (a :class:`Situation`) and knows nothing of the other terms or of the
+weights. :class:`SearchGain` is the arbiter: it takes the weights of the
+current phase of Eq. 25 by term name (:func:`phase_weights`, derived from
+:class:`~companion.config.GainParams` in :func:`phase_rows` only), adds the
+weighted terms, picks the best move and keeps every term's contribution, which
+:meth:`Decision.record` condenses into a plain :class:`DecisionRecord` for
+logs and review.
 
 Candidates (section 2.4, Fig. 4): the 26 neighbours of the current cell that
 lie inside the area, except the previous cell. A candidate whose centre lies
@@ -25,7 +29,8 @@ Interpretations (DESIGN.md section 4 and errata):
 * Eq. 27 as printed sums S_b (searched); the text means the *unsearched*
   fraction, which is what we compute.
 * I_C (steering cost) is 1 when the move's direction differs from the previous
-  move's, 0 otherwise (and 0 for the first move).
+  move's, 0 otherwise (and 0 for the first move). It is the one cost of Eq. 25
+  (``- w_C I_C``): its term's ``sign`` is -1, the weights stay positive as printed.
 * I_D: the attraction values of the 26 candidates divided by the largest of
   them, so the best-attracted candidate scores 1 wherever the vehicle is (the
   transient of Eq. 21 is tiny far from the source, see
@@ -37,8 +42,9 @@ Interpretations (DESIGN.md section 4 and errata):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
@@ -47,18 +53,20 @@ from companion.geometry import NEIGHBOUR_OFFSETS, Grid, ball_offsets
 
 __all__ = [
     "TERMS",
+    "WEIGHT_ORDER",
+    "Term",
+    "Situation",
     "Decision",
+    "DecisionRecord",
     "SearchGain",
     "uncertainty_gain",
     "exploration_gain",
     "steering_cost",
     "attraction_gain",
     "revisit_gain",
+    "phase_rows",
     "phase_weights",
 ]
-
-#: Term names in the order of the weight tuples of :class:`GainParams`.
-TERMS = ("A", "B", "C", "D", "E")
 
 
 def _phi_sum(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
@@ -116,30 +124,115 @@ def revisit_gain(pheromone: np.ndarray, flat: np.ndarray, upper: float) -> np.nd
     return pheromone[flat] / upper
 
 
-def phase_weights(cov: float, params: GainParams) -> tuple[int, np.ndarray]:
-    """Eq. 25: the row (0, 1, 2) selected by coverage ``cov`` and its weights (wA..wE).
+# -- the behaviours, by name ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Situation:
+    """What a term may read at one decision: the candidates and the k-1 maps (flat arrays).
+
+    ``cells`` (c, 3) are the candidate cell indices, ``moves`` (c, 3) the moves
+    to them, ``flat`` (c,) their flat indices; ``phi`` the sonar-ball offsets of
+    Eq. 26-27; ``revisit_b`` the pheromone bound B of Eq. 21.
+    """
+
+    grid: Grid
+    cells: np.ndarray
+    moves: np.ndarray
+    flat: np.ndarray
+    phi: np.ndarray
+    previous_move: np.ndarray | None
+    mu: np.ndarray
+    searched: np.ndarray
+    attraction: np.ndarray
+    attraction_active: bool
+    pheromone: np.ndarray
+    revisit_b: float
+
+
+@dataclass(frozen=True)
+class Term:
+    """One behaviour: a pure scoring function of a :class:`Situation`, one value per candidate.
+
+    ``symbol`` is the paper's name (I_A..I_E), ``sign`` how Eq. 25 adds it
+    (+1 for a gain, -1 for the steering cost).
+    """
+
+    symbol: str
+    sign: float
+    score: Callable[[Situation], np.ndarray]
+
+
+#: The registry of behaviours, by name; the arbiter adds them in this order.
+TERMS: Mapping[str, Term] = MappingProxyType({
+    "uncertainty": Term("I_A", 1.0, lambda s: uncertainty_gain(s.mu, s.grid, s.cells, s.phi)),
+    "exploration": Term("I_B", 1.0, lambda s: exploration_gain(s.searched, s.grid, s.cells, s.phi)),
+    "steering": Term("I_C", -1.0, lambda s: steering_cost(s.moves, s.previous_move)),
+    "attraction": Term("I_D", 1.0, lambda s: attraction_gain(s.attraction, s.flat, s.attraction_active)),
+    "revisit": Term("I_E", 1.0, lambda s: revisit_gain(s.pheromone, s.flat, s.revisit_b)),
+})
+
+#: The term names of the mission file's weight rows ``early``/``mid``/``late`` = [wA, .., wE]
+#: (the column order of Eq. 25); used by :func:`phase_rows` only.
+WEIGHT_ORDER = ("uncertainty", "exploration", "steering", "attraction", "revisit")
+
+
+def phase_rows(params: GainParams) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+    """The three rows of Eq. 25 as written in the mission file, as term name -> weight.
+
+    The one place the mission file's five-number rows are given names. Weights are
+    as printed (positive; the steering cost's minus sign is its term's ``sign``).
+    """
+    early, mid, late = (
+        {name: float(w) for name, w in zip(WEIGHT_ORDER, row, strict=True)}
+        for row in (params.early, params.mid, params.late)
+    )
+    return early, mid, late
+
+
+def phase_weights(cov: float, params: GainParams) -> tuple[int, dict[str, float]]:
+    """Eq. 25: the row (0, 1, 2) selected by coverage ``cov`` and its weights by term name.
 
     In rows 2 and 3 the attraction weight is multiplied by (1 + cov).
     """
+    rows = phase_rows(params)
     if cov < params.phase_mid:
-        return 0, np.asarray(params.early, dtype=float)
-    row, w = (1, params.mid) if cov < params.phase_late else (2, params.late)
-    out = np.asarray(w, dtype=float).copy()
-    out[3] *= 1.0 + cov
-    return row, out
+        return 0, rows[0]
+    row = 1 if cov < params.phase_late else 2
+    w = rows[row]
+    w["attraction"] *= 1.0 + cov
+    return row, w
+
+
+# -- decisions --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DecisionRecord:
+    """A decision in plain values, for logs and review: the step it was taken at, the
+    chosen cell, the phase row of Eq. 25 (0, 1, 2), the chosen candidate's total gain
+    and each term's signed, weighted contribution to it (term name -> w * I)."""
+
+    step: int
+    cell: tuple[int, int, int]
+    phase: int
+    gain: float
+    contributions: Mapping[str, float]
 
 
 @dataclass(frozen=True)
 class Decision:
     """One decision: the chosen cell and, per candidate, every term and the total gain.
 
-    ``terms`` has shape (c, 5) (I_A..I_E, unweighted), ``weights`` the signed
-    weights applied (wC negative), ``gain`` the total per candidate (0 for
-    blocked ones), ``chosen`` the index into ``candidates`` of the pick.
+    ``terms`` has shape (c, n) (the unweighted values of the terms ``names``, in
+    that order), ``weights`` the signed weights applied (wC negative), ``gain``
+    the total per candidate (0 for blocked ones), ``chosen`` the index into
+    ``candidates`` of the pick, ``phase`` the row of Eq. 25.
     """
 
     candidates: np.ndarray
     moves: np.ndarray
+    names: tuple[str, ...]
     terms: np.ndarray
     weights: np.ndarray
     gain: np.ndarray
@@ -157,13 +250,19 @@ class Decision:
         return self.moves[self.chosen]
 
     def contributions(self) -> dict[str, float]:
-        """Weighted contribution of each term to the chosen candidate's gain."""
-        t = self.terms[self.chosen] * self.weights
-        return {name: float(v) for name, v in zip(TERMS, t, strict=True)}
+        """Signed weighted contribution of each term to the chosen candidate's gain, by name
+        (they sum to it, up to rounding, unless the pick is blocked: its gain is 0)."""
+        t = self.terms[self.chosen] * self.weights + 0.0  # + 0.0: no -0.0 for an unpaid cost
+        return {name: float(v) for name, v in zip(self.names, t, strict=True)}
+
+    def record(self, step: int) -> DecisionRecord:
+        """This decision, taken at ``step``, as a :class:`DecisionRecord`."""
+        return DecisionRecord(step, self.cell, self.phase, float(self.gain[self.chosen]),
+                              MappingProxyType(self.contributions()))
 
 
 class SearchGain:
-    """The arbiter of Eq. 25 over the 26-neighbour moves."""
+    """The arbiter of Eq. 25 over the 26-neighbour moves and the terms of :data:`TERMS`."""
 
     def __init__(self, params: GainParams, grid: Grid, sensor_range: float, revisit_b: float):
         self.params = params
@@ -198,22 +297,19 @@ class SearchGain:
         cand, moves = cand[keep], NEIGHBOUR_OFFSETS[keep]
         if len(cand) == 0:
             return None
-        flat = np.asarray(self.grid.flat(cand))
-        terms = np.stack(
-            [
-                uncertainty_gain(mu, self.grid, cand, self.phi),
-                exploration_gain(searched, self.grid, cand, self.phi),
-                steering_cost(moves, previous_move),
-                attraction_gain(attraction, flat, attraction_active),
-                revisit_gain(pheromone, flat, self.revisit_b),
-            ],
-            axis=1,
+        situation = Situation(
+            grid=self.grid, cells=cand, moves=moves, flat=np.asarray(self.grid.flat(cand)),
+            phi=self.phi, previous_move=previous_move, mu=mu, searched=searched,
+            attraction=attraction, attraction_active=attraction_active, pheromone=pheromone,
+            revisit_b=self.revisit_b,
         )
+        names = tuple(TERMS)
+        terms = np.stack([TERMS[name].score(situation) for name in names], axis=1)
         phase, w = phase_weights(coverage, self.params)
-        signed = w * np.array([1.0, 1.0, -1.0, 1.0, 1.0])
+        signed = np.array([TERMS[name].sign * w[name] for name in names])
         gain = terms @ signed
         is_blocked = np.asarray(blocked(self.grid.centre(cand)), dtype=bool)
         gain = np.where(is_blocked, 0.0, gain)
         order = np.where(is_blocked, -np.inf, gain)
         chosen = int(np.argmax(order))
-        return Decision(cand, moves, terms, signed, gain, is_blocked, chosen, phase)
+        return Decision(cand, moves, names, terms, signed, gain, is_blocked, chosen, phase)

@@ -14,13 +14,21 @@ coverage nor lowered the total uncertainty by at least
 uncertainty, discounted by distance (``mu / (1 + d / 2R)``), flown to
 directly; gain decisions resume from there. It never fires while the paper's
 rule makes progress, so the default behaviour is the paper's.
+
+Every gain decision is kept as a plain :class:`~companion.decision.gain.DecisionRecord`
+(step, cell, phase of Eq. 25, total gain and each term's weighted contribution) in
+the bounded :attr:`PaperSearch.decision_log`, newest last (:attr:`PaperSearch.last_decision`),
+for a log or review tool; :attr:`PaperSearch.decisions` counts every decision, the
+watchdog's and the fallback's too, which leave no record.
 """
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
-from companion.decision.gain import Decision, SearchGain
+from companion.decision.gain import DecisionRecord, SearchGain
 from companion.strategies.base import Searcher
 
 __all__ = ["PaperSearch"]
@@ -30,6 +38,8 @@ class PaperSearch(Searcher):
     """Gain-function search (the paper's method, default strategy)."""
 
     name = "paper"
+    #: how many gain decisions :attr:`decision_log` keeps (the oldest drop out)
+    decision_log_size = 256
 
     def __init__(self, cfg) -> None:
         super().__init__(cfg)
@@ -40,8 +50,13 @@ class PaperSearch(Searcher):
         self.steps_on_goal = 0
         self.history: list[tuple[float, float]] = []
         self.stall_goals = 0
-        self.last_decision: Decision | None = None
+        self.decision_log: deque[DecisionRecord] = deque(maxlen=self.decision_log_size)
         self.decisions = 0
+
+    @property
+    def last_decision(self) -> DecisionRecord | None:
+        """The latest gain decision's record; None before the first."""
+        return self.decision_log[-1] if self.decision_log else None
 
     def goal_reached(self, position: np.ndarray) -> bool:
         """Reached: near the goal cell's centre, or inside the goal cell for a long while
@@ -109,7 +124,7 @@ class PaperSearch(Searcher):
         if decision is None or decision.blocked[decision.chosen]:
             target = self._most_uncertain(position)
             return None if target is None else self._set_goal(target)
-        self.last_decision = decision
+        self.decision_log.append(decision.record(step))
         self.previous_cell, self.previous_move = cell, decision.move
         return self._set_goal(decision.cell)
 
