@@ -6,6 +6,12 @@ one TOML section per table (``[sonar]``, ``[probability]``, ...), see
 ``docs/mission-reference.md`` (generated from these tables by
 ``python -m companion params --markdown``).
 
+Thresholds derived from the cell size are derived here, once, as properties
+of :class:`MissionConfig` (:attr:`~MissionConfig.goal_radius`,
+:attr:`~MissionConfig.goal_patience`) from the named constants below, so that
+changing ``[area] cell`` changes them all. Those derived from the sonar range
+live on :class:`companion.sonar_model.SonarModel`.
+
 Equation numbers are those of Li et al., *Machines* 2021, 9, 147.
 """
 
@@ -27,7 +33,16 @@ __all__ = [
     "PlannerParams",
     "MissionConfig",
     "TABLES",
+    "GOAL_CELL_FRACTION",
+    "GOAL_CELL_CROSSINGS",
 ]
+
+#: A search goal (a cell centre, a waypoint) is reached within this fraction of a cell
+#: of it, or within ``[planner] arrive_distance`` if that is larger (:attr:`MissionConfig.goal_radius`).
+GOAL_CELL_FRACTION = 0.25
+#: The paper strategy also takes its goal cell as reached once the vehicle has spent
+#: the steps of this many cell lengths inside it (:attr:`MissionConfig.goal_patience`).
+GOAL_CELL_CROSSINGS = 3
 
 
 @dataclass(frozen=True)
@@ -231,4 +246,17 @@ class MissionConfig:
     def step_length(self) -> float:
         """Metres flown per step (section 7: 2 m)."""
         return self.planner.speed * self.planner.step
+
+    @property
+    def goal_radius(self) -> float:
+        """Distance (m) within which a search goal is reached:
+        ``max(arrive_distance, GOAL_CELL_FRACTION * cell)`` (25 m for 100 m cells)."""
+        return max(self.planner.arrive_distance, GOAL_CELL_FRACTION * self.area.cell)
+
+    @property
+    def goal_patience(self) -> float:
+        """Steps inside its goal cell after which the paper strategy takes the goal as reached
+        (the turn limits may keep a vehicle circling a small cell's centre):
+        ``GOAL_CELL_CROSSINGS * cell / step_length`` (150 for 100 m cells at 2 m a step)."""
+        return GOAL_CELL_CROSSINGS * self.area.cell / self.step_length
 

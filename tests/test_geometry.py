@@ -7,7 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.config import MissionConfig
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
+from companion.sonar_model import SonarModel
 
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
 
@@ -74,3 +76,17 @@ def test_paper_literal_lattice_is_cell_centres():
     assert lat.per_cell == 1
     v = lat.in_view(np.array([450.0, 450.0, 450.0]))
     assert len(v.cells) == 7  # the centre cell and its 6 face neighbours at exactly 100 m
+
+
+def test_sonar_model_from_config_derives_once():
+    cfg = MissionConfig()
+    sonar = SonarModel.from_config(cfg)
+    assert sonar.grid == GRID and sonar.lattice.grid == GRID and sonar.lattice.s == 4
+    assert (sonar.range, sonar.pd, sonar.pf) == (100.0, 0.9, 0.1)
+    assert sonar.range_cells == 1.0 and sonar.sample_volume == 25.0**3
+    assert len(sonar.detection_surface) == 7  # phi(a) of Eq. 26-27 on the paper's grid
+    other = Grid((0.0, 0.0, 0.0), (400.0, 400.0, 400.0), 100.0)
+    with pytest.raises(ValueError, match="grid"):
+        SonarModel(other, sonar.lattice, 100.0, 0.9, 0.1)
+    with pytest.raises(ValueError, match="range"):
+        SonarModel(GRID, sonar.lattice, 50.0, 0.9, 0.1)

@@ -39,9 +39,11 @@ from companion.maps.probability import (
 from companion.maps.revisit import RevisitMap
 from companion.maps.status import StatusMap
 from companion.observations import Contact, ContactKind, Scan
+from companion.sonar_model import SonarModel
 
 PD, PF = 0.9, 0.1
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
+SONAR = SonarModel.from_config(MissionConfig())  # GRID, 25 m sample spacing, R = 100 m
 
 
 def maps(cell: float = 100.0, spacing: float = 25.0, **tables) -> PerceptionMaps:
@@ -145,8 +147,7 @@ def test_one_point_per_cell_is_the_paper_literal_update(moves):
 
 
 def test_partly_seen_cell_keeps_its_uncertainty():
-    lat = SampleLattice(GRID, 25.0, 100.0)
-    pm = ProbabilityMap(GRID, lat, SonarParams(), ProbabilityParams())
+    pm = ProbabilityMap(SONAR, ProbabilityParams())
     for _ in range(40):
         pm.update(one_cell_view(10, range(32)), np.empty(0, dtype=np.int64))  # half seen
         pm.update(one_cell_view(20, range(64)), np.empty(0, dtype=np.int64))  # fully seen
@@ -426,7 +427,7 @@ def test_coarse_transient_equals_fine_when_factor_one():
 
 
 def test_revisit_only_above_coverage_and_fades_after_visit():
-    rm = RevisitMap(GRID, RevisitParams(), PD, PF, window=4)
+    rm = RevisitMap(SONAR, RevisitParams(), window=4)
     c = GRID.flat((4, 4, 4))
     p = np.zeros(GRID.n_cells)
     p[c] = 0.1  # one miss from 0.5: inside Eq. 22
@@ -444,7 +445,7 @@ def test_revisit_only_above_coverage_and_fades_after_visit():
 
 
 def test_revisit_release_rule():
-    rm = RevisitMap(GRID, RevisitParams(), PD, PF)
+    rm = RevisitMap(SONAR, RevisitParams())
     p = np.full(GRID.n_cells, 0.3)
     p[0], p[1], p[2] = 1.0 / 82.0, 0.5, 0.01
     seen = np.ones(GRID.n_cells, dtype=np.int64)
@@ -493,7 +494,7 @@ def test_observe_runs_on_coarse_and_fine_grids(cell):
 
 
 def test_revisit_window_forgets_what_it_left():
-    rm = RevisitMap(GRID, RevisitParams(), PD, PF, window=4)
+    rm = RevisitMap(SONAR, RevisitParams(), window=4)
     p = np.full(GRID.n_cells, 0.02)  # inside Eq. 22: 1/82 <= 0.02 < 0.5
     seen = np.ones(GRID.n_cells, dtype=np.int64)
     rm.advance(0, GRID.flat((0, 0, 0)), p, seen, 0.9)

@@ -1,9 +1,9 @@
 """All real-time perception maps of one mission (Li et al. 2021, section 3).
 
-:class:`PerceptionMaps` builds the grid from ``[area]``, the sample lattice
-from ``[sonar]`` and owns the probability/uncertainty map (3.1-3.2), the
-search-status map (3.5), the attraction-source map (3.3) and the
-revisit-pheromone map (3.4). The caller feeds it every sonar scan
+:class:`PerceptionMaps` takes the mission's sonar model (grid, sample
+lattice, pd, pf: :class:`~companion.sonar_model.SonarModel`) and owns the
+probability/uncertainty map (3.1-3.2), the search-status map (3.5), the
+attraction-source map (3.3) and the revisit-pheromone map (3.4). The caller feeds it every sonar scan
 (:meth:`~PerceptionMaps.observe`, each step), the camera's verdicts
 (:meth:`~PerceptionMaps.confirm` / :meth:`~PerceptionMaps.reject`) and calls
 :meth:`~PerceptionMaps.decide_update` before each decision; it reads the maps
@@ -18,18 +18,17 @@ these maps (they feed the planner's obstacle map).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from companion.config import MissionConfig
-from companion.geometry import Grid, SampleLattice, View
+from companion.geometry import View
 from companion.maps.attraction import AttractionMap
 from companion.maps.cells import check_cell, check_vector
 from companion.maps.probability import ProbabilityMap, scan_view, target_cells
-from companion.maps.revisit import MIN_WINDOW, RevisitMap
+from companion.maps.revisit import RevisitMap
 from companion.maps.status import StatusMap
 from companion.observations import Scan
+from companion.sonar_model import SonarModel
 
 __all__ = ["PerceptionMaps"]
 
@@ -37,20 +36,20 @@ __all__ = ["PerceptionMaps"]
 class PerceptionMaps:
     """The perception maps of section 3 for one mission configuration.
 
-    Attributes: ``grid``, ``lattice``, ``probability`` (:class:`ProbabilityMap`),
-    ``status`` (:class:`StatusMap`), ``attraction_map`` (:class:`AttractionMap`),
+    Attributes: ``sonar`` (the :class:`~companion.sonar_model.SonarModel`, built
+    from ``cfg`` unless given), its ``grid`` and ``lattice``, ``probability``
+    (:class:`ProbabilityMap`), ``status`` (:class:`StatusMap`), ``attraction_map`` (:class:`AttractionMap`),
     ``revisit_map`` (:class:`RevisitMap`). Read the maps via the properties.
     """
 
-    def __init__(self, cfg: MissionConfig) -> None:
-        a, s = cfg.area, cfg.sonar
-        self.grid = Grid(tuple(a.origin), tuple(a.size), a.cell)
-        self.lattice = SampleLattice(self.grid, s.sample_spacing, s.range)
-        self.probability = ProbabilityMap(self.grid, self.lattice, s, cfg.probability)
+    def __init__(self, cfg: MissionConfig, sonar: SonarModel | None = None) -> None:
+        self.sonar = SonarModel.from_config(cfg) if sonar is None else sonar
+        self.grid = self.sonar.grid
+        self.lattice = self.sonar.lattice
+        self.probability = ProbabilityMap(self.sonar, cfg.probability)
         self.status = StatusMap(self.lattice, cfg.status)
         self.attraction_map = AttractionMap(self.grid, cfg.attraction)
-        window = max(MIN_WINDOW, math.ceil(s.range / a.cell) + 1)
-        self.revisit_map = RevisitMap(self.grid, cfg.revisit, s.pd, s.pf, window)
+        self.revisit_map = RevisitMap(self.sonar, cfg.revisit)
 
     def observe(self, scan: Scan, step: int) -> View:
         """Fuse one sonar scan taken at mission ``step``; returns its :class:`View`.

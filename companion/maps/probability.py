@@ -59,10 +59,11 @@ import math
 
 import numpy as np
 
-from companion.config import ProbabilityParams, SonarParams
+from companion.config import ProbabilityParams
 from companion.geometry import Grid, SampleLattice, View
 from companion.maps.cells import check_cell, check_vector
 from companion.observations import ContactKind, Scan
+from companion.sonar_model import SonarModel
 
 __all__ = [
     "q_of_p",
@@ -233,6 +234,8 @@ class ProbabilityMap:
 
     Attributes (read-only for callers; arrays are updated in place):
 
+    * ``sonar`` — the :class:`~companion.sonar_model.SonarModel` (grid, lattice, pd, pf);
+      ``grid`` and ``lattice`` are its.
     * ``L`` — (n_cells, per_cell) per-sample log-likelihood ratios (module doc).
     * ``p`` — (n_cells,) probability ``p_a`` (Eq. 6), 1 for confirmed cells.
     * ``q`` — (n_cells,) log-odds ``Q_a`` (Eq. 15), -inf for confirmed cells.
@@ -242,15 +245,11 @@ class ProbabilityMap:
     * ``p_max`` — Eq. 14 bound; ``l_max`` the per-point clip of ``L``.
     """
 
-    def __init__(
-        self, grid: Grid, lattice: SampleLattice, sonar: SonarParams, prob: ProbabilityParams
-    ) -> None:
+    def __init__(self, sonar: SonarModel, prob: ProbabilityParams) -> None:
         _check_sensor(sonar.pd, sonar.pf)
-        if lattice.grid != grid:
-            raise ValueError("the sample lattice must be built on the same grid")
-        self.grid = grid
-        self.lattice = lattice
-        self.pd, self.pf = sonar.pd, sonar.pf
+        self.sonar = sonar
+        self.grid = sonar.grid
+        self.lattice = sonar.lattice
         self.k = prob.k
         self.p_min = prob.p_min
         self.p_max = p_max(sonar.pd, sonar.pf)
@@ -260,10 +259,10 @@ class ProbabilityMap:
         # Eq. 14 per point: logit(p_max) - logit(p0), with logit = -Q
         self.l_max = self.q0 - float(q_of_p(self.p_max))
         # Eq. 16/17 as log-likelihood ratios of "target at point" vs "no target"
-        self.l_hit = math.log(self.pd / self.pf)
-        self.l_miss = math.log((1.0 - self.pd) / (1.0 - self.pf))
-        n = grid.n_cells
-        self.L = np.zeros((n, lattice.per_cell))
+        self.l_hit = math.log(sonar.pd / sonar.pf)
+        self.l_miss = math.log((1.0 - sonar.pd) / (1.0 - sonar.pf))
+        n = self.grid.n_cells
+        self.L = np.zeros((n, self.lattice.per_cell))
         self.q = np.full(n, self.q0)
         self.p = np.full(n, float(p_of_q(self.q0)))
         self.mu = np.full(n, float(uncertainty(self.q0, self.k)))

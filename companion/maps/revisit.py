@@ -27,9 +27,10 @@ inside the current window: cells of the previous window that the new one no
 longer covers are set to 0, so pheromone left behind is forgotten rather than
 frozen (frozen values would come back stale, without the decay of the steps
 spent away). The gain reads only the 26 neighbours of the vehicle's cell,
-which lie inside the window. Choose ``window`` at least the sonar range in
+which lie inside the window. ``window`` should be at least the sonar range in
 cells plus one, so that every cell whose probability the sonar could have
-changed since the previous decision is inside it.
+changed since the previous decision is inside it; by default it is that
+(and at least ``MIN_WINDOW``).
 """
 
 from __future__ import annotations
@@ -39,10 +40,10 @@ import math
 import numpy as np
 
 from companion.config import RevisitParams
-from companion.geometry import Grid
 from companion.maps.cells import check_cell
 from companion.maps.diffusion import shunting_step
 from companion.maps.probability import revisit_lower_bound
+from companion.sonar_model import SonarModel
 
 __all__ = ["MAX_ITERATIONS", "MIN_WINDOW", "releasing", "RevisitMap"]
 
@@ -71,21 +72,22 @@ class RevisitMap:
 
     * ``values`` — (n_cells,) pheromone, flat C order.
     * ``last_visit`` — (n_cells,) step of the last visit, -inf when never.
-    * ``window`` — half-width (cells) of the integration window.
-    * ``lower`` — the left side of Eq. 22.
+    * ``window`` — half-width (cells) of the integration window (module doc).
+    * ``lower`` — the left side of Eq. 22 (from the sonar model's pd, pf).
     """
 
-    def __init__(
-        self, grid: Grid, params: RevisitParams, pd: float, pf: float, window: int = MIN_WINDOW
-    ) -> None:
+    def __init__(self, sonar: SonarModel, params: RevisitParams, window: int | None = None) -> None:
+        if window is None:
+            # module doc: at least the sonar range in cells plus one
+            window = max(MIN_WINDOW, math.ceil(sonar.range_cells) + 1)
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"window must be a whole number of cells >= 1, got {window!r}")
-        self.grid = grid
+        self.grid = sonar.grid
         self.params = params
         self.window = window
-        self.lower = revisit_lower_bound(pd, pf)
-        self.values = np.zeros(grid.n_cells)
-        self.last_visit = np.full(grid.n_cells, -math.inf)
+        self.lower = revisit_lower_bound(sonar.pd, sonar.pf)
+        self.values = np.zeros(self.grid.n_cells)
+        self.last_visit = np.full(self.grid.n_cells, -math.inf)
         self._last_step: int | None = None
         self._window = np.empty(0, dtype=np.int64)  # flat cells of the last window
 

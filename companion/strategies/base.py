@@ -38,6 +38,7 @@ from companion.maps.perception import PerceptionMaps
 from companion.observations import Scan, Verdict
 from companion.planning.obstacles import ObstacleMap
 from companion.planning.planner import Planner
+from companion.sonar_model import SonarModel
 
 __all__ = ["Mode", "StepInput", "StepOutput", "Searcher"]
 
@@ -116,12 +117,13 @@ class Searcher:
 
     def __init__(self, cfg: MissionConfig) -> None:
         self.cfg = cfg
-        self.maps = PerceptionMaps(cfg)
-        self.grid = self.maps.grid
+        # one sonar model (grid, lattice, R, pd, pf) for the maps, the tracker and the strategy
+        self.sonar = SonarModel.from_config(cfg)
+        self.grid = self.sonar.grid
+        self.maps = PerceptionMaps(cfg, self.sonar)
         self.obstacles = ObstacleMap()
         self.planner = Planner(cfg.planner, self.grid)
-        lat = self.maps.lattice
-        self.tracker = SuspectTracker(cfg, self.grid, lat.h**3)
+        self.tracker = SuspectTracker(cfg, self.sonar)
         self.mode = Mode.SEARCH
         self.goal: np.ndarray | None = None
         self.heading: np.ndarray | None = None
@@ -136,11 +138,10 @@ class Searcher:
         raise NotImplementedError
 
     def goal_reached(self, position: np.ndarray) -> bool:
-        """Reached: within ``max(arrive_distance, cell / 4)`` of the goal (strategies may widen it)."""
+        """Reached: within :attr:`MissionConfig.goal_radius` of the goal (strategies may widen it)."""
         if self.goal is None:
             return True
-        near = max(self.cfg.planner.arrive_distance, 0.25 * self.grid.cell)
-        return float(np.linalg.norm(position - self.goal)) <= near
+        return float(np.linalg.norm(position - self.goal)) <= self.cfg.goal_radius
 
     # -- the step -------------------------------------------------------------
     def step(self, inp: StepInput) -> StepOutput:
