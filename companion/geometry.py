@@ -27,7 +27,6 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -99,21 +98,37 @@ class Grid:
     def hi(self) -> np.ndarray:
         return self.lo + np.asarray(self.size, dtype=float)
 
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Boolean mask (...,): which NED points (..., 3) (m) lie inside the area, faces included
+        (1e-9 m of round-off allowed)."""
+        a = np.asarray(points, dtype=float)
+        eps = 1e-9
+        return np.all((a >= self.lo - eps) & (a <= self.hi + eps), axis=-1)
+
     def contains(self, pos: np.ndarray) -> bool:
         """True when the NED point ``pos`` (m) lies inside the area (faces included)."""
-        (a, b, c), (x, y, z) = self.origin, self.size
-        n, e, d = (float(v) for v in pos)
-        eps = 1e-9
-        return (a - eps <= n <= a + x + eps and b - eps <= e <= b + y + eps
-                and c - eps <= d <= c + z + eps)
+        return bool(self.inside(pos))
+
+    def ned_to_index(self, points: np.ndarray) -> np.ndarray:
+        """Cell indices (..., 3) (int64) of NED points (..., 3) (m): ``floor((p - origin) / cell)``
+        per axis, clipped into the grid, so the area's faces belong to the inner cell (and a
+        point outside the area to the nearest cell). The inverse, up to the point's offset in
+        its cell, is :meth:`centre`. ValueError on non-finite points or a last axis not of 3."""
+        a = np.asarray(points, dtype=float)
+        if a.shape[-1:] != (3,) or not np.isfinite(a).all():
+            raise ValueError(f"points must be finite NED 3-vectors (m), got {points!r}")
+        i = np.floor((a - self.lo) / self.cell)
+        return np.clip(i, 0, np.asarray(self.shape) - 1).astype(np.int64)
+
+    def ned_to_flat(self, points: np.ndarray) -> np.ndarray | int:
+        """Flat cell indices (...,) of NED points (..., 3) (an int for one point); see
+        :meth:`ned_to_index`."""
+        return self.flat(self.ned_to_index(points))
 
     def index_of(self, pos: np.ndarray) -> tuple[int, int, int]:
-        """Cell index ``(m, n, k)`` holding NED point ``pos``; faces belong to the inner cell."""
-        out = []
-        for v, o, count in zip(pos, self.origin, self.shape, strict=True):
-            i = math.floor((float(v) - o) / self.cell)
-            out.append(0 if i < 0 else count - 1 if i >= count else i)
-        return out[0], out[1], out[2]
+        """Cell index ``(m, n, k)`` holding NED point ``pos`` (one point; :meth:`ned_to_index`)."""
+        m, n, k = self.ned_to_index(pos).tolist()
+        return m, n, k
 
     def flat(self, idx: np.ndarray | tuple[int, int, int]) -> np.ndarray | int:
         """Flat index of cell index ``idx`` (shape (..., 3) or a triple)."""

@@ -37,6 +37,48 @@ def test_index_centre_flat_round_trip(p):
     assert GRID.index_of(c) == idx
 
 
+points = st.lists(st.tuples(*[st.floats(-100, 900, allow_nan=False)] * 3), min_size=1, max_size=50)
+
+
+@given(points)
+def test_ned_to_index_is_index_of_for_every_point(pts):
+    P = np.array(pts)
+    idx = GRID.ned_to_index(P)
+    assert idx.shape == P.shape and idx.dtype == np.int64
+    assert [tuple(i) for i in idx.tolist()] == [GRID.index_of(p) for p in P]
+    np.testing.assert_array_equal(GRID.ned_to_flat(P), GRID.flat(idx))
+    assert GRID.inside(P).tolist() == [GRID.contains(p) for p in P]
+    inner = GRID.inside(P)
+    # inside the area: the point lies in its cell (faces included); outside: the nearest cell
+    lo = GRID.lo + idx * GRID.cell
+    assert np.all((P[inner] >= lo[inner] - 1e-9) & (P[inner] <= lo[inner] + GRID.cell + 1e-9))
+    np.testing.assert_array_equal(idx, GRID.ned_to_index(GRID.clamp(P)))
+
+
+@pytest.mark.parametrize("grid", [GRID, Grid((5.0, -3.0, 0.0), (200.0, 400.0, 60.0), 20.0)])
+def test_every_cell_round_trips_through_its_centre(grid):
+    """cell -> NED -> cell is the identity (pymap3d-style round trip), flat and unflat too."""
+    every = grid.unflat(np.arange(grid.n_cells))
+    centres = grid.centre(every)
+    np.testing.assert_array_equal(grid.ned_to_index(centres), every)
+    np.testing.assert_array_equal(grid.ned_to_flat(centres), np.arange(grid.n_cells))
+    rng = np.random.default_rng(0)
+    jitter = rng.uniform(-0.5, 0.5, centres.shape) * (grid.cell * (1 - 1e-9))
+    np.testing.assert_array_equal(grid.ned_to_index(centres + jitter), every)
+
+
+def test_faces_belong_to_the_inner_cell():
+    P = np.array([[0.0, 0.0, 0.0], [800.0, 800.0, 800.0], [100.0, 700.0, 800.0 + 1e-10],
+                  [-1e-10, 0.0, 0.0], [-30.0, 850.0, 400.0]])
+    assert GRID.ned_to_index(P).tolist() == [[0, 0, 0], [7, 7, 7], [1, 7, 7], [0, 0, 0], [0, 7, 4]]
+    assert GRID.inside(P).tolist() == [True, True, True, True, False]
+    assert GRID.ned_to_flat(P[1]) == 511 and isinstance(GRID.ned_to_flat(P[1]), int)
+    assert GRID.ned_to_index(np.zeros((0, 3))).shape == (0, 3)
+    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([[0.0, np.inf, 0.0]]), np.zeros(2)):
+        with pytest.raises(ValueError):
+            GRID.ned_to_index(bad)
+
+
 def _brute(lat: SampleLattice, p: np.ndarray) -> set[tuple[int, int]]:
     g = lat.grid
     ii = np.stack(np.meshgrid(*[np.arange(x) for x in lat.shape], indexing="ij"), -1).reshape(-1, 3)

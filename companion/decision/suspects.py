@@ -158,14 +158,9 @@ class SuspectTracker:
     # -- evidence -------------------------------------------------------------
     def _false_rate(self, positions: np.ndarray, view: View) -> np.ndarray:
         """Local false-contact rate q for a cluster sphere at each of ``positions``."""
-        flat = np.asarray(self.grid.flat(self._cell_index(positions)))
-        n_seen = view.seen_count(flat)
+        n_seen = view.seen_count(np.asarray(self.grid.ned_to_flat(positions)))
         seen = np.maximum(n_seen, 1) * self._h3
         return np.minimum(self._pf * self._v_sphere / seen, 0.5)
-
-    def _cell_index(self, positions: np.ndarray) -> np.ndarray:
-        idx = np.floor((positions - self.grid.lo) / self.grid.cell).astype(np.int64)
-        return np.clip(idx, 0, np.asarray(self.grid.shape) - 1)
 
     def observe(self, contacts: tuple[Contact, ...], view: View, step: int,
                 position: np.ndarray, sensor_range: float) -> None:

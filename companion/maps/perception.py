@@ -64,7 +64,7 @@ class PerceptionMaps:
         view = scan_view(self.lattice, scan)
         detected = target_cells(self.grid, view, scan)
         pos = np.asarray(scan.position, dtype=float)
-        cell = int(self.grid.flat(self.grid.index_of(pos))) if self.grid.contains(pos) else None
+        cell = int(self.grid.ned_to_flat(pos)) if self.grid.contains(pos) else None
         if cell is not None:
             self.revisit_map.visit(cell, step)
         else:
@@ -87,7 +87,7 @@ class PerceptionMaps:
         ``step`` counts mission steps (non-decreasing), ``vehicle_pos`` is NED (m).
         """
         pos = check_vector(vehicle_pos, "vehicle position")
-        cell = int(self.grid.flat(self.grid.index_of(pos)))
+        cell = int(self.grid.ned_to_flat(pos))
         # the visit first, so the cell the vehicle is in stops releasing now
         self.revisit_map.visit(cell, step)
         self.attraction_map.update(self.status.searched, pos)

@@ -38,8 +38,8 @@ revisit maps keep drawing the vehicle back to the part it has not seen.
 
 Attribution of contacts (interpretation)
 ----------------------------------------
-A TARGET contact counts for the cell ``grid.index_of(contact.position)``. A
-contact outside the area, or in a cell none of whose sample points is in view
+A TARGET contact counts for the cell ``grid.ned_to_flat(contact.position)``. A
+contact outside the area (``grid.inside``), or in a cell none of whose sample points is in view
 of this scan, is attributed to nothing (the observation model of Eq. 7-8 only
 speaks of cells in view). Several contacts in one cell count once (Eq. 11 is
 per cell and scan).
@@ -220,12 +220,9 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     P = np.asarray(pts, dtype=float).reshape(-1, 3)
     if not np.all(np.isfinite(P)):
         raise ValueError("contact position must be a finite NED 3-vector (m)")
-    rel = np.floor((P - grid.lo) / grid.cell).astype(np.int64)
-    shape = np.asarray(grid.shape)
-    # faces belong to the inner cell (as Grid.index_of); outside the area: no cell
-    rel = np.where((P >= grid.lo - 1e-9) & (P <= grid.hi + 1e-9), np.minimum(rel, shape - 1), -1)
-    inside = np.all(rel >= 0, axis=1)
-    cells = np.unique(grid.flat(rel[inside])) if inside.any() else np.empty(0, dtype=np.int64)
+    # faces belong to the inner cell (Grid.ned_to_index); outside the area: no cell
+    inside = grid.inside(P)
+    cells = np.unique(grid.ned_to_flat(P[inside])) if inside.any() else np.empty(0, dtype=np.int64)
     return cells[view.seen_count(cells) > 0]
 
 

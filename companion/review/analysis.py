@@ -155,7 +155,7 @@ def _replay(log: MissionLog, cfg: MissionConfig, every: int,
             lk = verdicts[vi][1]
             where = lk.judged if lk.result == "confirmed" else lk.position
             if grid.contains(where):
-                cell = int(grid.flat(grid.index_of(where)))
+                cell = int(grid.ned_to_flat(where))
                 (maps.confirm if lk.result == "confirmed" else maps.reject)(cell)
             vi += 1
         maps.observe(scan, step)

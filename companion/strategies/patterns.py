@@ -45,7 +45,7 @@ def _layer_order(n: int, first: int) -> list[int]:
 def coverage_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
     """Every cell centre, layer by layer from the start's layer, serpentine in each layer."""
     m, n, k = grid.shape
-    k0 = grid.index_of(np.asarray(cfg.area.start))[2]
+    k0 = int(grid.ned_to_index(cfg.area.start)[2])
     pts: list[np.ndarray] = []
     for j, layer in enumerate(_layer_order(k, k0)):
         rows = [[grid.centre((a, b, layer)) for b in range(n)] for a in range(m)]
