@@ -7,9 +7,14 @@ Sections:
 
 1. Table 3 protocol (random 15 targets in the 800 m cube, Table 1 obstacles):
    ``paper``, ``coverage`` and ``lawnmower`` side by side over the same seeds.
+   Model mismatch: the same protocol with the simulated sonar's true pd/pf
+   apart from the mission's belief (0.9/0.1), ``paper`` and ``lawnmower``.
 2. Section 7.3: per-target steps on the Table 4 world with attraction sources
    on and off (Table 5), and the total uncertainty every 600 steps averaged
    over 10 random scenarios (Table 6).
+Every trial is the companion's mission executive over the simulator's models
+(:func:`harness.runner.run_trial`), the loop the MAVLink companion runs too.
+
 3. Speed: steps per second of the in-process runner, and the per-step latency
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
 
@@ -35,12 +40,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from companion.cli import summarise  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
-from companion.runner import TrialResult, run_trial  # noqa: E402
-from companion.strategies import STRATEGIES, StepInput  # noqa: E402
-from sim_vehicle.kinematics import VehicleState, step_toward  # noqa: E402
-from sim_vehicle.sonar import SimSonar  # noqa: E402
+from companion.strategies import STRATEGIES  # noqa: E402
+from harness.cli import summarise  # noqa: E402
+from harness.runner import TrialResult, run_mission, run_trial  # noqa: E402
+from sim_vehicle.truth import check_truth_tables  # noqa: E402
 from sim_vehicle.world import load_world  # noqa: E402
 
 MISSIONS = ROOT / "missions"
@@ -62,8 +66,11 @@ def _cfg(mission_file: str, **changes):
 
 def _job(args: tuple) -> dict:
     mission, world, seed, strategy, changes = args
+    changes = dict(changes)
+    truth = changes.pop("truth", {})  # the simulated sonar/motion/camera, apart from the belief
     cfg = _cfg(mission, **changes)
     w = load_world(MISSIONS / world, cfg.area)
+    w = dataclasses.replace(w, truth=check_truth_tables(truth, "benchmark"))
     try:
         return run_trial(cfg, w, seed=seed, strategy=strategy).to_json()
     except Exception as exc:  # a crashed trial is reported, not allowed to end the benchmark
@@ -213,37 +220,69 @@ def table6(scenarios: int, workers: int) -> tuple[str, dict]:
     return text, raw
 
 
+MISMATCH = [(0.9, 0.1), (0.8, 0.1), (0.7, 0.1), (0.9, 0.2), (0.8, 0.2), (0.7, 0.2)]
+
+
+def mismatch(trials: int, workers: int) -> tuple[str, dict]:
+    """Model mismatch: the simulated sonar's true pd/pf differ from the mission's 0.9/0.1."""
+    raw, rows = {}, []
+    base: dict[str, float | None] = {}
+    for pd, pf in MISMATCH:
+        for strategy in ("paper", "lawnmower"):
+            truth = {"sonar": {"pd": pd, "pf": pf}}
+            jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", s, strategy,
+                     {"truth": truth}) for s in range(trials)]
+            recs = _run_many(jobs, workers)
+            key = f"pd {pd} pf {pf} {strategy}"
+            raw[key] = recs
+            res = _results(recs)
+            s = summarise(res)
+            found = [sum(f is not None for f in r.found_steps) for r in res]
+            if (pd, pf) == MISMATCH[0]:
+                base[strategy] = s["steps_mean"]
+            slower = ("-" if s["steps_mean"] is None or not base.get(strategy)
+                      else f"{s['steps_mean'] / base[strategy]:.2f}x")
+            ended = statistics.fmean(r.steps for r in res)
+            crashed = len(recs) - len(res)
+            rows.append(
+                f"| {pd} | {pf} | `{strategy}` | {s['all_found']}/{len(recs)}"
+                f"{f' ({crashed} crashed)' if crashed else ''} | "
+                f"{statistics.fmean(found):.2f} | {min(found)} | {s['steps_mean']} | {slower} | "
+                f"{s['steps_p90']} | {ended:,.0f} | {s['false_suspects_mean']} | "
+                f"{sum(r.false_confirmations for r in res)} | {s['collisions']} |")
+    text = "\n".join([
+        f"Table 3 protocol (seeds 0..{trials - 1}, Table 1 obstacles, limit 60,000 steps); the "
+        "mission file, i.e. what the companion believes, says pd = 0.9 and pf = 0.1 throughout; "
+        "the simulated sonar's true pd and pf are set apart from it (the world's `[sonar]` "
+        "table). Steps to all: trials that found all 15; 'slower' against the matched row of "
+        "the same strategy; 'steps at end': when the run ended (all found, the search gave up "
+        "or the limit). A false confirmation is a target the companion confirmed where no true "
+        "target is (the camera makes no errors, so any would come from the companion).",
+        "",
+        "| true pd | true pf | strategy | all 15 found | targets found (mean) | fewest found | "
+        "steps to all (mean) | slower | p90 | steps at end (mean) | false suspects / trial | "
+        "false confirmations | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows])
+    return text, raw
+
+
 def _latency(mission: str, steps: int) -> dict:
     """Per-step latency of the core (map update + decision + planning) and runner speed."""
     cfg = _cfg(mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     searcher = STRATEGIES["paper"](cfg)
-    sonar = SimSonar(cfg, world)
-    rng = np.random.default_rng(7)
-    state = VehicleState(position=np.asarray(cfg.area.start, dtype=float))
-    core, total = [], []
-    verdict = None
-    for step in range(steps):
-        t0 = time.perf_counter()
-        pos = np.array(state.position)
-        scan = sonar.scan(pos, float(step), rng)
-        t1 = time.perf_counter()
-        out = searcher.step(StepInput(step, float(step), pos, scan, verdict, yaw=state.psi))
-        t2 = time.perf_counter()
-        state = step_toward(state, out.setpoint, cfg.planner.step, cfg.planner)
-        t3 = time.perf_counter()
-        core.append(t2 - t1)
-        total.append(t3 - t0)
-        if out.done:
-            break
-    core_ms = np.array(core) * 1e3
+    t0 = time.perf_counter()
+    rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
+    wall = time.perf_counter() - t0
+    core_ms = np.array(rec.core_seconds) * 1e3
     return {
         "cells": searcher.grid.n_cells,
-        "steps": len(core),
+        "steps": rec.steps,
         "core_p50_ms": float(np.percentile(core_ms, 50)),
         "core_p99_ms": float(np.percentile(core_ms, 99)),
         "core_max_ms": float(core_ms.max()),
-        "steps_per_s": len(total) / float(np.sum(total)),
+        "steps_per_s": rec.steps / wall,
     }
 
 
@@ -256,14 +295,16 @@ def speed(steps: int) -> tuple[str, dict]:
         lines.append(f"| {k} | {v['cells']:,} | {v['steps']} | {v['steps_per_s']:,.0f} | "
                      f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
-        "One core, section 7.1 world, paper strategy. 'core' = map update + suspects + decision + "
-        "planning for one step (`Searcher.step`); runner = that plus the simulated sonar and the "
-        "kinematics. Aim (issue 2): >= 20,000 steps/s at 100 m cells, <= 10 ms per step at 10 m.",
+        "One core, section 7.1 world (seed 7), paper strategy. 'core' = map update + suspects + "
+        "decision + planning for one step (`Searcher.step`); runner = the whole in-process "
+        "mission (mission executive, simulated sonar, autopilot and kinematics). Aim: >= 20,000 "
+        "steps/s at 100 m cells, <= 10 ms per step at 10 m.",
         "", *lines])
     return text, raw
 
 
 TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
+          "mismatch": "Model mismatch: the true sonar is not what the mission assumes",
           "table5": "Table 5: attraction sources on and off, per target",
           "table6": "Table 6: total uncertainty every 600 steps",
           "speed": "Speed"}
@@ -277,7 +318,7 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "table5", "table6", "speed"):
+    for name in ("table3", "mismatch", "table5", "table6", "speed"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -290,11 +331,14 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="few trials, for a smoke run")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
-    ap.add_argument("--only", choices=["table3", "table5", "table6", "speed"], action="append")
+    ap.add_argument("--only", choices=list(TITLES), action="append")
+    ap.add_argument("--trials", type=int, help="Table 3 scenarios (default 100; fewer to compare "
+                    "against the stored records without replacing them, with --out elsewhere)")
     ap.add_argument("--render", action="store_true", help="only rebuild the page from the stored sections")
     args = ap.parse_args()
-    n3, n5, n6, ns = (4, 2, 2, 600) if args.quick else (100, 10, 10, 6000)
-    todo = args.only or ["speed", "table6", "table5", "table3"]
+    n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
+    n3 = args.trials or n3
+    todo = args.only or ["speed", "table6", "table5", "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -303,7 +347,8 @@ def main() -> int:
     for name in todo:
         t0 = time.perf_counter()
         fn = {"table3": lambda: table3(n3, args.workers), "table5": lambda: table5(n5, args.workers),
-              "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns)}[name]
+              "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
+              "mismatch": lambda: mismatch(nm, args.workers)}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}

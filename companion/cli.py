@@ -1,43 +1,25 @@
-"""Command line of the companion: ``python -m companion {batch,run,review,params} ...``.
+"""Command line of the companion: ``python -m companion {run,review,params} ...``.
 
-* ``batch`` runs missions in-process (the search core with the simulator's
-  models), prints a progress bar and a summary table, and can write JSON.
 * ``run`` is the companion process over MAVLink (:mod:`companion.run_command`).
 * ``review`` turns a mission's ``.tlog`` into a report (:mod:`companion.review.command`).
 * ``params`` prints every mission parameter table (the mission-file reference).
 
 Errors in files or arguments are one line on stderr and exit status 2.
+In-process missions with the simulator (``batch``) are the harness's:
+``python -m harness batch`` (the companion never imports the simulator).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import statistics
 import sys
-from pathlib import Path
 
-from companion.config import TABLES, MissionConfig
-from companion.mission import load_mission
+from companion.config import TABLES
 from companion.params import ConfigError, describe
-from companion.progress import Progress
 from companion.review.command import add_review_arguments, review_command
 from companion.run_command import add_run_arguments, run_command
-from companion.runner import TrialResult, run_trial
-from companion.strategies import STRATEGIES
 
-__all__ = ["main", "build_parser", "configure", "summarise"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
+__all__ = ["main", "build_parser", "params_markdown"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,25 +28,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="AUV target search on real-time perception maps (Li et al., Machines 2021).",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    b = sub.add_parser(
-        "batch",
-        help="run missions in-process with the simulator's models",
-        description="Run N missions in-process (1 step = 1 s = 2 m) and summarise them.",
-    )
-    b.add_argument("--mission", required=True, type=Path, help="mission file (TOML)")
-    g = b.add_mutually_exclusive_group(required=True)
-    g.add_argument("--world", type=Path, help="world file (TOML): targets and obstacles")
-    g.add_argument("--random-targets", type=_positive_int, metavar="N",
-                   help="N random targets in the whole area, no obstacles")
-    b.add_argument("--trials", type=_positive_int, default=1, help="missions to run (default 1)")
-    b.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial i uses seed+i")
-    b.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
-                   help="paper (default), coverage (section 7.2 baseline) or lawnmower")
-    b.add_argument("--no-attraction", action="store_true", help="attraction sources off (7.3 exp. 2)")
-    b.add_argument("--no-revisit", action="store_true", help="revisit pheromone off")
-    b.add_argument("--max-steps", type=_positive_int, help="give up after this many steps")
-    b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
     add_run_arguments(sub.add_parser(
         "run", help="the companion process over MAVLink (against a vehicle or SITL)",
         description="Search over MAVLink: GUIDED position setpoints from sonar scans."))
@@ -74,103 +37,6 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("params", help="print every mission parameter table (markdown)",
                    description="Print the mission-file reference generated from the parameter tables.")
     return p
-
-
-def configure(args: argparse.Namespace) -> tuple[MissionConfig, object]:
-    """Mission config and world for a ``batch`` invocation (raises ConfigError)."""
-    from sim_vehicle.world import RandomTargets, World, load_world
-
-    cfg = load_mission(args.mission)
-    if args.world is not None:
-        world = load_world(args.world, cfg.area)
-        n = world.random.count if world.random is not None else len(world.targets)
-    else:
-        empty = World(targets=[], obstacle_centres=[], obstacle_radii=[], name="random")
-        world = dataclasses.replace(empty, random=RandomTargets(count=args.random_targets))
-        n = args.random_targets
-    mission = dataclasses.replace(cfg.mission, expected_targets=n)
-    if args.max_steps is not None:
-        mission = dataclasses.replace(mission, max_steps=args.max_steps)
-    cfg = dataclasses.replace(
-        cfg,
-        mission=mission,
-        attraction=dataclasses.replace(cfg.attraction, enabled=not args.no_attraction),
-        revisit=dataclasses.replace(cfg.revisit, enabled=not args.no_revisit),
-    )
-    return cfg, world
-
-
-def _quantile(values: list[float], q: float) -> float:
-    s = sorted(values)
-    i = min(len(s) - 1, max(0, round(q * (len(s) - 1))))
-    return s[i]
-
-
-def summarise(results: list[TrialResult]) -> dict:
-    """Aggregate figures over trials: steps to all targets (mean/median/p90), safety, suspects."""
-    done = [r.steps_to_all for r in results if r.steps_to_all is not None]
-    return {
-        "trials": len(results),
-        "all_found": len(done),
-        "steps_mean": round(statistics.fmean(done), 1) if done else None,
-        "steps_median": statistics.median(done) if done else None,
-        "steps_p90": _quantile(done, 0.9) if done else None,
-        "collisions": sum(r.collisions for r in results),
-        "left_area": sum(r.left_area for r in results),
-        "false_suspects_mean": round(statistics.fmean(r.false_suspects for r in results), 2),
-        "min_clearance": min(r.min_clearance for r in results),
-    }
-
-
-def _table(results: list[TrialResult], summary: dict) -> str:
-    head = f"{'seed':>6} {'found':>7} {'steps_to_all':>12} {'path_m':>9} {'false':>5} " \
-           f"{'clear_m':>8} {'coll':>4}"
-    lines = [head, "-" * len(head)]
-    for r in results:
-        found = sum(f is not None for f in r.found_steps)
-        lines.append(
-            f"{r.seed:>6} {found:>3}/{r.targets:<3} {str(r.steps_to_all or '-'):>12} "
-            f"{r.path_length:>9.0f} {r.false_suspects:>5} {r.min_clearance:>8.1f} {r.collisions:>4}"
-        )
-    lines.append("-" * len(head))
-    lines.append(
-        f"all found in {summary['all_found']}/{summary['trials']} trials; steps to all: "
-        f"mean {summary['steps_mean']}, median {summary['steps_median']}, p90 {summary['steps_p90']}; "
-        f"collisions {summary['collisions']}, left area {summary['left_area']}, "
-        f"false suspects/trial {summary['false_suspects_mean']}"
-    )
-    return "\n".join(lines)
-
-
-def _batch(args: argparse.Namespace) -> int:
-    cfg, world = configure(args)
-    results: list[TrialResult] = []
-    enabled = None if not args.quiet else False
-    if args.trials == 1:
-        with Progress(cfg.mission.max_steps, f"{args.strategy} seed {args.seed}",
-                      enabled=enabled) as bar:
-            def tick(step: int, searcher) -> None:
-                if step % 50 == 0:
-                    bar.set(step, f"found {len(searcher.found)}/{cfg.mission.expected_targets} "
-                                  f"cov {searcher.maps.coverage:.0%}")
-            results.append(run_trial(cfg, world, seed=args.seed, strategy=args.strategy,
-                                     on_step=tick))
-    else:
-        with Progress(args.trials, f"{args.strategy} trials", enabled=enabled) as bar:
-            for i in range(args.trials):
-                r = run_trial(cfg, world, seed=args.seed + i, strategy=args.strategy)
-                results.append(r)
-                bar.update(1, note=f"last: {r.steps_to_all or 'not all found'}")
-    summary = summarise(results)
-    print(f"mission {cfg.name}, world {getattr(world, 'name', '?')}, strategy {args.strategy}")
-    print(_table(results, summary))
-    if args.json is not None:
-        payload = {"mission": str(args.mission), "world": str(args.world) if args.world else None,
-                   "strategy": args.strategy, "attraction": not args.no_attraction,
-                   "revisit": not args.no_revisit, "summary": summary,
-                   "trials": [r.to_json() for r in results]}
-        args.json.write_text(json.dumps(payload, indent=1))
-    return 0
 
 
 def params_markdown() -> str:
@@ -189,17 +55,12 @@ def params_markdown() -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "batch":
-            return _batch(args)
         if args.command == "run":
             return run_command(args)
         if args.command == "review":
             return review_command(args)
         print(params_markdown())
         return 0
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from companion.cli_args import positive_int
 from companion.link import LinkError
 from companion.link.signing import load_key
 from companion.mission import load_mission
@@ -37,8 +38,6 @@ def _param(text: str) -> tuple[str, float]:
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The ``run`` subcommand's options."""
-    from companion.cli import _positive_int  # the shared validator (cli imports this module)
-
     p.add_argument("--mission", required=True, type=Path, help="mission file (TOML)")
     p.add_argument("--connect", required=True,
                    help="pymavlink connection string, e.g. udpin:127.0.0.1:14550")
@@ -47,7 +46,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="answer every step of a --lockstep software vehicle")
     p.add_argument("--tlog", type=Path, metavar="OUT", help="write every message sent and received")
-    p.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
+    p.add_argument("--max-steps", type=positive_int, help="stop after this many steps")
     p.add_argument("--sysid", type=int, help="vehicle system id (default: the first autopilot's)")
     p.add_argument("--planner-pose", choices=("scan", "filter"), default="scan",
                    help="position the planner uses: the scan's sensor pose (default) or the "

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import PlannerParams
+from sim_vehicle.truth import MotionTruth
 from sim_vehicle.world import as_point
 
 __all__ = ["STEER_MIN", "VehicleState", "yaw_rate_limit", "step_toward", "step_velocity"]
@@ -91,7 +91,7 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def yaw_rate_limit(limits: PlannerParams) -> float:
+def yaw_rate_limit(limits: MotionTruth) -> float:
     """Largest yaw rate (rad/s) the vehicle can turn at; see the module docstring.
 
     Two directions climbing at gamma with azimuths alpha apart make the 3-D
@@ -107,7 +107,7 @@ def yaw_rate_limit(limits: PlannerParams) -> float:
 
 
 def step_toward(
-    state: VehicleState, setpoint: np.ndarray, dt: float, limits: PlannerParams
+    state: VehicleState, setpoint: np.ndarray, dt: float, limits: MotionTruth
 ) -> VehicleState:
     """The state after flying ``dt`` seconds towards the NED position ``setpoint`` (m).
 
@@ -168,7 +168,7 @@ def step_toward(
 
 
 def step_velocity(
-    state: VehicleState, velocity: np.ndarray, dt: float, limits: PlannerParams
+    state: VehicleState, velocity: np.ndarray, dt: float, limits: MotionTruth
 ) -> VehicleState:
     """The state after ``dt`` s of a velocity setpoint (NED m/s).
 

@@ -2,9 +2,12 @@
 
 This module is one half of the contract with the probability map
 (:mod:`companion.maps`); the other half is the map's observation model. Both
-use the same :class:`~companion.geometry.SampleLattice` (grid of the mission,
-spacing ``cfg.sonar.sample_spacing``, radius ``R = cfg.sonar.range``), so
-"in view" means the same thing to both. Per scan from NED position ``p``:
+use the same :class:`~companion.geometry.SampleLattice` (a grid of cells over
+the area, a lattice spacing and the radius ``R``), so "in view" means the same
+thing to both. The simulator's values are the *true* ones
+(:class:`~sim_vehicle.truth.SonarTruth`: range, pd, pf, cell, spacing, noise),
+which default to what the mission believes; when they differ, the map's
+model is wrong in the way the user asked for. Per scan from NED position ``p``:
 
 1. **In view.** A lattice sample point is in view when it lies within ``R``
    of ``p`` (Eq. 3 applied to the point); a cell is in view when at least one
@@ -41,9 +44,10 @@ import math
 
 import numpy as np
 
-from companion.config import MissionConfig
+from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
 from companion.observations import Contact, ContactKind, Scan
+from sim_vehicle.truth import SonarTruth
 from sim_vehicle.world import World, as_point
 
 __all__ = ["SimSonar", "MIN_OBSTACLE_RADIUS"]
@@ -57,16 +61,16 @@ _REDRAWS = 8  # attempts to draw a false contact within range before using the s
 class SimSonar:
     """The simulated sonar of one mission over one world (see the module docstring).
 
-    Attributes: ``grid`` and ``lattice`` (the same as the map's), ``params``
-    (``cfg.sonar``), ``world``.
+    Attributes: ``grid`` and ``lattice`` (the map's too, while the truth is
+    what the mission believes), ``params`` (the :class:`SonarTruth`), ``world``.
+    ``area`` is the search area; it is cut into cells of ``truth.cell``.
     """
 
-    def __init__(self, cfg: MissionConfig, world: World) -> None:
-        a = cfg.area
-        self.params = cfg.sonar
+    def __init__(self, truth: SonarTruth, area: AreaParams, world: World) -> None:
+        self.params = truth
         self.world = world
-        self.grid = Grid(tuple(a.origin), tuple(a.size), a.cell)
-        self.lattice = SampleLattice(self.grid, cfg.sonar.sample_spacing, cfg.sonar.range)
+        self.grid = Grid(tuple(area.origin), tuple(area.size), truth.cell)
+        self.lattice = SampleLattice(self.grid, truth.sample_spacing, truth.range)
         idx = np.floor((world.targets - self.grid.lo) / self.grid.cell).astype(np.int64)
         idx = np.clip(idx, 0, np.asarray(self.grid.shape) - 1)
         self._target_cells = np.asarray(self.grid.flat(idx), dtype=np.int64).reshape(-1)

@@ -19,6 +19,11 @@ World file format (TOML)::
     min_clearance = 10.0             # m kept from every obstacle surface
     min_separation = 0.0             # m between two targets
     one_per_cell = 100.0             # m; at most one target per cell this size (0: off)
+    [sonar]                          # optional: the real sonar, if not what the mission assumes
+    pd = 0.7                         # (also range, pf, cell, sample_spacing, position_sigma,
+    pf = 0.2                         #  radius_sigma; see sim_vehicle.truth)
+    [motion]                         # optional: speed, step, direct_turn, azimuth_step, max_climb
+    [camera]                         # optional: range
 
 Targets and obstacles are fixed for the whole mission (the paper's targets
 are stationary, section 2). Every problem is one :class:`ConfigError` line
@@ -39,6 +44,7 @@ import numpy as np
 from companion.config import AreaParams
 from companion.mission import read_toml
 from companion.params import ConfigError, from_mapping, param
+from sim_vehicle.truth import TRUTH_TABLES, check_truth_tables
 
 __all__ = [
     "World",
@@ -104,7 +110,10 @@ class World:
     * ``obstacle_centres`` — (m, 3) sphere centres, NED m;
     * ``obstacle_radii`` — (m,) sphere radii, m (> 0);
     * ``name`` — scenario name; ``source`` — the file it came from (or ``"<code>"``);
-    * ``random`` — the random-target protocol of the file, if any (see :meth:`draw_targets`).
+    * ``random`` — the random-target protocol of the file, if any (see :meth:`draw_targets`);
+    * ``truth`` — the file's ``[sonar]``/``[motion]``/``[camera]`` values, checked
+      (:func:`sim_vehicle.truth.check_truth_tables`); :meth:`sim_vehicle.truth.Truth.of`
+      completes them with the mission's.
     """
 
     targets: np.ndarray
@@ -113,6 +122,7 @@ class World:
     name: str = "unnamed"
     source: str = "<code>"
     random: RandomTargets | None = None
+    truth: tuple = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -271,7 +281,7 @@ def load_world(path: str | Path, area: AreaParams | None = None) -> World:
     name = data.pop("name", Path(where).name.split(".")[0])
     if not isinstance(name, str):
         raise ConfigError(where, "name", f"must be a string, got {name!r}")
-    known = {"targets", "obstacles", "random_targets"}
+    known = {"targets", "obstacles", "random_targets", *TRUTH_TABLES}
     for key in sorted(set(data) - known):
         raise ConfigError(where, key, f"unknown key (known: name, {', '.join(sorted(known))})")
     obstacles = _blocks(data, "obstacles", where, {"center", "radius"})
@@ -296,4 +306,5 @@ def load_world(path: str | Path, area: AreaParams | None = None) -> World:
             raise ConfigError(where, field, f"{p.tolist()} lies inside an obstacle")
         targets.append(p)
     spec = _random_spec(data["random_targets"], where, area) if "random_targets" in data else None
-    return dataclasses.replace(world, targets=np.array(targets).reshape(-1, 3), random=spec)
+    return dataclasses.replace(world, targets=np.array(targets).reshape(-1, 3), random=spec,
+                               truth=check_truth_tables(data, where))

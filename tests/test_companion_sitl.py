@@ -3,7 +3,7 @@
 * the CLI flies 300 steps of the 7.1 mission: no collision or area exit in the
   vehicle's ground-truth report, and the ``.tlog`` reads with ``mavlogdump.py``;
 * DESIGN.md's requirement: the lockstep MAVLink mission and
-  :func:`companion.runner.run_trial` with the same mission, world and seed are
+  :func:`harness.runner.run_trial` with the same mission, world and seed are
   the same mission step for step. The wire carries float32 (positions,
   contacts, setpoints); the runner keeps float64. The reference is therefore
   the batch runner driving the same searcher through a float32 *wire model*
@@ -34,8 +34,8 @@ from companion.link import CommandDenied, Commands, LinkTimeout, ParamRejected, 
 from companion.mission import load_mission
 from companion.observations import Contact
 from companion.process import Companion, CompanionOptions
-from companion.runner import run_trial
 from companion.strategies import STRATEGIES
+from harness.runner import run_trial
 from sim_vehicle.world import load_world
 from tests.test_sim_vehicle_mavlink import MISSION, ROOT, WORLD, free_udp_port, spawn_vehicle, stop
 
@@ -165,7 +165,7 @@ def test_lockstep_mavlink_mission_equals_batch_runner_step_for_step(lockstep_veh
     assert moves.max() <= 2.0 + 1e-3 and moves.mean() > 1.5
     # with the noise off every position report passes the gate and the estimate is the truth
     assert res.pose_rejected == 0 and res.pose_accepted >= 4 * (STEPS - 1)
-    np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time_ms / 1000.0),
+    np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time),
                                pos[-1], atol=0.05)
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from companion.mission import load_mission
 from companion.planning.turn_limits import turn_ok
-from companion.runner import run_trial
+from harness.runner import run_trial
 from sim_vehicle.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,14 +68,18 @@ def test_baselines_start_and_stay_safe(paper_7_1, strategy):
     assert r.uncertainty[-1] < r.uncertainty[0] - 30  # a 3000-step sweep sees ~60 cells
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "companion", *args], capture_output=True,
+def _cli(*args: str, package: str = "companion") -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", package, *args], capture_output=True,
                           text=True, cwd=ROOT, timeout=120)
+
+
+def _batch(*args: str) -> subprocess.CompletedProcess:
+    return _cli("batch", *args, package="harness")
 
 
 def test_batch_cli_writes_json_per_trial(tmp_path):
     out = tmp_path / "r.json"
-    p = _cli("batch", "--mission", "missions/paper_7_1.mission.toml", "--world",
+    p = _batch("--mission", "missions/paper_7_1.mission.toml", "--world",
              "missions/paper_7_1.world.toml", "--trials", "2", "--seed", "5", "--max-steps", "400",
              "--json", str(out), "--no-revisit")
     assert p.returncode == 0, p.stderr
@@ -93,17 +97,20 @@ def test_batch_cli_writes_json_per_trial(tmp_path):
 def test_bad_mission_file_is_one_clear_line(tmp_path):
     bad = tmp_path / "bad.mission.toml"
     bad.write_text("[sonar]\npd = 1.5\n")
-    p = _cli("batch", "--mission", str(bad), "--random-targets", "3")
+    p = _batch("--mission", str(bad), "--random-targets", "3")
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     assert "bad.mission.toml" in p.stderr and "pd" in p.stderr
-    p = _cli("batch", "--mission", str(tmp_path / "missing.toml"), "--random-targets", "3")
+    p = _batch("--mission", str(tmp_path / "missing.toml"), "--random-targets", "3")
     assert p.returncode == 2 and "no such file" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_every_command_has_help():
-    for args in (("--help",), ("batch", "--help"), ("params", "--help")):
+    for args in (("--help",), ("run", "--help"), ("review", "--help"), ("params", "--help")):
         p = _cli(*args)
+        assert p.returncode == 0 and "usage" in p.stdout.lower()
+    for args in (("--help",), ("batch", "--help")):
+        p = _cli(*args, package="harness")
         assert p.returncode == 0 and "usage" in p.stdout.lower()
 
 

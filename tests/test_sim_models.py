@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.config import AreaParams, MissionConfig, PlannerParams, SonarParams
+from companion.config import AreaParams, MissionConfig, SonarParams
 from companion.geometry import Grid
 from companion.mission import load_mission
 from companion.observations import ContactKind
@@ -19,11 +19,17 @@ from companion.params import ConfigError
 from sim_vehicle.camera import Camera
 from sim_vehicle.kinematics import STEER_MIN, VehicleState, step_toward, step_velocity, yaw_rate_limit
 from sim_vehicle.sonar import MIN_OBSTACLE_RADIUS, SimSonar
+from sim_vehicle.truth import MotionTruth, Truth
 from sim_vehicle.world import World, clearance, collision, load_world, random_targets
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 AREA = AreaParams()
-PLANNER = PlannerParams()
+PLANNER = MotionTruth()  # the vehicle's true limits (by default the mission's planner values)
+
+
+def _sonar(cfg: MissionConfig, world: World) -> SimSonar:
+    """The simulated sonar exactly as ``cfg`` believes it to be."""
+    return SimSonar(Truth.of(cfg).sonar, cfg.area, world)
 
 
 def make_world(targets=(), centres=(), radii=()) -> World:
@@ -170,7 +176,7 @@ def cell_of(grid: Grid, points: np.ndarray) -> np.ndarray:
 
 def test_real_target_detected_at_rate_pd_and_its_cell_gives_no_false_contact():
     target = np.array([350.0, 350.0, 350.0])
-    sonar = SimSonar(CFG, make_world([target]))
+    sonar = _sonar(CFG, make_world([target]))
     grid, rng = sonar.grid, np.random.default_rng(1)
     own = grid.flat(grid.index_of(target))
     n, hits = 3000, 0
@@ -185,7 +191,7 @@ def test_real_target_detected_at_rate_pd_and_its_cell_gives_no_false_contact():
 
 
 def test_false_contacts_rate_pf_and_lie_in_the_seen_part_of_their_cell():
-    sonar = SimSonar(CFG, make_world())
+    sonar = _sonar(CFG, make_world())
     grid, rng = sonar.grid, np.random.default_rng(2)
     cells_seen = contacts = 0
     for i in range(1500):
@@ -204,7 +210,7 @@ def test_false_contacts_rate_pf_and_lie_in_the_seen_part_of_their_cell():
 
 def test_no_detection_beyond_range_but_its_cell_still_gives_false_contacts():
     target = np.array([350.0, 350.0, 350.0])
-    sonar = SimSonar(CFG, make_world([target]))
+    sonar = _sonar(CFG, make_world([target]))
     grid, rng = sonar.grid, np.random.default_rng(3)
     p = np.array([350.0, 350.0, 240.0])  # 110 m from the target; its cell is partly in view
     own = grid.flat(grid.index_of(target))
@@ -221,7 +227,7 @@ def test_obstacle_contacts():
     w = make_world(centres=[[350, 350, 460], [350, 350, 80], [350, 350, 200]],
                    radii=[20.0, 8.0, 0.6])
     cfg = dataclasses.replace(CFG, sonar=SonarParams(pf=1e-9))
-    sonar, rng = SimSonar(cfg, w), np.random.default_rng(4)
+    sonar, rng = _sonar(cfg, w), np.random.default_rng(4)
     p = np.array([350.0, 350.0, 350.0])  # surfaces 90 m, 262 m, 150 m - 0.6 m away
     n, far_hits, radii = 2000, 0, []
     for i in range(n):
@@ -234,7 +240,7 @@ def test_obstacle_contacts():
         far_hits += len(obs)
     assert far_hits / n == pytest.approx(cfg.sonar.pd, abs=0.03)
     assert np.mean(radii) == pytest.approx(20.0, abs=0.1)
-    small = SimSonar(cfg, w)  # the 0.6 m sphere, seen from 40 m: floored radii
+    small = _sonar(cfg, w)  # the 0.6 m sphere, seen from 40 m: floored radii
     r_small = [c.radius for i in range(300)
                for c in small.scan([350, 350, 240], float(i), rng).contacts
                if c.kind == ContactKind.OBSTACLE and c.position[2] > 150]
@@ -242,7 +248,7 @@ def test_obstacle_contacts():
 
 
 def test_scan_is_deterministic_and_copies_its_inputs():
-    sonar = SimSonar(CFG, load_world(MISSIONS / "paper_7_1.world.toml", AREA))
+    sonar = _sonar(CFG, load_world(MISSIONS / "paper_7_1.world.toml", AREA))
     p = np.array([400.0, 300.0, 350.0])
     a = sonar.scan(p, 12.0, np.random.default_rng(9))
     b = sonar.scan(p, 12.0, np.random.default_rng(9))
@@ -260,7 +266,7 @@ def test_scan_is_deterministic_and_copies_its_inputs():
 
 def test_fine_grid_scan_is_vectorised_and_keeps_one_contact_per_cell():
     cfg = load_mission(MISSIONS / "fine_10m.mission.toml")
-    sonar, rng = SimSonar(cfg, make_world()), np.random.default_rng(5)
+    sonar, rng = _sonar(cfg, make_world()), np.random.default_rng(5)
     p = np.array([400.0, 400.0, 400.0])
     view = set(sonar.lattice.in_view(p).cells_in_view().tolist())
     assert len(view) > 3000

@@ -19,6 +19,7 @@ from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.modes import SubMode
 from sim_vehicle.mavlink.params import ParamRejected, ParamStore
 from sim_vehicle.mavlink.simulation import Simulation
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -293,7 +294,7 @@ def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
 # --- the plain cores ---------------------------------------------------------------------------
 
 def test_param_store_rejects_out_of_range_and_keeps_value():
-    store = ParamStore(MissionConfig())
+    store = ParamStore(Truth.of(MissionConfig()))
     with pytest.raises(ParamRejected):
         store.set("SIM_SPEED", 50.0)
     assert store.get("SIM_SPEED") == 2.0

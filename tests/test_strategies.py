@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,25 +12,31 @@ from companion.config import MissionConfig
 from companion.observations import Contact, Scan
 from companion.strategies import CoverageSearch, LawnmowerSearch, PaperSearch, StepInput
 from companion.strategies.patterns import coverage_waypoints, lawnmower_waypoints
+from harness.runner import run_mission
 from sim_vehicle.kinematics import VehicleState, step_toward
 from sim_vehicle.sonar import SimSonar
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
 EMPTY = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
               obstacle_radii=np.zeros(0))
 
 
+class _Stop(Exception):
+    pass
+
+
 def _fly(searcher, cfg, steps, start, stop=None):
-    sonar = SimSonar(cfg, EMPTY)
-    rng = np.random.default_rng(0)
-    state = VehicleState(position=np.asarray(start, dtype=float))
-    for k in range(steps):
-        pos = np.array(state.position)
-        out = searcher.step(StepInput(k, float(k), pos, sonar.scan(pos, float(k), rng)))
-        if out.done or (stop is not None and stop(searcher)):
-            return k
-        state = step_toward(state, out.setpoint, cfg.planner.step, cfg.planner)
-    return steps
+    """Fly ``searcher`` from ``start`` in an empty world for at most ``steps``; the steps it took."""
+    def check(step, s):
+        if stop is not None and stop(s):
+            raise _Stop(step + 1)
+    at_start = dataclasses.replace(cfg, area=dataclasses.replace(cfg.area, start=tuple(start)))
+    try:
+        rec, _ = run_mission(searcher, at_start, EMPTY, seed=0, max_steps=steps, on_step=check)
+    except _Stop as stopped:
+        return stopped.args[0]
+    return rec.steps
 
 
 def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left():
@@ -115,7 +122,7 @@ def test_bad_input_is_rejected_without_changing_state():
     cfg = MissionConfig()
     s = PaperSearch(cfg)
     pos = np.array([10.0, 10.0, 10.0])
-    sonar = SimSonar(cfg, EMPTY)
+    sonar = SimSonar(Truth.of(cfg).sonar, cfg.area, EMPTY)
     s.step(StepInput(0, 0.0, pos, sonar.scan(pos, 0.0, np.random.default_rng(0))))
     before = (s.maps.total_uncertainty, s.heading, s.last_position.copy(), len(s.tracker))
     bad_scan = Scan(1.0, pos, 100.0, (Contact(np.array([np.nan, 0.0, 0.0]), 2.0),))
@@ -135,7 +142,8 @@ def test_first_move_is_turn_limited_from_the_reported_yaw():
     for yaw in (0.0, 2.0, -2.5):
         out = PaperSearch(cfg).step(StepInput(step=0, time=0.0, position=pos, yaw=yaw))
         assert np.linalg.norm(out.setpoint - pos) > 1.0
-        flown = step_toward(VehicleState(pos, psi=yaw), out.setpoint, cfg.planner.step, cfg.planner)
+        truth = Truth.of(cfg).motion  # the vehicle flies as the mission believes
+        flown = step_toward(VehicleState(pos, psi=yaw), out.setpoint, truth.step, truth)
         np.testing.assert_array_equal(flown.position, out.setpoint)
     with pytest.raises(ValueError, match="yaw"):
         PaperSearch(cfg).step(StepInput(step=0, time=0.0, position=pos, yaw=float("nan")))

@@ -27,7 +27,7 @@ from companion.link.errors import CommandDenied, LinkTimeout, ParamRejected
 from companion.link.statustext import send_statustext
 from companion.link.transport import Transport
 
-__all__ = ["Commands", "POSITION_ONLY", "SUB_MODES"]
+__all__ = ["Commands", "POSITION_ONLY", "SUB_MODES", "GUIDED"]
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use x, y, z only (ignore velocity,
 #: acceleration, yaw, yaw rate). ArduSub ignores the position when any of bits
@@ -35,6 +35,8 @@ __all__ = ["Commands", "POSITION_ONLY", "SUB_MODES"]
 POSITION_ONLY = 0x0DF8
 #: ArduSub mode name -> custom_mode number (pymavlink's table for MAV_TYPE_SUBMARINE)
 SUB_MODES: dict[str, int] = dict(mavutil.mode_mapping_byname(mavlink.MAV_TYPE_SUBMARINE))
+#: ArduSub's GUIDED custom_mode (4), the one mode the companion flies in
+GUIDED = SUB_MODES["GUIDED"]
 
 
 class Commands:

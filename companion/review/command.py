@@ -12,6 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
+from companion.cli_args import positive_int
 from companion.mission import load_mission
 from companion.progress import Progress
 from companion.review.analysis import area_box, review
@@ -23,13 +24,11 @@ __all__ = ["add_review_arguments", "review_command"]
 
 def add_review_arguments(p: argparse.ArgumentParser) -> None:
     """The ``review`` subcommand's options."""
-    from companion.cli import _positive_int  # the shared validator (cli imports this module)
-
     p.add_argument("log", type=Path, help="the mission's .tlog (the companion's --tlog, or a GCS log)")
     p.add_argument("--mission", type=Path, help="mission file flown (TOML): area check, map replay")
     p.add_argument("--html", type=Path, metavar="OUT", help="write the report page (HTML with plots)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the figures as JSON")
-    p.add_argument("--every", type=_positive_int, default=600,
+    p.add_argument("--every", type=positive_int, default=600,
                    help="replayed coverage/uncertainty every N scans (default 600, as Table 6)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -234,7 +234,7 @@ class SensorNode:
         if p is None:
             return None
         scan_id, scan = self.suite.scan(p, now)
-        t, sonar = _ms(now), self.suite.mission.sonar
+        t, sonar = _ms(now), self.suite.truth.sonar
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
                                      sonar.pd, sonar.pf, len(scan.contacts))
         for i, c in enumerate(scan.contacts):

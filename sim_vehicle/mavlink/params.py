@@ -1,13 +1,14 @@
 """The vehicle's parameter set: the simulation's knobs, ArduPilot-style names, range-checked.
 
-Each MAVLink parameter maps onto one field of a parameter table: of the
-mission (:mod:`companion.config`: speed, turn and climb limits, sonar model,
-camera range) or of :class:`VehicleParams` (the position-report errors and the
-setpoint-loss failsafe, which only the vehicle knows). A ``PARAM_SET`` is
-checked twice: against the parameter's own range below, and by re-validating
-the whole table it changes (so the sonar's ``0 < pf < 0.5 < pd < 1`` holds);
-a rejected value leaves the store unchanged and :meth:`ParamStore.set`
-returns the reason.
+Each MAVLink parameter maps onto one field of a table of the vehicle's own
+truth: the simulated sonar, motion and camera (:class:`~sim_vehicle.truth.Truth`,
+which start from the world file and the mission) or :class:`VehicleParams`
+(the position-report errors and the setpoint-loss failsafe). None of them
+changes what the companion believes: setting ``SIM_SONAR_PD`` makes the
+simulated sonar worse, not the companion's map more pessimistic. A
+``PARAM_SET`` is checked twice: against the parameter's own range below, and
+by re-validating the whole table it changes; a rejected value leaves the
+store unchanged and :meth:`ParamStore.set` returns the reason.
 """
 
 from __future__ import annotations
@@ -16,15 +17,15 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from companion.config import MissionConfig
 from companion.params import ConfigError, param, validate
+from sim_vehicle.truth import Truth
 
 __all__ = ["VehicleParams", "ParamSpec", "PARAMS", "ParamStore", "ParamRejected"]
 
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """What the vehicle adds to the mission: position-report errors and the setpoint failsafe."""
+    """What the vehicle adds to its truth: position-report errors and the setpoint failsafe."""
 
     pos_noise: float = param(0.5, units="m", lo=0.0, doc="1-sigma noise per axis of position reports")
     outlier_prob: float = param(0.01, lo=0.0, hi=1.0, doc="probability a position report is an outlier")
@@ -49,15 +50,14 @@ class ParamSpec:
 
 
 PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("SIM_SPEED", "planner", "speed", 0.1, 10.0, "m/s", "top speed through the water"),
-    ParamSpec("SIM_TURN_MAX", "planner", "direct_turn", 1.0, 180.0, "deg",
+    ParamSpec("SIM_SPEED", "motion", "speed", 0.1, 10.0, "m/s", "top speed through the water"),
+    ParamSpec("SIM_TURN_MAX", "motion", "direct_turn", 1.0, 180.0, "deg",
               "largest direct turn per step (Eq. 29); sets the yaw-rate limit"),
-    ParamSpec("SIM_CLIMB_MAX", "planner", "max_climb", 0.0, 90.0, "deg", "largest climb angle"),
+    ParamSpec("SIM_CLIMB_MAX", "motion", "max_climb", 0.0, 90.0, "deg", "largest climb angle"),
     ParamSpec("SIM_SONAR_RNG", "sonar", "range", 1.0, 1000.0, "m", "sonar detection radius R"),
-    ParamSpec("SIM_SONAR_PD", "sonar", "pd", 0.5, 1.0, "", "sonar detection probability pd"),
-    ParamSpec("SIM_SONAR_PF", "sonar", "pf", 0.0, 0.5, "", "false contacts per cell in view pf"),
-    ParamSpec("SIM_CAM_RANGE", "suspect", "confirm_distance", 0.1, 100.0, "m",
-              "camera confirmation range"),
+    ParamSpec("SIM_SONAR_PD", "sonar", "pd", 0.0, 1.0, "", "sonar detection probability pd"),
+    ParamSpec("SIM_SONAR_PF", "sonar", "pf", 0.0, 1.0, "", "false contacts per cell in view pf"),
+    ParamSpec("SIM_CAM_RANGE", "camera", "range", 0.1, 100.0, "m", "camera confirmation range"),
     ParamSpec("SIM_POS_NOISE", "vehicle", "pos_noise", 0.0, 100.0, "m", "position report noise"),
     ParamSpec("SIM_POS_OUTL_P", "vehicle", "outlier_prob", 0.0, 1.0, "", "outlier probability"),
     ParamSpec("SIM_POS_OUTL_M", "vehicle", "outlier_size", 0.0, 1000.0, "m", "outlier error size"),
@@ -72,19 +72,20 @@ class ParamRejected(ValueError):
 
 
 class ParamStore:
-    """The parameter set over a mission and vehicle tables; ``mission`` and ``vehicle`` are current.
+    """The parameter set over the truth and vehicle tables; ``truth`` and ``vehicle`` are current.
 
     Index order (PARAM_VALUE ``param_index``) is the order of :data:`PARAMS`.
     """
 
-    def __init__(self, mission: MissionConfig, vehicle: VehicleParams | None = None) -> None:
-        self.mission = mission
+    def __init__(self, truth: Truth, vehicle: VehicleParams | None = None) -> None:
+        self.truth = truth
         self.vehicle = vehicle or VehicleParams()
         self._by_name = {p.name: p for p in PARAMS}
         for p in PARAMS:
             value = self.get(p.name)
             if not p.lo <= value <= p.hi:
-                raise ValueError(f"{p.name} = {value} from the mission is outside [{p.lo}, {p.hi}]")
+                raise ValueError(f"{p.name} = {value} from the world or mission is outside "
+                                 f"[{p.lo}, {p.hi}]")
 
     def __len__(self) -> int:
         return len(PARAMS)
@@ -105,7 +106,7 @@ class ParamStore:
             raise KeyError(f"unknown parameter {name!r}") from None
 
     def _table(self, table: str) -> object:
-        return self.vehicle if table == "vehicle" else getattr(self.mission, table)
+        return self.vehicle if table == "vehicle" else getattr(self.truth, table)
 
     def get(self, name: str) -> float:
         """Current value of ``name``."""
@@ -125,5 +126,5 @@ class ParamStore:
         if p.table == "vehicle":
             self.vehicle = new
         else:
-            self.mission = dataclasses.replace(self.mission, **{p.table: new})
+            self.truth = dataclasses.replace(self.truth, **{p.table: new})
         return self.get(name)

@@ -1,10 +1,11 @@
 """The main loops: the full software vehicle, and the sensors alone against an external autopilot.
 
 Vehicle time advances in ticks of :data:`~.nodes.TICK`; at every whole step
-(``planner.step`` s) the vehicle sends that step's telemetry and sonar scan,
-then, in lockstep, waits for the companion's answer before starting the next
-step (protocol in ``docs/sim_vehicle.md``). Otherwise vehicle time follows
-the wall clock times ``speedup``.
+(the true ``motion.step`` s, by default the mission's ``planner.step``) the
+vehicle sends that step's telemetry and sonar scan, then, in lockstep, waits
+for the companion's answer before starting the next step (protocol in
+``docs/sim_vehicle.md``). Otherwise vehicle time follows the wall clock times
+``speedup``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from sim_vehicle.mavlink.nodes import (
 )
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation, rng_streams
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
 __all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
@@ -76,9 +78,9 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     """Run the full software vehicle until ``opts.duration`` (vehicle s) or KeyboardInterrupt."""
     sim = Simulation(mission, world, opts.seed)
     link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT, opts.signing_key)
-    suite = SensorSuite(sim.mission, sim.world, sim.rng_sonar)
+    suite = SensorSuite(sim.truth, sim.area, sim.world, sim.rng_sonar)
     vehicle = VehicleNode(sim, link.encoder(AUTOPILOT_COMPONENT), opts.origin,
-                          on_params=lambda: suite.configure(sim.mission))
+                          on_params=lambda: suite.configure(sim.truth))
     sensors = SensorNode(suite, link.encoder(SENSOR_COMPONENT), sim.true_position)
     clock = _Clock(opts.speedup, opts.lockstep)
     step_ms = int(round(sim.step_length * 1000))
@@ -142,17 +144,18 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
     """Sonar and camera only, placed where the external autopilot at ``opts.autopilot`` says.
 
     Scans go to ``opts.connect`` when given, else back over the autopilot link;
-    one per ``planner.step`` of the autopilot's own ``time_boot_ms``.
+    one per ``motion.step`` of the autopilot's own ``time_boot_ms``.
     """
     assert opts.autopilot is not None
     auto = Link(opts.autopilot, opts.sysid, SENSOR_COMPONENT, opts.signing_key)
     out = Link(opts.connect, opts.sysid, SENSOR_COMPONENT, opts.signing_key) if opts.connect else auto
     rng_world, rng_sonar, _ = rng_streams(opts.seed)
     world = world.draw_targets(rng_world, mission.area)
-    suite = SensorSuite(mission, world, rng_sonar)
+    truth = Truth.of(mission, world.truth, world.source)
+    suite = SensorSuite(truth, mission.area, world, rng_sonar)
     pose: dict[str, np.ndarray] = {}
     sensors = SensorNode(suite, out.encoder(SENSOR_COMPONENT), lambda _t: pose.get("p"))
-    step_ms = int(round(mission.planner.step * 1000))
+    step_ms = int(round(truth.motion.step * 1000))
     last_step, last_beat, asked = -1, 0.0, 0.0
     links = (auto,) if out is auto else (auto, out)
     try:
@@ -170,7 +173,7 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
                             if opts.duration is not None and \
                                     msg.time_boot_ms / 1000.0 >= opts.duration:
                                 raise KeyboardInterrupt
-                    sensors.handle(msg, last_step * mission.planner.step)
+                    sensors.handle(msg, last_step * truth.motion.step)
             wall = time.monotonic()
             if wall - last_beat >= _HEARTBEAT_WALL:
                 sensors.heartbeat()

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.config import MissionConfig
+from companion.config import AreaParams
 from companion.observations import Scan, Verdict
 from sim_vehicle.camera import Camera
 from sim_vehicle.sonar import SimSonar
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
 __all__ = ["SensorSuite"]
@@ -21,20 +22,22 @@ __all__ = ["SensorSuite"]
 class SensorSuite:
     """Sonar (:class:`SimSonar`) and camera (:class:`Camera`) over one world.
 
-    ``scan_id`` is the id the next scan gets; ``mission`` the configuration in use.
+    ``scan_id`` is the id the next scan gets; ``truth`` the sonar and camera in use.
     """
 
-    def __init__(self, mission: MissionConfig, world: World, rng: np.random.Generator) -> None:
+    def __init__(self, truth: Truth, area: AreaParams, world: World,
+                 rng: np.random.Generator) -> None:
         self.world = world
+        self.area = area
         self.rng = rng
         self.scan_id = 0
-        self.configure(mission)
+        self.configure(truth)
 
-    def configure(self, mission: MissionConfig) -> None:
-        """Use ``mission``'s sonar and camera parameters from now on (after a PARAM_SET)."""
-        self.mission = mission
-        self.sonar = SimSonar(mission, self.world)
-        self.camera = Camera(self.world, mission.suspect.confirm_distance)
+    def configure(self, truth: Truth) -> None:
+        """Use ``truth``'s sonar and camera from now on (after a PARAM_SET)."""
+        self.truth = truth
+        self.sonar = SimSonar(truth.sonar, self.area, self.world)
+        self.camera = Camera(self.world, truth.camera.range)
 
     def scan(self, position: np.ndarray, time: float) -> tuple[int, Scan]:
         """The next scan from NED ``position`` at vehicle ``time`` (s), with its id."""

@@ -7,10 +7,14 @@ At the start of each step the autopilot's guidance is fixed and
 Eq. 2 integrated that way is a straight segment, so positions in between (for
 telemetry at any rate, and for collision checks) are exact linear
 interpolations. A setpoint that arrives during a step is flown from the next
-step. The setpoint-loss failsafe is checked every tick (:meth:`check_setpoints`);
-when it fires during a step the vehicle stops where it is. Ground truth
-(``true_position``, the counters, the trajectory) is kept here; only
-:meth:`position_fix` adds the report errors of :mod:`.noise`.
+step. The vehicle flies with its *true* motion limits
+(:class:`~sim_vehicle.truth.MotionTruth`, from the world file and the ``SIM_*``
+parameters, defaulting to the mission's planner values). The setpoint-loss
+failsafe is checked every tick (:meth:`check_setpoints`); when it fires
+during a step the vehicle stops where it is. Ground truth
+(``true_position``, the :class:`~sim_vehicle.safety.SafetyMonitor` counters,
+the trajectory) is kept here; only :meth:`position_fix` adds the report
+errors of :mod:`.noise`.
 
 Random streams: ``SeedSequence(seed).spawn(3)`` gives the generators for
 (world draw, sonar, position reports), in that order, so changing telemetry
@@ -29,7 +33,9 @@ from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.noise import position_fix
 from sim_vehicle.mavlink.params import ParamStore, VehicleParams
 from sim_vehicle.randomness import rng_streams
-from sim_vehicle.world import World, clearance
+from sim_vehicle.safety import SafetyMonitor
+from sim_vehicle.truth import Truth
+from sim_vehicle.world import World
 
 __all__ = ["Simulation", "rng_streams"]
 
@@ -37,11 +43,12 @@ __all__ = ["Simulation", "rng_streams"]
 class Simulation:
     """One simulated vehicle in one world (see the module docstring).
 
-    Attributes: ``world`` (with any random targets drawn), ``params``
-    (:class:`ParamStore`), ``autopilot``, ``state`` (VehicleState at the start
-    of the current step, or where a failsafe stopped it), ``step_start`` (s), ``collisions``, ``area_exits``
-    (counts of entering an obstacle / leaving the area), ``trajectory`` (true
-    positions at step starts), ``rng_sonar``.
+    Attributes: ``world`` (with any random targets drawn), ``area`` (the
+    search area: the fence and the start), ``params`` (:class:`ParamStore`
+    over the vehicle's truth), ``autopilot``, ``state`` (VehicleState at the
+    start of the current step, or where a failsafe stopped it), ``step_start``
+    (s), ``safety`` (:class:`SafetyMonitor`), ``trajectory`` (true positions at
+    step starts), ``rng_sonar``.
     """
 
     def __init__(
@@ -49,28 +56,27 @@ class Simulation:
         vehicle: VehicleParams | None = None,
     ) -> None:
         rng_world, self.rng_sonar, self._rng_noise = rng_streams(seed)
+        self.area = mission.area
         self.world = world.draw_targets(rng_world, mission.area)
-        self.params = ParamStore(mission, vehicle)
+        self.params = ParamStore(Truth.of(mission, world.truth, world.source), vehicle)
         self.autopilot = Autopilot(mission.area, self.params.vehicle.setpoint_loss_timeout)
         self.state = VehicleState(position=np.array(mission.area.start, dtype=float))
         self._end = self.state
         self.step_start = 0.0
-        self.collisions = 0
-        self.area_exits = 0
-        self._in_obstacle = False
-        self._outside = False
+        self.safety = SafetyMonitor(self.world, self.area)
         self.trajectory: list[np.ndarray] = []
         self._fix_time = math.nan
         self._fix: np.ndarray | None = None
 
     @property
-    def mission(self) -> MissionConfig:
-        return self.params.mission
+    def truth(self) -> Truth:
+        """The simulated sonar, motion and camera as they are now."""
+        return self.params.truth
 
     @property
     def step_length(self) -> float:
         """Seconds per physics step."""
-        return self.mission.planner.step
+        return self.truth.motion.step
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET through the store (ParamRejected on a bad value); applies the change."""
@@ -92,7 +98,7 @@ class Simulation:
         if target is None:
             self._end = VehicleState(position=p, psi=self.state.psi)
         else:
-            self._end = step_toward(self.state, target, dt, self.mission.planner)
+            self._end = step_toward(self.state, target, dt, self.truth.motion)
         return texts
 
     def check_setpoints(self, now: float) -> list[str]:
@@ -123,24 +129,8 @@ class Simulation:
         return self._end
 
     def check_safety(self, t: float) -> list[str]:
-        """Detect entering an obstacle or leaving the area at ``t``; count and describe each."""
-        p = self.true_position(t)
-        texts = []
-        inside = clearance(p, self.world) < 0.0
-        if inside and not self._in_obstacle:
-            self.collisions += 1
-            texts.append(f"COLLISION #{self.collisions} with an obstacle at "
-                         f"({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f})")
-        self._in_obstacle = inside
-        a = self.mission.area
-        lo = np.asarray(a.origin, dtype=float)
-        outside = bool(np.any(p < lo - 1e-6) or np.any(p > lo + np.asarray(a.size) + 1e-6))
-        if outside and not self._outside:
-            self.area_exits += 1
-            texts.append(f"LEFT THE AREA (#{self.area_exits}) at ({p[0]:.0f}, {p[1]:.0f}, "
-                         f"{p[2]:.0f})")
-        self._outside = outside
-        return texts
+        """Fold the true position at ``t`` into :attr:`safety`; a description of each new event."""
+        return self.safety.check(self.true_position(t))
 
     def position_fix(self, t: float) -> np.ndarray | None:
         """The reported position at ``t`` (noisy, sometimes an outlier, None on a dropout).
@@ -160,8 +150,8 @@ class Simulation:
             "time_s": self.step_start,
             "distance_m": float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
             "final_position": self.state.position.tolist(),
-            "collisions": self.collisions,
-            "area_exits": self.area_exits,
+            "collisions": self.safety.collisions,
+            "area_exits": self.safety.area_exits,
             "mode": self.autopilot.mode.name,
             "armed": self.autopilot.armed,
         }

@@ -1,0 +1,188 @@
+"""The mission executive: the one state machine that turns a vehicle's scans into setpoints.
+
+It drives a :class:`~companion.strategies.Searcher` (maps, suspects, planner:
+the paper's section 6 loop) over any :class:`~companion.executive.backend.Backend`
+— the MAVLink link or the simulator in-process — so the two give the same
+mission step for step. For each observation from the backend:
+
+1. **paused** — the vehicle is not engaged (a pilot switched it out of GUIDED
+   or disarmed it): no search step, the step is answered with
+   :meth:`Backend.skip_step`;
+2. **search step** — the searcher folds in the scan (None when it was
+   incomplete), the camera verdict and the position, and returns a setpoint
+   and perhaps a camera request; its events (suspect approached, target
+   confirmed, ...) go to the operator;
+3. **camera** — a request is sent before the setpoint, so its verdict can
+   come back with the next scan;
+4. **ending** — the search is done (``expected_targets`` confirmed, nothing
+   left to search): :meth:`Backend.finish` with the ``on_done`` action and no
+   setpoint for the step; or the step limit is reached after the step's
+   setpoint was sent; or the backend ends the mission itself;
+5. **watchdog** — when the backend reports no scan or position for
+   ``watchdog`` vehicle seconds (:class:`Stale`), the vehicle is told to hold
+   where it is (a position-only target is held for ever by ArduSub, so the
+   vehicle's own failsafe may never fire) and the operator is told once; the
+   next scan resumes the search.
+
+The total uncertainty (Eq. 18) is sampled every :data:`UNCERTAINTY_EVERY`
+steps before the step (Table 6), and once more at the step limit when it
+falls on a sample.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.executive.backend import Backend, Observation, Severity, Stale
+from companion.strategies import Searcher, StepInput
+
+__all__ = ["UNCERTAINTY_EVERY", "ON_DONE", "StepRecord", "MissionRecord", "MissionExecutive"]
+
+#: Table 6 samples the total uncertainty every 600 steps.
+UNCERTAINTY_EVERY = 600
+#: What the vehicle does when the search is done.
+ON_DONE = ("hold", "surface")
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One step: index, vehicle time (s), planner position and setpoint (NED m), mode, request."""
+
+    step: int
+    time: float
+    position: np.ndarray
+    setpoint: np.ndarray
+    mode: str
+    camera_request: np.ndarray | None
+
+
+@dataclass
+class MissionRecord:
+    """What one mission did, as the companion saw it.
+
+    ``end``: "done" (the search ended itself), "max_steps", "vehicle" (the
+    backend ended it) or "stopped" (interrupted); ``found``: confirmed target
+    positions (NED m); ``uncertainty``: total uncertainty every
+    :data:`UNCERTAINTY_EVERY` steps; ``records``: every step (when kept);
+    ``core_seconds``: wall time of each search step (when timed).
+    """
+
+    steps: int = 0
+    end: str = ""
+    found: list[list[float]] = field(default_factory=list)
+    false_suspects: int = 0
+    coverage: float = 0.0
+    uncertainty: list[float] = field(default_factory=list)
+    incomplete_scans: int = 0
+    paused_steps: int = 0
+    watchdog_trips: int = 0
+    stall_goals: int = 0
+    turn_violations: int = 0
+    records: list[StepRecord] = field(default_factory=list)
+    core_seconds: list[float] = field(default_factory=list)
+
+
+class MissionExecutive:
+    """Runs one mission of ``searcher`` over ``backend`` (see the module docstring).
+
+    ``max_steps``: search steps before giving up; ``watchdog``: vehicle s
+    without scan or position before holding; ``on_done``: "hold" or
+    "surface"; ``record_steps``: keep a :class:`StepRecord` per step;
+    ``timing``: keep each search step's wall time; ``on_step(step, searcher)``:
+    called after every search step (progress display, tests).
+    """
+
+    def __init__(
+        self, searcher: Searcher, backend: Backend, *, max_steps: int, watchdog: float = 3.0,
+        on_done: str = "hold", record_steps: bool = True, timing: bool = False,
+        on_step: Callable[[int, Searcher], None] | None = None,
+    ) -> None:
+        if not max_steps >= 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if not watchdog > 0:
+            raise ValueError(f"watchdog must be > 0 s, got {watchdog}")
+        if on_done not in ON_DONE:
+            raise ValueError(f"on_done must be one of {ON_DONE}, got {on_done!r}")
+        self.searcher, self.backend = searcher, backend
+        self.max_steps, self.watchdog, self.on_done = max_steps, watchdog, on_done
+        self.record_steps, self.timing, self.on_step = record_steps, timing, on_step
+        self.record = MissionRecord()
+        self.holding = False
+
+    def run(self) -> MissionRecord:
+        """Run until the mission ends; the record (also when the backend raises)."""
+        try:
+            while not self.record.end:
+                obs = self.backend.next_observation(self.watchdog)
+                if obs is None:
+                    self.record.end = "vehicle"
+                elif isinstance(obs, Stale):
+                    self._hold(obs)
+                else:
+                    self._step(obs)
+        finally:
+            self._close()
+        return self.record
+
+    def _sample_uncertainty(self) -> None:
+        if self.record.steps % UNCERTAINTY_EVERY == 0:
+            self.record.uncertainty.append(round(float(self.searcher.maps.total_uncertainty), 3))
+
+    def _step(self, obs: Observation) -> None:
+        r, b = self.record, self.backend
+        if self.holding:
+            self.holding = False
+            b.say("companion: scans back, search resumed", Severity.INFO)
+        if obs.scan is None:
+            r.incomplete_scans += 1
+        if not obs.engaged:
+            r.paused_steps += 1
+            b.skip_step(obs.time)
+            return
+        self._sample_uncertainty()
+        step = r.steps
+        t0 = _time.perf_counter()
+        out = self.searcher.step(StepInput(step=step, time=obs.time, position=obs.position,
+                                           scan=obs.scan, verdict=obs.verdict, yaw=obs.yaw))
+        if self.timing:
+            r.core_seconds.append(_time.perf_counter() - t0)
+        for event in out.events:  # suspects approached, targets confirmed, ...: live on the GCS
+            b.say(f"companion: {event}", Severity.INFO)
+        if out.confirm_request is not None:
+            b.request_camera(out.confirm_request, obs.time)
+        if self.record_steps:
+            r.records.append(StepRecord(step, obs.time, obs.position, out.setpoint, out.mode.value,
+                                        out.confirm_request))
+        r.steps += 1
+        if self.on_step is not None:
+            self.on_step(step, self.searcher)
+        if out.done:
+            r.end = "done"
+            b.finish("done", out.setpoint, obs.time, self.on_done)
+            return
+        b.send_setpoint(out.setpoint, obs.time)
+        if r.steps >= self.max_steps:
+            r.end = "max_steps"
+            self._sample_uncertainty()
+            b.finish("max_steps", None, obs.time, self.on_done)
+
+    def _hold(self, stale: Stale) -> None:
+        if not self.holding:
+            self.holding = True
+            self.record.watchdog_trips += 1
+            self.backend.say(f"companion: no {stale.what} for {stale.age:.1f} s, holding",
+                             Severity.WARNING)
+        self.backend.hold(stale.time)
+
+    def _close(self) -> None:
+        r, s = self.record, self.searcher
+        r.end = r.end or "stopped"
+        r.found = [np.round(p, 2).tolist() for p in s.found]
+        r.false_suspects = s.tracker.false_suspects
+        r.coverage = float(s.maps.coverage)
+        r.stall_goals = getattr(s, "stall_goals", 0)
+        r.turn_violations = s.planner.turn_violations

@@ -1,0 +1,351 @@
+"""The MAVLink backend: the executive's vehicle is an autopilot and a sonar on a MAVLink link.
+
+**Set-up** (:meth:`MavlinkBackend.connect`): wait for the autopilot's
+HEARTBEAT and take its system id (we are component 191, heartbeats
+``MAV_TYPE_ONBOARD_CONTROLLER`` / ``MAV_AUTOPILOT_INVALID`` at 1 Hz of vehicle
+time); apply any ``PARAM_SET``; switch to GUIDED and arm (each COMMAND_ACK
+checked: :class:`~companion.link.CommandDenied` / :class:`~companion.link.LinkTimeout`
+otherwise).
+
+**Observations.** Each sonar scan (``AUV_SONAR_SCAN`` + its contacts,
+assembled by :class:`~companion.link.ScanAssembler`) is one step. A scan whose
+contacts did not all arrive is finished as incomplete when the next summary
+or later telemetry arrives, or in lockstep after ``resend`` wall seconds with
+nothing received; it steps the search without a scan.
+
+**Which position where.** The *map* always uses the scan's own sensor pose
+(``AUV_SONAR_SCAN.x/y/z``): it says which volume was looked at, and the
+contacts were placed from that same pose. The *planner* uses, by default
+(``planner_pose="scan"``), that same sensor pose too, so its clearance to
+obstacles is measured in the frame the obstacle contacts were measured in;
+the software vehicle's sensor pose is its true position, which is also what
+the in-process backend uses, so the two give the same mission.
+``planner_pose="filter"`` plans from the fused estimate of
+``LOCAL_POSITION_NED`` instead (:class:`~companion.estimation.PoseFilter`,
+predicted to the scan's time and clipped into the area), for sonar drivers
+that stamp a raw, noisy pose; an incomplete scan always uses the estimate.
+
+**Latency (real time only).** A setpoint that reaches the vehicle during a
+step is flown from the next step (ArduSub likewise flies from where it is when
+the target arrives). Planning each step from where the vehicle *is* would then
+lose half the speed (measured: 398 m in 400 steps at ``--speedup 20`` instead
+of ~800 m). Outside lockstep the planner therefore plans from the last
+setpoint sent — where the vehicle will be when the new setpoint starts to be
+flown — as long as the vehicle is tracking: its position within
+``TRACKING_TOLERANCE`` of the setpoint before last. Otherwise (a failsafe
+stopped it, a command was not flown) it plans from the position itself. In
+lockstep the vehicle waits for each answer, so there is no latency.
+
+**Time.** Everything is vehicle time (``time_boot_ms``): the step's time, the
+1 Hz heartbeat, the staleness the watchdog acts on. Only waits for a dead link
+are wall-clock (``timeout``, ``link_timeout``), since in lockstep the vehicle's
+clock stops while it waits for us.
+
+**Pilot takes over.** While the vehicle is not in GUIDED or not armed, the
+observations say so (``engaged`` False); the executive then answers each step
+with :meth:`skip_step` (``AUV_STEP_DONE`` in lockstep).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.dialect import mavlink
+from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
+from companion.executive.backend import Observation, Severity, Stale
+from companion.executive.executive import ON_DONE
+from companion.link import (
+    AssembledScan,
+    Commands,
+    LinkTimeout,
+    MessageCache,
+    ScanAssembler,
+    Transport,
+    verdict_from_msg,
+)
+from companion.link.codec import ned
+from companion.link.commands import GUIDED
+from companion.link.statustext import StatusTextAssembler
+from companion.observations import Verdict
+from companion.strategies import STRATEGIES
+
+__all__ = ["CompanionOptions", "MavlinkBackend", "COMPANION_COMPONENT", "TRACKING_TOLERANCE"]
+
+COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+SENSORS = mavlink.MAV_COMP_ID_PERIPHERAL  # 158
+#: m: off the setpoint before last by at most this, the vehicle is taken to be tracking the setpoints
+TRACKING_TOLERANCE = 1.0
+
+
+@dataclass(frozen=True)
+class CompanionOptions:
+    """How to run the companion.
+
+    ``connect``: pymavlink connection string; ``sysid``: the vehicle's system id
+    (None: the first autopilot heartbeat's); ``lockstep``: answer every step;
+    ``tlog``: telemetry log to write; ``max_steps``: stop after this many steps
+    (None: the mission's ``max_steps``); ``planner_pose``: ``"scan"`` or
+    ``"filter"`` (see the module docstring); ``watchdog``: vehicle s without
+    scan or pose before holding; ``on_done``: ``"hold"`` or ``"surface"``;
+    ``params``: PARAM_SETs to apply first; ``timeout``: wall s for each command
+    answer and for the first heartbeat; ``link_timeout``: wall s without any
+    message before giving up; ``resend``: wall s between command resends;
+    ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`).
+    """
+
+    connect: str
+    strategy: str = "paper"
+    sysid: int | None = None
+    lockstep: bool = False
+    tlog: Path | None = None
+    max_steps: int | None = None
+    planner_pose: str = "scan"
+    watchdog: float = 3.0
+    on_done: str = "hold"
+    params: tuple[tuple[str, float], ...] = ()
+    pose_filter: PoseFilterParams = field(default_factory=PoseFilterParams)
+    timeout: float = 10.0
+    link_timeout: float = 30.0
+    resend: float = 0.5
+    signing_key: bytes | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {self.strategy!r} (known: {', '.join(STRATEGIES)})")
+        if self.planner_pose not in ("scan", "filter"):
+            raise ValueError(f"planner_pose must be 'scan' or 'filter', got {self.planner_pose!r}")
+        if self.on_done not in ON_DONE:
+            raise ValueError(f"on_done must be one of {ON_DONE}, got {self.on_done!r}")
+        if not self.watchdog > 0:
+            raise ValueError(f"watchdog must be > 0 s, got {self.watchdog}")
+
+
+def _ms(t: float) -> int:
+    """Vehicle seconds as time_boot_ms."""
+    return int(round(t * 1000.0))
+
+
+class MavlinkBackend:
+    """The executive's backend over one MAVLink link (see the module docstring).
+
+    The link is open from construction on (so nothing the vehicle sends first
+    is missed); :meth:`connect` once, then hand it to the executive;
+    :meth:`close` at the end. Attributes for the result: ``sysid``, ``filter``
+    (:class:`PoseFilter`), ``assembler``, ``link``, ``statustexts`` (vehicle
+    time ms, severity, text).
+    """
+
+    def __init__(self, cfg: MissionConfig, opts: CompanionOptions) -> None:
+        self.cfg, self.opts = cfg, opts
+        self.filter = PoseFilter(opts.pose_filter)
+        self.assembler = ScanAssembler()
+        self.texts = StatusTextAssembler()
+        self.cache = MessageCache()
+        self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
+                              tlog=opts.tlog, signing_key=opts.signing_key)
+        self.link.listeners += [self.cache.update, self._on_message]
+        self.cmd: Commands | None = None
+        self.sysid = 0
+        self.statustexts: list[tuple[int, int, str]] = []
+        self.scans: deque[AssembledScan] = deque()
+        self.sent_setpoints: deque[np.ndarray] = deque(maxlen=2)
+        self.verdict: Verdict | None = None
+        self.request_id = 0
+        self.guided = False
+        self.last_scan_ms: int | None = None
+        self.last_position: np.ndarray | None = None
+        self.started_ms = 0
+        self._last_rx = time.monotonic()
+        self._last_stale_s = -1
+        self._last_beat_s = -1
+
+    # --- incoming --------------------------------------------------------------------------
+
+    def _on_message(self, msg: Any) -> None:
+        """Listener: fold each vehicle message into the filter, the assembler, the state."""
+        if not self.sysid:
+            self._adopt(msg)
+        if not self.sysid or msg.get_srcSystem() != self.sysid:
+            return
+        comp, kind = msg.get_srcComponent(), msg.get_type()
+        if comp == AUTOPILOT and kind == "LOCAL_POSITION_NED":
+            self.filter.update(msg.time_boot_ms / 1000.0, ned(msg))
+        elif comp == AUTOPILOT and kind == "HEARTBEAT":
+            self.guided = (msg.custom_mode == GUIDED
+                           and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
+        elif comp == SENSORS and kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
+            self.scans.extend(self.assembler.add(msg))
+        elif comp == SENSORS and kind == "AUV_CAMERA_VERDICT" and msg.request_id == self.request_id:
+            self.verdict = verdict_from_msg(msg)
+        elif kind == "STATUSTEXT" and (text := self.texts.add(msg)) is not None:
+            self.statustexts.append((self.cache.now_ms or 0, msg.severity, text))
+
+    def _adopt(self, msg: Any) -> None:
+        """Take the system id of the first autopilot HEARTBEAT (of ``opts.sysid`` if given)."""
+        if (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT
+                and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+                and self.opts.sysid in (None, msg.get_srcSystem())):
+            self.sysid = msg.get_srcSystem()
+            self.link.set_system(self.sysid)
+            self.cache.system = self.sysid
+            self.cmd = Commands(self.link, target_system=self.sysid, resend=self.opts.resend)
+
+    def _commands(self) -> Commands:
+        if self.cmd is None:
+            raise LinkTimeout("no autopilot heartbeat yet")
+        return self.cmd
+
+    # --- set-up ----------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Wait for the autopilot's heartbeat, apply the PARAM_SETs, GUIDED, arm."""
+        o = self.opts
+        self.link.wait_for(lambda _m: self.cmd is not None, o.timeout, "autopilot HEARTBEAT")
+        cmd = self._commands()
+        cmd.heartbeat()
+        for name, value in o.params:
+            cmd.param_set(name=name, value=value, timeout=o.timeout)
+        cmd.set_mode("GUIDED", timeout=o.timeout)
+        cmd.arm(timeout=o.timeout)
+        self.guided = True
+        self.started_ms = self.cache.now_ms or 0
+        self._last_rx = time.monotonic()
+
+    def close(self) -> None:
+        self.link.close()
+
+    # --- the backend interface -------------------------------------------------------------
+
+    def next_observation(self, stale_after: float) -> Observation | Stale:
+        """Pump the link until a scan is assembled (or the watchdog's :class:`Stale`)."""
+        while True:
+            if self.scans:
+                return self._observation(self.scans.popleft())
+            msgs = self.link.pump(0.05)
+            if msgs:
+                self._last_rx = time.monotonic()
+            elif time.monotonic() - self._last_rx > self.opts.link_timeout:
+                raise LinkTimeout(f"nothing from the vehicle for {self.opts.link_timeout:g} s")
+            quiet = time.monotonic() - self._last_rx > self.opts.resend
+            self._flush_stale_scan(quiet)
+            self._heartbeat()
+            if self.scans:
+                continue
+            if self.opts.lockstep and quiet and self.last_scan_ms is None:
+                self._kick()
+                self._last_rx = time.monotonic()
+            stale = self._stale(stale_after)
+            if stale is not None:
+                return stale
+
+    def _observation(self, a: AssembledScan) -> Observation:
+        self.last_scan_ms = a.time_ms
+        if not self.guided:
+            return Observation(a.time_ms / 1000.0, a.position, a.scan, engaged=False)
+        t = a.time_ms / 1000.0
+        pos = self._planner_position(a, t)
+        self.last_position = pos
+        att = self.cache.latest("ATTITUDE")
+        verdict, self.verdict = self.verdict, None
+        return Observation(t, pos, a.scan, verdict, None if att is None else float(att.msg.yaw))
+
+    def request_camera(self, position: np.ndarray, time: float) -> None:
+        self.request_id = (self.request_id + 1) & 0xFFFF
+        self._commands().camera_request(request_id=self.request_id, position=position,
+                                        time_ms=_ms(time))
+
+    def send_setpoint(self, position: np.ndarray, time: float) -> None:
+        self._commands().setpoint(position=position, time_ms=_ms(time))
+        self.sent_setpoints.append(position)
+
+    def hold(self, time: float) -> None:
+        """Hold at the position estimate (else the last step's position, else the start)."""
+        if self.filter.initialised:
+            here = self.filter.position
+        elif self.last_position is not None:
+            here = self.last_position
+        else:
+            here = np.asarray(self.cfg.area.start, dtype=float)
+        self._commands().setpoint(position=here, time_ms=_ms(time))
+
+    def skip_step(self, time: float) -> None:
+        if self.opts.lockstep:
+            self._commands().step_done(time_ms=_ms(time))
+
+    def finish(self, end: str, setpoint: np.ndarray | None, time: float, action: str) -> None:
+        """End of search: hold at ``setpoint`` or surface (answering the step in lockstep)."""
+        if end != "done" or setpoint is None:
+            return
+        cmd = self._commands()
+        if action == "surface":
+            cmd.set_mode("SURFACE", timeout=self.opts.timeout)
+            if self.opts.lockstep:
+                cmd.step_done(time_ms=_ms(time))
+            self.say("companion: search done, surfacing", Severity.INFO)
+        else:
+            cmd.setpoint(position=setpoint, time_ms=_ms(time))
+            self.say("companion: search done, holding", Severity.INFO)
+
+    def say(self, text: str, severity: Severity) -> None:
+        self._commands().statustext(text=text, severity=int(severity))
+
+    # --- internals -------------------------------------------------------------------------
+
+    def _heartbeat(self) -> None:
+        """Our HEARTBEAT once per vehicle second."""
+        now = self.cache.now
+        sec = -1 if now is None else int(now)
+        if self.cmd is not None and sec > self._last_beat_s:
+            self._last_beat_s = sec
+            self.cmd.heartbeat()
+
+    def _kick(self) -> None:
+        """Lockstep, no scan yet: the step's scan went out before we listened; answer that step.
+
+        The vehicle then flies the step without a setpoint (it stays) and sends
+        the next step's scan.
+        """
+        self._commands().step_done(time_ms=self.cache.now_ms or 0)
+
+    def _flush_stale_scan(self, quiet: bool) -> None:
+        """Finish a scan whose contacts are overdue (see the module docstring)."""
+        p = self.assembler.pending_time_ms
+        if p is None:
+            return
+        if (self.cache.now_ms or 0) > p or (self.opts.lockstep and quiet):
+            self.scans.extend(self.assembler.flush())
+
+    def _stale(self, stale_after: float) -> Stale | None:
+        """The watchdog's view: scans or poses older than ``stale_after`` vehicle s, once a second."""
+        now = self.cache.now
+        if now is None or not self.guided or self.cmd is None:
+            return None
+        start = self.started_ms / 1000.0
+        scan_t = start if self.last_scan_ms is None else self.last_scan_ms / 1000.0
+        pose_t = start if self.filter.last_fix is None else max(self.filter.last_fix, start)
+        age = now - min(scan_t, pose_t)
+        if age <= stale_after or int(now) <= self._last_stale_s:
+            return None
+        self._last_stale_s = int(now)
+        return Stale(now, "scan" if scan_t < pose_t else "position", age)
+
+    def _planner_position(self, a: AssembledScan, t: float) -> np.ndarray:
+        """The position the planner plans this step from (NED m; see the module docstring)."""
+        pos = a.position
+        if (self.opts.planner_pose == "filter" or not a.complete) and self.filter.initialised:
+            area = self.cfg.area
+            lo = np.asarray(area.origin, dtype=float)
+            pos = np.clip(self.filter.position_at(t), lo, lo + np.asarray(area.size, dtype=float))
+        sp = self.sent_setpoints
+        if not self.opts.lockstep and len(sp) >= 2 and \
+                float(np.linalg.norm(pos - sp[-2])) <= TRACKING_TOLERANCE:
+            return sp[-1]
+        return pos

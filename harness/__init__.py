@@ -1,0 +1,9 @@
+"""The harness that joins the companion and the software vehicle in one process.
+
+The companion (``companion/``) is deployable and imports nothing of the
+simulator; the software vehicle (``sim_vehicle/``) imports nothing of the
+companion's executive, process or command line. This package joins them:
+:mod:`harness.runner` runs the companion's mission executive over the
+simulator's models (:class:`~harness.runner.SimBackend`), for batches,
+benchmarks and tests; :mod:`harness.cli` is ``python -m harness batch``.
+"""
