@@ -33,6 +33,7 @@ from functools import cached_property
 import numpy as np
 
 __all__ = [
+    "finite_ned",
     "Grid",
     "SampleLattice",
     "View",
@@ -45,6 +46,23 @@ NEIGHBOUR_OFFSETS: np.ndarray = np.array(
     [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
     dtype=np.int64,
 )
+
+
+def finite_ned(v: object, what: str, many: bool = False) -> np.ndarray:
+    """``v`` as a float array (3,) if it is a finite NED 3-vector (m) or, with ``many``, a
+    float array (n, 3) if it is a stack of them; otherwise ValueError naming ``what``.
+
+    The one input check of NED positions and directions in the search core. A float
+    array is returned as is, not copied.
+    """
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape[-1:] != (3,) or a.ndim != (2 if many else 1) or not np.isfinite(a).all():
+        shape = "(n, 3) stack of finite NED 3-vectors" if many else "finite NED 3-vector"
+        raise ValueError(f"{what} must be a {shape} (m), got {v!r}")
+    return a
 
 
 def ball_offsets(radius_cells: float) -> np.ndarray:
@@ -110,18 +128,20 @@ class Grid:
         return bool(self.inside(pos))
 
     def ned_to_index(self, points: np.ndarray) -> np.ndarray:
-        """Cell indices (..., 3) (int64) of NED points (..., 3) (m): ``floor((p - origin) / cell)``
-        per axis, clipped into the grid, so the area's faces belong to the inner cell (and a
-        point outside the area to the nearest cell). The inverse, up to the point's offset in
-        its cell, is :meth:`centre`. ValueError on non-finite points or a last axis not of 3."""
+        """Cell indices (n, 3) (int64) of NED points (n, 3) (m), or (3,) of one point (3,).
+
+        ``floor((p - origin) / cell)`` per axis, clipped into the grid, so the area's faces
+        belong to the inner cell (and a point outside the area to the nearest cell). The
+        inverse, up to the point's offset in its cell, is :meth:`centre`. ValueError on
+        points that are not finite NED 3-vectors.
+        """
         a = np.asarray(points, dtype=float)
-        if a.shape[-1:] != (3,) or not np.isfinite(a).all():
-            raise ValueError(f"points must be finite NED 3-vectors (m), got {points!r}")
+        a = finite_ned(a, "points", many=a.ndim != 1)
         i = np.floor((a - self.lo) / self.cell)
         return np.clip(i, 0, np.asarray(self.shape) - 1).astype(np.int64)
 
     def ned_to_flat(self, points: np.ndarray) -> np.ndarray | int:
-        """Flat cell indices (...,) of NED points (..., 3) (an int for one point); see
+        """Flat cell indices (n,) of NED points (n, 3) (an int for one point (3,)); see
         :meth:`ned_to_index`."""
         return self.flat(self.ned_to_index(points))
 

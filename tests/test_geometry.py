@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.config import MissionConfig
-from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets, finite_ned
 from companion.sonar_model import SonarModel
 
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
@@ -132,3 +132,16 @@ def test_sonar_model_from_config_derives_once():
         SonarModel(other, sonar.lattice, 100.0, 0.9, 0.1)
     with pytest.raises(ValueError, match="range"):
         SonarModel(GRID, sonar.lattice, 50.0, 0.9, 0.1)
+
+
+def test_finite_ned_is_the_one_vector_check():
+    a = np.array([1.0, 2.0, 3.0])
+    assert finite_ned(a, "p") is a  # no copy of a float array
+    assert finite_ned((1, 2, 3), "p").tolist() == [1.0, 2.0, 3.0]
+    assert finite_ned([[1, 2, 3], [4, 5, 6]], "p", many=True).shape == (2, 3)
+    for bad in ([np.nan, 0, 0], [0, 0], [[1, 2, 3]], "abc", None, [0, np.inf, 0]):
+        with pytest.raises(ValueError, match="NED 3-vector"):
+            finite_ned(bad, "p")
+    for bad in ([1, 2, 3], [[1, 2]], [[np.nan, 0, 0]]):
+        with pytest.raises(ValueError, match="stack"):
+            finite_ned(bad, "p", many=True)

@@ -43,8 +43,7 @@ import math
 import numpy as np
 
 from companion.config import AttractionParams
-from companion.geometry import Grid, ball_offsets
-from companion.maps.cells import check_vector
+from companion.geometry import Grid, ball_offsets, finite_ned
 from companion.maps.diffusion import shunting_step
 
 __all__ = ["COARSE_CELL", "source_cells", "select_source", "diffuse_source", "AttractionMap"]
@@ -158,7 +157,7 @@ class AttractionMap:
         the NED position (m). Raises ValueError, with no state change, on bad input.
         """
         mask = np.asarray(searched)
-        pos = check_vector(vehicle_pos, "vehicle position")
+        pos = finite_ned(vehicle_pos, "vehicle position")
         if mask.shape != (self.grid.n_cells,) or mask.dtype != bool:
             raise ValueError(f"searched must be a ({self.grid.n_cells},) boolean array")
         if not self.params.enabled:

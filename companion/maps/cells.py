@@ -1,4 +1,7 @@
-"""Input checks shared by the perception maps: flat cell indices and NED vectors."""
+"""Input check shared by the perception maps: flat cell indices.
+
+(NED vectors are checked by :func:`companion.geometry.finite_ned`.)
+"""
 
 from __future__ import annotations
 
@@ -6,7 +9,7 @@ import numpy as np
 
 from companion.geometry import Grid
 
-__all__ = ["check_cell", "check_vector"]
+__all__ = ["check_cell"]
 
 
 def check_cell(grid: Grid, cell: int) -> int:
@@ -16,11 +19,3 @@ def check_cell(grid: Grid, cell: int) -> int:
     if not 0 <= cell < grid.n_cells:
         raise ValueError(f"cell {cell} outside the grid of {grid.n_cells} cells")
     return int(cell)
-
-
-def check_vector(v: np.ndarray, what: str) -> np.ndarray:
-    """``v`` as a float array if it is a finite NED 3-vector (m), else ValueError."""
-    a = np.asarray(v, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} must be a finite NED 3-vector (m), got {v!r}")
-    return a

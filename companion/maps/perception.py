@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 
 from companion.config import MissionConfig
-from companion.geometry import View
+from companion.geometry import View, finite_ned
 from companion.maps.attraction import AttractionMap
-from companion.maps.cells import check_cell, check_vector
+from companion.maps.cells import check_cell
 from companion.maps.probability import ProbabilityMap, scan_view, target_cells
 from companion.maps.revisit import RevisitMap
 from companion.maps.status import StatusMap
@@ -86,7 +86,7 @@ class PerceptionMaps:
 
         ``step`` counts mission steps (non-decreasing), ``vehicle_pos`` is NED (m).
         """
-        pos = check_vector(vehicle_pos, "vehicle position")
+        pos = finite_ned(vehicle_pos, "vehicle position")
         cell = int(self.grid.ned_to_flat(pos))
         # the visit first, so the cell the vehicle is in stops releasing now
         self.revisit_map.visit(cell, step)

@@ -60,8 +60,8 @@ import math
 import numpy as np
 
 from companion.config import ProbabilityParams
-from companion.geometry import Grid, SampleLattice, View
-from companion.maps.cells import check_cell, check_vector
+from companion.geometry import Grid, SampleLattice, View, finite_ned
+from companion.maps.cells import check_cell
 from companion.observations import ContactKind, Scan
 from companion.sonar_model import SonarModel
 
@@ -197,7 +197,7 @@ def scan_view(lattice: SampleLattice, scan: Scan) -> View:
     Raises ValueError on a non-finite position or a range that is not > 0,
     before anything is computed.
     """
-    pos = check_vector(scan.position, "scan position")
+    pos = finite_ned(scan.position, "scan position")
     if not (math.isfinite(scan.range) and scan.range > 0):
         raise ValueError(f"scan range must be a finite number > 0 m, got {scan.range!r}")
     view = lattice.in_view(pos)
@@ -217,9 +217,7 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     pts = [c.position for c in scan.contacts if c.kind == ContactKind.TARGET]
     if not pts:
         return np.empty(0, dtype=np.int64)
-    P = np.asarray(pts, dtype=float).reshape(-1, 3)
-    if not np.all(np.isfinite(P)):
-        raise ValueError("contact position must be a finite NED 3-vector (m)")
+    P = finite_ned(pts, "contact positions", many=True)
     # faces belong to the inner cell (Grid.ned_to_index); outside the area: no cell
     inside = grid.inside(P)
     cells = np.unique(grid.ned_to_flat(P[inside])) if inside.any() else np.empty(0, dtype=np.int64)

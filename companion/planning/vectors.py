@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from companion.geometry import finite_ned
+
 __all__ = ["Vec", "as_vec", "sub", "dot", "norm", "unit"]
 
 #: A 3-vector ``(north, east, down)`` of plain floats.
@@ -19,13 +21,9 @@ Vec = tuple[float, float, float]
 
 
 def as_vec(value: Sequence[float], name: str) -> Vec:
-    """``value`` as a finite float 3-tuple; ValueError naming ``name`` otherwise."""
-    try:
-        n, e, d = (float(x) for x in value)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a 3-vector (north, east, down), got {value!r}") from err
-    if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(d)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+    """``value`` as a finite float 3-tuple (:func:`companion.geometry.finite_ned`); ValueError
+    naming ``name`` otherwise."""
+    n, e, d = finite_ned(value, name).tolist()
     return (n, e, d)
 
 

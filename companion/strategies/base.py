@@ -34,6 +34,7 @@ import numpy as np
 
 from companion.config import MissionConfig
 from companion.decision.suspects import Cluster, SuspectTracker
+from companion.geometry import finite_ned
 from companion.maps.perception import PerceptionMaps
 from companion.observations import Scan, Verdict
 from companion.planning.obstacles import ObstacleMap
@@ -83,28 +84,19 @@ class StepOutput:
         return self.mode is Mode.DONE
 
 
-def _finite3(v: object, what: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} must be a finite NED 3-vector (m), got {v!r}")
-    return a
-
-
 def _check_input(inp: StepInput) -> np.ndarray:
     """The step's NED position; ValueError, before any state changes, on unusable input."""
-    pos = _finite3(inp.position, "position")
+    pos = finite_ned(inp.position, "position")
     if inp.scan is not None:
-        _finite3(inp.scan.position, "scan position")
+        finite_ned(inp.scan.position, "scan position")
         contacts = inp.scan.contacts
         if contacts:
-            where = np.array([c.position for c in contacts], dtype=float)
+            finite_ned([c.position for c in contacts], "contact positions", many=True)
             radius = np.array([c.radius for c in contacts], dtype=float)
-            if where.shape != (len(contacts), 3) or not np.isfinite(where).all():
-                raise ValueError("every contact position must be a finite NED 3-vector (m)")
             if not (np.isfinite(radius).all() and (radius >= 0).all()):
                 raise ValueError("every contact radius must be a finite number >= 0 m")
     if inp.verdict is not None:
-        _finite3(inp.verdict.position, "verdict position")
+        finite_ned(inp.verdict.position, "verdict position")
     if inp.yaw is not None and not np.isfinite(inp.yaw):
         raise ValueError(f"yaw must be a finite angle (rad), got {inp.yaw!r}")
     return pos
