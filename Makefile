@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m companion batch --mission missions/paper_7_1.mission.toml \
+	$(PY) -m harness batch --mission missions/paper_7_1.mission.toml \
 	    --world missions/paper_7_1.world.toml --trials 1 --seed 1
 
 test: $(STAMP)
