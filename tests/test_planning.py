@@ -360,6 +360,33 @@ sphere_st = st.tuples(
 )
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(sphere_st, min_size=0, max_size=4),
+       st.lists(st.tuples(st.floats(0, 400), st.floats(0, 400), st.floats(0, 400)), min_size=1,
+                max_size=20),
+       st.floats(0.0, 10.0))
+def test_safety_sphere_query_one_point_and_many(spheres, points, margin):
+    """One inside-a-safety-sphere rule: strictly closer than radius + margin to the centre."""
+    om = obstacle_map(spheres)
+    P = np.array(points)
+    many = om.blocked(P, margin)
+    assert many.tolist() == [om.blocks(p, margin) for p in P]
+    for p, hit in zip(P, many, strict=True):
+        inside = om.containing(p, margin)
+        assert bool(inside) == hit
+        assert all(np.linalg.norm(p - np.array(s[:3])) < s[3] + margin for s in inside)
+
+
+def test_safety_sphere_surface_is_outside():
+    om = obstacle_map([((100, 100, 100), 10)])
+    assert om.containing((100, 114.9, 100), 5.0) == [(100.0, 100.0, 100.0, 10.0)]
+    assert om.containing((100, 115.0, 100), 5.0) == [] and not om.blocks((100, 115, 100), 5.0)
+    assert om.blocked(np.array([[100, 114.9, 100], [100, 115, 100]]), 5.0).tolist() == [True, False]
+    assert not ObstacleMap().blocked(np.zeros((3, 3)), 5.0).any()
+    with pytest.raises(ValueError):
+        om.blocked(np.zeros((2, 3)), -1.0)
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     st.lists(sphere_st, min_size=0, max_size=5),

@@ -39,7 +39,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from companion.config import PlannerParams
-from companion.planning.vectors import Vec, as_vec, norm, sub
+from companion.planning.vectors import Sphere, Vec, as_vec, norm, sub
 
 __all__ = [
     "RHO_MIN",
@@ -53,9 +53,6 @@ __all__ = [
 
 #: Smallest rho (m) the repulsion is evaluated at (see module notes).
 RHO_MIN = 1e-3
-
-#: One obstacle as plain floats: (north, east, down, radius), metres.
-Sphere = tuple[float, float, float, float]
 
 
 def attraction_potential(pos: Sequence[float], goal: Sequence[float], k_att: float) -> float:

@@ -14,6 +14,13 @@ Interpretations
   far: the sonar's radius noise then biases the estimate outwards by about
   two sigma, which only keeps the vehicle a little further away, whereas a
   mean would put it inside the real surface half of the time.
+* **Safety spheres.** An obstacle's safety sphere has radius ``radius +
+  margin`` (the planner's ``safety_margin``). A point is *inside* it when it is
+  strictly closer than that to the centre (:func:`in_safety_sphere`); a point
+  on the surface is outside. :meth:`ObstacleMap.containing`,
+  :meth:`ObstacleMap.blocks` and :meth:`ObstacleMap.blocked` answer that
+  query for one point or many; the planner and the gain's blocked candidates
+  (section 4.1) use them.
 """
 
 from __future__ import annotations
@@ -23,10 +30,17 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from companion.geometry import finite_ned
 from companion.observations import Contact, ContactKind
-from companion.planning.vectors import Vec, as_vec
+from companion.planning.vectors import Sphere, Vec, as_vec
 
-__all__ = ["ObstacleMap"]
+__all__ = ["ObstacleMap", "in_safety_sphere"]
+
+
+def in_safety_sphere(point: Vec, sphere: Sphere, margin: float) -> bool:
+    """True when ``point`` lies inside ``sphere``'s safety sphere: strictly closer than
+    ``radius + margin`` (m) to its centre (module notes)."""
+    return math.dist(point, sphere[:3]) < sphere[3] + margin
 
 
 class ObstacleMap:
@@ -38,7 +52,7 @@ class ObstacleMap:
     """
 
     def __init__(self) -> None:
-        self._spheres: list[tuple[float, float, float, float]] = []
+        self._spheres: list[Sphere] = []
         self._counts: list[int] = []
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -46,7 +60,7 @@ class ObstacleMap:
         return len(self._spheres)
 
     @property
-    def spheres(self) -> tuple[tuple[float, float, float, float], ...]:
+    def spheres(self) -> tuple[Sphere, ...]:
         return tuple(self._spheres)
 
     @property
@@ -56,10 +70,14 @@ class ObstacleMap:
     @property
     def obstacles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(centres (n, 3) NED m, radii (n,) m)``, copies."""
+        centres, radii = self._centres_radii()
+        return centres.copy(), radii.copy()
+
+    def _centres_radii(self) -> tuple[np.ndarray, np.ndarray]:
         if self._arrays is None:
             s = np.array(self._spheres, dtype=float).reshape(-1, 4)
             self._arrays = (s[:, :3], s[:, 3])
-        return self._arrays[0].copy(), self._arrays[1].copy()
+        return self._arrays
 
     def add_contacts(self, contacts: Iterable[Contact]) -> int:
         """Merge the OBSTACLE contacts of ``contacts``; returns how many were used.
@@ -107,9 +125,31 @@ class ObstacleMap:
         p = as_vec(pos, "pos")
         return min((math.dist(p, s[:3]) - s[3] for s in self._spheres), default=math.inf)
 
-    def blocks(self, point: Sequence[float], margin: float = 0.0) -> bool:
-        """True when ``point`` lies within ``radius + margin`` (m) of some obstacle's centre."""
-        if not (math.isfinite(margin) and margin >= 0.0):
-            raise ValueError(f"margin must be finite and >= 0 m, got {margin!r}")
+    def containing(self, point: Sequence[float], margin: float) -> list[Sphere]:
+        """The obstacles ``(north, east, down, radius)`` whose safety sphere (``radius +
+        margin``, m) holds ``point`` (:func:`in_safety_sphere`), in the order of :attr:`spheres`."""
         p = as_vec(point, "point")
-        return any(math.dist(p, s[:3]) < s[3] + margin for s in self._spheres)
+        return [s for s in self._spheres if in_safety_sphere(p, s, margin)]
+
+    def blocks(self, point: Sequence[float], margin: float = 0.0) -> bool:
+        """True when ``point`` lies inside some obstacle's safety sphere (``radius + margin``, m)."""
+        _check_margin(margin)
+        p = as_vec(point, "point")
+        return any(in_safety_sphere(p, s, margin) for s in self._spheres)
+
+    def blocked(self, points: np.ndarray, margin: float) -> np.ndarray:
+        """Boolean mask (n,): which NED points (n, 3) (m) lie inside some obstacle's safety
+        sphere (``radius + margin``); :meth:`blocks` for many points at once (the same rule,
+        the distances rounded by numpy). For the gain's blocked candidates (section 4.1)."""
+        _check_margin(margin)
+        P = finite_ned(points, "points", many=True)
+        if not self._spheres:
+            return np.zeros(len(P), dtype=bool)
+        centres, radii = self._centres_radii()
+        d = np.linalg.norm(P[:, None, :] - centres[None, :, :], axis=2)
+        return np.any(d < radii + margin, axis=1)
+
+
+def _check_margin(margin: float) -> None:
+    if not (math.isfinite(margin) and margin >= 0.0):
+        raise ValueError(f"margin must be finite and >= 0 m, got {margin!r}")

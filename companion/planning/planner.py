@@ -70,8 +70,8 @@ import numpy as np
 
 from companion.config import PlannerParams
 from companion.geometry import Grid
-from companion.planning.apf import Sphere, _total
-from companion.planning.obstacles import ObstacleMap
+from companion.planning.apf import _total
+from companion.planning.obstacles import ObstacleMap, in_safety_sphere
 from companion.planning.turn_limits import (
     _level,
     _limit,
@@ -80,7 +80,7 @@ from companion.planning.turn_limits import (
     is_vertical,
     turn_angle,
 )
-from companion.planning.vectors import Vec, as_vec, dot, sub, unit
+from companion.planning.vectors import Sphere, Vec, as_vec, dot, sub, unit
 
 __all__ = ["Planner"]
 
@@ -183,7 +183,7 @@ class Planner:
         if g_raw != self._goal:
             self.reset()
             self._goal = g_raw
-        g = self._safe_goal(g_raw, spheres)
+        g = self._safe_goal(g_raw, obstacles)
         self.effective_goal = np.array(g)
         quiet = [s for s in spheres if not self._holds_goal(s, g)]
         dg = math.dist(p, g)
@@ -223,12 +223,10 @@ class Planner:
         """Moving p -> q keeps out of every safety sphere, or leaves one p is already in."""
         m = self.params.safety_margin
         for s in spheres:
-            c = s[:3]
-            dq = math.dist(q, c)
-            if dq < s[3] + m:
-                dp = math.dist(p, c)
-                if dp >= s[3] + m or dq <= dp:
-                    return False
+            if in_safety_sphere(q, s, m) and (
+                not in_safety_sphere(p, s, m) or math.dist(q, s[:3]) <= math.dist(p, s[:3])
+            ):
+                return False
         return True
 
     def _roomy(self, q: Vec, v: Vec, h: Vec | None) -> bool:
@@ -264,12 +262,12 @@ class Planner:
         """True when goal ``g`` lies in the influence zone (rho <= rho0) of sphere ``s``."""
         return math.dist(g, s[:3]) - s[3] - self.params.safety_margin <= self.params.rho0
 
-    def _safe_goal(self, g: Vec, spheres: Sequence[Sphere]) -> Vec:
+    def _safe_goal(self, g: Vec, obstacles: ObstacleMap) -> Vec:
         """``g`` moved into the area and out of every safety sphere (sets ``unreachable``)."""
         g = tuple(min(max(x, lo), hi) for x, lo, hi in zip(g, self._lo, self._hi, strict=True))
         m = self.params.safety_margin
-        for _ in range(len(spheres) + 1):
-            inside = [s for s in spheres if math.dist(g, s[:3]) < s[3] + m]
+        for _ in range(len(obstacles) + 1):
+            inside = obstacles.containing(g, m)
             if not inside:
                 return g
             self.unreachable = True

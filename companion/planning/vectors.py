@@ -14,10 +14,12 @@ from collections.abc import Sequence
 
 from companion.geometry import finite_ned
 
-__all__ = ["Vec", "as_vec", "sub", "dot", "norm", "unit"]
+__all__ = ["Vec", "Sphere", "as_vec", "sub", "dot", "norm", "unit"]
 
 #: A 3-vector ``(north, east, down)`` of plain floats.
 Vec = tuple[float, float, float]
+#: One obstacle as plain floats: (north, east, down, radius), metres.
+Sphere = tuple[float, float, float, float]
 
 
 def as_vec(value: Sequence[float], name: str) -> Vec:
