@@ -146,6 +146,20 @@ def test_one_point_per_cell_is_the_paper_literal_update(moves):
     np.testing.assert_allclose(m.q, literal_run(seq), atol=1e-9)
 
 
+def test_map_applies_eq_16_17_functions():
+    """With one point per cell, a fully seen cell's Q moves exactly as update_miss says."""
+    m = maps(spacing=100.0)
+    pos = GRID.centre((3, 3, 3))
+    a = GRID.flat((3, 3, 3))
+    q = 0.0
+    for step in range(3):
+        m.observe(scan(pos), step)
+        q = update_miss(q, PD, PF)
+        assert m.q[a] == q
+    pm = m.probability
+    assert (pm.l_hit, pm.l_miss) == (-update_detect(0.0, PD, PF), -update_miss(0.0, PD, PF))
+
+
 def test_partly_seen_cell_keeps_its_uncertainty():
     pm = ProbabilityMap(SONAR, ProbabilityParams())
     for _ in range(40):

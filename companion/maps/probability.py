@@ -117,15 +117,15 @@ def p_of_q(q: float | np.ndarray) -> float | np.ndarray:
 def update_detect(q: float | np.ndarray, pd: float, pf: float) -> float | np.ndarray:
     """Eq. 16: ``Q(k+1) = Q(k) + ln(pf/pd)`` after a detection in the cell."""
     _check_sensor(pd, pf)
-    # Eq. 16
-    return q + math.log(pf / pd)
+    # Eq. 16, written - ln(pd/pf) so that -update_detect(0) is exactly ln(pd/pf)
+    return q - math.log(pd / pf)
 
 
 def update_miss(q: float | np.ndarray, pd: float, pf: float) -> float | np.ndarray:
     """Eq. 17: ``Q(k+1) = Q(k) + ln((1-pf)/(1-pd))`` after no detection in the cell."""
     _check_sensor(pd, pf)
-    # Eq. 17
-    return q + math.log((1.0 - pf) / (1.0 - pd))
+    # Eq. 17, written - ln((1-pd)/(1-pf)) so that -update_miss(0) is exactly ln((1-pd)/(1-pf))
+    return q - math.log((1.0 - pd) / (1.0 - pf))
 
 
 def bayes_detect(p: float | np.ndarray, pd: float, pf: float) -> float | np.ndarray:
@@ -238,6 +238,9 @@ class ProbabilityMap:
     * ``confirmed`` — (n_cells,) bool, cells confirmed by the camera.
     * ``total_uncertainty`` — sum of ``mu`` (Table 6), kept incrementally.
     * ``p_max`` — Eq. 14 bound; ``l_max`` the per-point clip of ``L``.
+    * ``l_hit``, ``l_miss`` — the per-scan steps of ``L`` at an in-view point of a cell
+      with / without a TARGET contact: :func:`update_detect` / :func:`update_miss`
+      (Eq. 16/17) from Q = 0, sign reversed.
     """
 
     def __init__(self, sonar: SonarModel, prob: ProbabilityParams) -> None:
@@ -253,9 +256,10 @@ class ProbabilityMap:
         self.q0 = float(q_of_p(prob.p0))
         # Eq. 14 per point: logit(p_max) - logit(p0), with logit = -Q
         self.l_max = self.q0 - float(q_of_p(self.p_max))
-        # Eq. 16/17 as log-likelihood ratios of "target at point" vs "no target"
-        self.l_hit = math.log(sonar.pd / sonar.pf)
-        self.l_miss = math.log((1.0 - sonar.pd) / (1.0 - sonar.pf))
+        # Eq. 16/17 as per-scan steps of L, the log-likelihood ratio of "target at point" vs
+        # "no target": one scan's change of Q from 0, with the sign of Eq. 15 reversed
+        self.l_hit = -update_detect(0.0, sonar.pd, sonar.pf)
+        self.l_miss = -update_miss(0.0, sonar.pd, sonar.pf)
         n = self.grid.n_cells
         self.L = np.zeros((n, self.lattice.per_cell))
         self.q = np.full(n, self.q0)
