@@ -401,7 +401,9 @@ def test_attraction_gradient_and_switch():
     for start in np.ndindex(GRID.shape):
         assert ascend(am.values, GRID, start) == src
     assert not am.update(searched, np.zeros(3))  # unchanged while activatable
-    searched[am._members[list(map(tuple, am.sources)).index(src)]] = True
+    centres = GRID.centre(GRID.unflat(np.arange(GRID.n_cells)))
+    around = np.linalg.norm(centres - GRID.centre(src), axis=1) <= EARLY.influence
+    searched[around] = True  # everything the active source could still draw the vehicle to
     assert am.update(searched, np.zeros(3))
     assert am.active not in (None, first)
     assert ascend(am.values, GRID, (0, 0, 0)) == tuple(GRID.unflat(am.active))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from companion.config import MissionConfig
+from companion.geometry import View
 from companion.observations import Contact, Scan
 from companion.strategies import CoverageSearch, LawnmowerSearch, PaperSearch, StepInput
 from companion.strategies.patterns import coverage_waypoints, lawnmower_waypoints
@@ -39,6 +40,25 @@ def _fly(searcher, cfg, steps, start, stop=None):
     return rec.steps
 
 
+def _grid_view(s, but=()) -> View:
+    """A :class:`View` of every sample point of every cell of ``s``'s grid except ``but``."""
+    cells = np.setdiff1d(np.arange(s.grid.n_cells), np.asarray(but, dtype=np.int64))
+    per = s.sonar.lattice.per_cell
+    return View(cells=np.repeat(cells, per), samples=np.tile(np.arange(per), len(cells)),
+                points=np.zeros((len(cells) * per, 3)))
+
+
+def _known_empty(s, but=(), searched=False) -> None:
+    """Through the maps' own updates: every cell except ``but`` seen empty by 28 scans
+    (Eq. 17 per point, Q ~ 61.5: p ~ 1e-27); with ``searched``, every cell, ``but`` too,
+    fully seen (coverage 1)."""
+    view = _grid_view(s, but)
+    for _ in range(28):
+        s.maps.probability.update(view, np.empty(0, dtype=np.int64))
+    if searched:
+        s.maps.status.update(_grid_view(s))
+
+
 def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left():
     """DESIGN trap "end-game cycling": at cov >= 80 % with nothing uncertain nearby, Eq. 25's
     third row has no steering cost and equal gains everywhere; the vehicle must still go and
@@ -47,15 +67,9 @@ def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left(
     s = PaperSearch(cfg)
     maps = s.maps
     far = s.grid.flat((7, 7, 7))
-    maps.probability.L[:] = -60.0  # every cell confidently empty, but one
-    maps.probability.L[far] = 0.0
-    maps.probability._refresh(np.arange(s.grid.n_cells))
-    st = maps.status
-    st.seen[:] = True
-    st.counts[:] = st.per_cell
-    st.searched[:] = True
-    st.n_searched = s.grid.n_cells
+    _known_empty(s, but=[far], searched=True)  # every cell confidently empty, but one
     assert maps.coverage == 1.0 and maps.mu[far] == 1.0
+    assert maps.total_uncertainty == pytest.approx(1.0)
     steps = _fly(s, cfg, 4000, (50.0, 50.0, 50.0), stop=lambda x: x.maps.mu[far] < 0.05)
     assert maps.mu[far] < 0.05, "the last uncertain cell was never looked at"
     # at most: the watchdog's 12 decisions of ~50 steps, then twice the direct flight of 606 steps
@@ -63,27 +77,27 @@ def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left(
 
 
 def test_watchdog_fires_after_decisions_without_progress():
+    """After stall_decisions decisions that neither raised the coverage nor lowered the total
+    uncertainty, the next goal is the most uncertain cell; new coverage is progress."""
     cfg = MissionConfig()
-    s = PaperSearch(cfg)
     n = cfg.gain.stall_decisions
-    s.history = [(0.9, 10.0)] * n
-    assert not s._stalled()
-    s.history.append((0.9, 10.0 - cfg.gain.stall_uncertainty / 2))
-    assert s._stalled()
-    s.history[-1] = (0.91, 10.0)  # new coverage is progress
-    assert not s._stalled()
-    target = s.grid.flat((7, 0, 3))
-    s.maps.probability.L[:] = -60.0
-    s.maps.probability.L[target] = 0.0
-    s.maps.probability._refresh(np.arange(s.grid.n_cells))
-    assert s._most_uncertain(np.array([50.0, 50.0, 50.0])) == (7, 0, 3)
+    target = (7, 0, 3)
+    s = PaperSearch(cfg)
+    _known_empty(s, but=[s.grid.flat(target)], searched=True)  # nothing to gain near the start
+    _fly(s, cfg, 3000, (50.0, 50.0, 50.0), stop=lambda x: x.stall_goals > 0)
+    assert s.stall_goals == 1 and s.decisions == n + 1
+    assert s.goal_cell == target
+    fresh = PaperSearch(cfg)
+    _known_empty(fresh, but=[fresh.grid.flat(target)])  # nothing searched: coverage grows
+    _fly(fresh, cfg, 3000, (50.0, 50.0, 50.0), stop=lambda x: x.decisions > n + 1)
+    assert fresh.decisions == n + 2 and fresh.stall_goals == 0
 
 
 def test_paper_search_ends_when_nothing_is_uncertain():
     cfg = MissionConfig()
     s = PaperSearch(cfg)
-    s.maps.probability.L[:] = -60.0
-    s.maps.probability._refresh(np.arange(s.grid.n_cells))
+    _known_empty(s)
+    assert s.maps.total_uncertainty < cfg.gain.done_uncertainty
     steps = _fly(s, cfg, 2000, (50.0, 50.0, 50.0))
     assert steps < 2000 and s.mode.value == "done"
 
