@@ -22,11 +22,13 @@ from companion.decision.gain import (
     uncertainty_gain,
 )
 from companion.decision.suspects import SuspectTracker, nearest_within
-from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, ball_offsets
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid, ball_offsets
 from companion.observations import Contact, ContactKind
+from companion.sonar_model import SonarModel
 from companion.strategies import PaperSearch
 
 GRID = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), 100.0)
+SONAR = SonarModel.from_config(MissionConfig())  # the same 800 m cube of 100 m cells, R = 100 m
 PHI = ball_offsets(1.0)
 
 
@@ -126,7 +128,7 @@ def _evaluate(gain, cell, prev=None, move=None, blocked=None, mu=None):
 
 
 def test_decision_never_returns_to_previous_cell_and_stays_in_area():
-    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    gain = SearchGain(GainParams(), SONAR, 1.0)
     d = _evaluate(gain, (0, 0, 0), prev=(1, 0, 0), move=np.array([-1, 0, 0]))
     assert len(d.candidates) == 6  # 7 in-area neighbours of a corner, minus the previous
     assert not any(tuple(c) == (1, 0, 0) for c in d.candidates)
@@ -134,7 +136,7 @@ def test_decision_never_returns_to_previous_cell_and_stays_in_area():
 
 
 def test_decision_prefers_uncertain_and_skips_blocked():
-    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    gain = SearchGain(GainParams(), SONAR, 1.0)
     idx = GRID.unflat(np.arange(GRID.n_cells))
     mu = (idx[:, 0] >= 5).astype(float)  # only the cells north of m = 4 are uncertain
     d = _evaluate(gain, (4, 4, 4), mu=mu, move=np.array([1, 0, 0]))
@@ -149,7 +151,7 @@ def test_decision_prefers_uncertain_and_skips_blocked():
 
 
 def test_decision_keeps_terms_by_name_and_contributions_sum_to_its_gain():
-    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    gain = SearchGain(GainParams(), SONAR, 1.0)
     d = _evaluate(gain, (4, 4, 4), move=np.array([1, 0, 0]))
     steer = d.terms[:, d.names.index("steering")]
     np.testing.assert_array_equal(steer, steering_cost(d.moves, np.array([1, 0, 0])))
@@ -186,8 +188,8 @@ def test_paper_search_keeps_a_bounded_log_of_its_gain_decisions():
 
 def _tracker():
     cfg = MissionConfig()
-    lat = SampleLattice(GRID, cfg.sonar.sample_spacing, cfg.sonar.range)
-    return cfg, lat, SuspectTracker(cfg, GRID, lat.h**3)
+    sonar = SonarModel.from_config(cfg)
+    return cfg, sonar.lattice, SuspectTracker(cfg, sonar)
 
 
 def _contact(p):
@@ -252,7 +254,7 @@ def test_any_decision_is_an_allowed_neighbour(cell, prev, seed, cov, blocked_sha
     blocked cell while an unblocked one exists; gain 0 for blocked cells (section 4.1)."""
     rng = np.random.default_rng(seed)
     n = GRID.n_cells
-    gain = SearchGain(GainParams(), GRID, 100.0, 1.0)
+    gain = SearchGain(GainParams(), SONAR, 1.0)
     previous = tuple(int(a + b) for a, b in zip(cell, prev, strict=True))
     previous = previous if GRID.in_bounds(np.array(previous)) else None
     block_mask = rng.random(n) < blocked_share

@@ -49,7 +49,8 @@ from types import MappingProxyType
 import numpy as np
 
 from companion.config import GainParams
-from companion.geometry import NEIGHBOUR_OFFSETS, Grid, ball_offsets
+from companion.geometry import NEIGHBOUR_OFFSETS, Grid
+from companion.sonar_model import SonarModel
 
 __all__ = [
     "TERMS",
@@ -264,10 +265,10 @@ class Decision:
 class SearchGain:
     """The arbiter of Eq. 25 over the 26-neighbour moves and the terms of :data:`TERMS`."""
 
-    def __init__(self, params: GainParams, grid: Grid, sensor_range: float, revisit_b: float):
+    def __init__(self, params: GainParams, sonar: SonarModel, revisit_b: float):
         self.params = params
-        self.grid = grid
-        self.phi = ball_offsets(sensor_range / grid.cell)
+        self.grid = sonar.grid
+        self.phi = sonar.detection_surface
         self.revisit_b = revisit_b
 
     def evaluate(

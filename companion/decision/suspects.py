@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.config import MissionConfig
-from companion.geometry import Grid, View
+from companion.geometry import View
 from companion.observations import Contact, ContactKind
 from companion.sonar_model import SonarModel
 
@@ -121,20 +121,12 @@ class SuspectTracker:
     operations over the live clusters, whose number stays small.
     """
 
-    def __init__(self, cfg: MissionConfig, sonar: SonarModel | Grid,
-                 sample_volume: float | None = None) -> None:
+    def __init__(self, cfg: MissionConfig, sonar: SonarModel) -> None:
         """``sonar`` is the mission's :class:`~companion.sonar_model.SonarModel` (grid, pd, pf,
-        lattice sample volume). The older form ``(cfg, grid, sample_volume)``, with pd and pf
-        read from ``cfg.sonar``, is still accepted."""
+        lattice sample volume)."""
         self.params = cfg.suspect
-        if isinstance(sonar, Grid):
-            if sample_volume is None:
-                raise ValueError("a tracker built on a bare grid needs the sample volume")
-            self.grid = sonar
-            self._pd, self._pf, self._h3 = cfg.sonar.pd, cfg.sonar.pf, sample_volume
-        else:
-            self.grid = sonar.grid
-            self._pd, self._pf, self._h3 = sonar.pd, sonar.pf, sonar.sample_volume
+        self.grid = sonar.grid
+        self._pd, self._pf, self._h3 = sonar.pd, sonar.pf, sonar.sample_volume
         r = self.params.cluster_radius
         self._v_sphere = 4.0 / 3.0 * math.pi * r**3
         area = float(np.prod(cfg.area.size))

@@ -43,7 +43,7 @@ class PaperSearch(Searcher):
 
     def __init__(self, cfg) -> None:
         super().__init__(cfg)
-        self.gain = SearchGain(cfg.gain, self.grid, cfg.sonar.range, cfg.revisit.B)
+        self.gain = SearchGain(cfg.gain, self.sonar, cfg.revisit.B)
         self.previous_cell: tuple[int, int, int] | None = None
         self.previous_move: np.ndarray | None = None
         self.goal_cell: tuple[int, int, int] | None = None
@@ -65,15 +65,11 @@ class PaperSearch(Searcher):
             return True
         self.steps_on_goal += 1
         inside = self.grid.index_of(position) == self.goal_cell
-        return inside and self.steps_on_goal > 3 * self.grid.cell / self.cfg.step_length
+        return inside and self.steps_on_goal > self.cfg.goal_patience
 
     def _blocked(self, points: np.ndarray) -> np.ndarray:
         """Which NED points (c, 3) lie inside a known obstacle's safety sphere."""
-        centres, radii = self.obstacles.obstacles
-        if len(radii) == 0:
-            return np.zeros(len(points), dtype=bool)
-        d = np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2)
-        return np.any(d <= radii + self.cfg.planner.safety_margin, axis=1)
+        return self.obstacles.blocked(points, self.cfg.planner.safety_margin)
 
     def _stalled(self) -> bool:
         n = self.cfg.gain.stall_decisions
