@@ -116,7 +116,11 @@ class AttractionParams:
     B: float = param(3.0, lo=0.0, lo_open=True, doc="upper bound B of Eq. 21")
     mu: float = param(0.15, lo=0.0, doc="neighbour weight scale mu of Eq. 21")
     source_value: float = param(3.0, lo=0.0, lo_open=True, doc="value set at an activated source")
-    corner_index: int = param(2, lo=1, doc="sources at 1-indexed cells (c, M-c) per axis (Eq. 20)")
+    corner_offset: float = param(
+        150.0, units="m", lo=0.0,
+        doc="Eq. 20's c in metres: sources at the 1-indexed cells (c, M-c) per axis with "
+        "c = floor(corner_offset / cell) + 1 (c = 2 at 100 m cells, as the paper)",
+    )
     influence: float = param(200.0, units="m", lo=0.0, lo_open=True, doc="influence radius")
     min_unsearched: int = param(13, lo=0, doc="unsearched cells in range needed to activate")
     min_coverage: float = param(

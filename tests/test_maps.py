@@ -20,7 +20,13 @@ from companion.config import (
     StatusParams,
 )
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid, SampleLattice, View
-from companion.maps.attraction import AttractionMap, diffuse_source, select_source, source_cells
+from companion.maps.attraction import (
+    AttractionMap,
+    corner_index,
+    diffuse_source,
+    select_source,
+    source_cells,
+)
 from companion.maps.diffusion import neighbour_sum, neighbour_weights, shunting_step
 from companion.maps.perception import PerceptionMaps
 from companion.maps.probability import (
@@ -364,6 +370,15 @@ def test_source_cells_literal_eq20():
     assert len(s) == 8 and set(s[:, 0]) == {1, 5}  # 1-indexed 2 and M-2 = 6
     assert len(source_cells((1, 1, 1), 2)) == 1  # clipped and deduplicated
     assert source_cells((2, 3, 1), 2).tolist() == [[0, 0, 0], [0, 1, 0], [1, 0, 0], [1, 1, 0]]
+
+
+def test_the_sources_stay_where_the_paper_has_them_whatever_the_cell():
+    """``corner_offset`` is in metres: 150 m is the paper's cell 2 of 8 and cell 16 of 80."""
+    assert corner_index(150.0, 100.0) == 2 and corner_index(150.0, 10.0) == 16
+    for cell in (100.0, 50.0, 10.0):
+        grid = Grid((0.0, 0.0, 0.0), (800.0, 800.0, 800.0), cell)
+        low = AttractionMap(grid, AttractionParams()).sources.min(axis=0)
+        assert np.all(np.abs(grid.centre(low) - 150.0) <= cell / 2)
 
 
 def test_select_source_rules():

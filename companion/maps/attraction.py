@@ -1,13 +1,14 @@
 """Attraction-source map (Li et al. 2021, section 3.3, Eq. 20-21).
 
 Eight candidate sources sit near the corners of the area (Eq. 20) at the
-1-indexed cells ``(c, M-c) x (c, N-c) x (c, K-c)``, ``c = corner_index``, i.e.
-0-indexed ``c-1`` and ``M-c-1``. We keep this literal although it is not
-symmetric (DESIGN erratum: for M = 8 and 100 m cells the sources are 150 m
-from the low faces and 250 m from the high ones). ``c`` counts cells of the
-mission grid; on a finer grid raise it to keep the sources where the paper
-has them. Indices are clipped into the grid and duplicates dropped (tiny
-grids).
+1-indexed cells ``(c, M-c) x (c, N-c) x (c, K-c)``, i.e. 0-indexed ``c-1`` and
+``M-c-1``. We keep this literal although it is not symmetric (for M = 8 and
+100 m cells the sources are 150 m from the low faces and 250 m from the high
+ones). ``c`` is given in metres, so that a change of the cell size keeps the
+sources where the paper has them: ``c = floor(corner_offset / cell) + 1``
+(:func:`corner_index`; 150 m gives the paper's c = 2 at 100 m cells and
+c = 16, centres 155 m from the low faces, at 10 m). Indices are clipped into
+the grid and duplicates dropped (tiny grids).
 
 Selection (section 3.3), evaluated at decision time by :meth:`AttractionMap.update`:
 a source is activatable when at least ``min_unsearched`` cells whose centres
@@ -50,6 +51,11 @@ __all__ = ["COARSE_CELL", "source_cells", "select_source", "diffuse_source", "At
 
 #: Largest node spacing (m) of the diffusion network (module doc).
 COARSE_CELL = 100.0
+
+
+def corner_index(corner_offset: float, cell: float) -> int:
+    """Eq. 20's 1-indexed ``c`` of a source ``corner_offset`` m in from the low faces."""
+    return int(corner_offset // cell) + 1
 
 
 def source_cells(shape: tuple[int, int, int], corner_index: int) -> np.ndarray:
@@ -133,7 +139,7 @@ class AttractionMap:
     def __init__(self, grid: Grid, params: AttractionParams) -> None:
         self.grid = grid
         self.params = params
-        self.sources = source_cells(grid.shape, params.corner_index)
+        self.sources = source_cells(grid.shape, corner_index(params.corner_offset, grid.cell))
         self.factor = max(1, math.floor(COARSE_CELL / grid.cell + 1e-9))
         ball = ball_offsets(params.influence / grid.cell)
         self._members = []
