@@ -71,9 +71,8 @@ class SimSonar:
         self.world = world
         self.grid = Grid(tuple(area.origin), tuple(area.size), truth.cell)
         self.lattice = SampleLattice(self.grid, truth.sample_spacing, truth.range)
-        idx = np.floor((world.targets - self.grid.lo) / self.grid.cell).astype(np.int64)
-        idx = np.clip(idx, 0, np.asarray(self.grid.shape) - 1)
-        self._target_cells = np.asarray(self.grid.flat(idx), dtype=np.int64).reshape(-1)
+        cells = self.grid.ned_to_flat(world.targets.reshape(-1, 3))
+        self._target_cells = np.asarray(cells, dtype=np.int64).reshape(-1)
 
     def scan(self, position: np.ndarray, time: float, rng: np.random.Generator) -> Scan:
         """One scan from NED ``position`` (m) at vehicle ``time`` (s)."""
