@@ -27,12 +27,15 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TypeAlias
 
 import numpy as np
 
 __all__ = [
+    "VectorLike",
     "finite_ned",
     "Grid",
     "SampleLattice",
@@ -40,6 +43,10 @@ __all__ = [
     "NEIGHBOUR_OFFSETS",
     "ball_offsets",
 ]
+
+#: A NED 3-vector (m, or a direction) as functions accept one: a numpy array (3,) or a
+#: sequence of 3 floats; :func:`finite_ned` checks and converts it.
+VectorLike: TypeAlias = np.ndarray | Sequence[float]
 
 #: The 26 moves of Fig. 4: every (dm, dn, dk) in {-1, 0, 1}^3 except (0, 0, 0).
 NEIGHBOUR_OFFSETS: np.ndarray = np.array(
@@ -144,6 +151,13 @@ class Grid:
         """Flat cell indices (n,) of NED points (n, 3) (an int for one point (3,)); see
         :meth:`ned_to_index`."""
         return self.flat(self.ned_to_index(points))
+
+    def flat_of(self, pos: np.ndarray) -> int:
+        """Flat index of the cell holding NED point ``pos`` (one point (3,); :meth:`ned_to_flat`)."""
+        flat = self.ned_to_flat(pos)
+        if not isinstance(flat, int):
+            raise ValueError(f"pos must be one NED point (3,), got {pos!r}")
+        return flat
 
     def index_of(self, pos: np.ndarray) -> tuple[int, int, int]:
         """Cell index ``(m, n, k)`` holding NED point ``pos`` (one point; :meth:`ned_to_index`)."""

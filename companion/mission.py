@@ -47,7 +47,7 @@ def mission_from_dict(data: dict[str, Any], source: str = "mission") -> MissionC
     unknown = sorted(set(data) - set(TABLES))
     if unknown:
         raise ConfigError(source, f"[{unknown[0]}]", f"unknown section (known: {', '.join(TABLES)})")
-    tables = {}
+    tables: dict[str, Any] = {}
     for key, cls in TABLES.items():
         section = data.get(key, {})
         if not isinstance(section, dict):

@@ -1,4 +1,5 @@
-"""Command line of the harness: ``python -m harness batch ...`` (in-process missions).
+"""Command line of the harness: ``python -m harness batch ...`` (in-process missions) and
+``python -m harness proxy ...`` (a hostile UDP link, :mod:`harness.proxy`).
 
 ``batch`` runs missions in-process (the companion's mission executive over the
 simulator's models), prints a progress bar and a summary table, and can
@@ -13,7 +14,10 @@ import dataclasses
 import json
 import statistics
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from companion.cli_args import positive_int
 from companion.config import MissionConfig
@@ -21,6 +25,7 @@ from companion.mission import load_mission
 from companion.params import ConfigError
 from companion.progress import Progress
 from companion.strategies import STRATEGIES
+from harness import proxy
 from harness.runner import TrialResult, run_trial
 from sim_vehicle.world import RandomTargets, World, load_world
 
@@ -53,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--max-steps", type=positive_int, help="give up after this many steps")
     b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    proxy.add_parser(sub)
     return p
 
 
@@ -63,7 +69,8 @@ def configure(args: argparse.Namespace) -> tuple[MissionConfig, World]:
         world = load_world(args.world, cfg.area)
         n = world.random.count if world.random is not None else len(world.targets)
     else:
-        empty = World(targets=[], obstacle_centres=[], obstacle_radii=[], name="random")
+        empty = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
+                      obstacle_radii=np.zeros(0), name="random")
         world = dataclasses.replace(empty, random=RandomTargets(count=args.random_targets))
         n = args.random_targets
     mission = dataclasses.replace(cfg.mission, expected_targets=n)
@@ -78,7 +85,7 @@ def configure(args: argparse.Namespace) -> tuple[MissionConfig, World]:
     return cfg, world
 
 
-def _quantile(values: list[float], q: float) -> float:
+def _quantile(values: Sequence[float], q: float) -> float:
     s = sorted(values)
     i = min(len(s) - 1, max(0, round(q * (len(s) - 1))))
     return s[i]
@@ -154,7 +161,7 @@ def _batch(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return _batch(args)
+        return proxy.run(args) if args.command == "proxy" else _batch(args)
     except (ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

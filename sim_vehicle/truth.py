@@ -131,8 +131,10 @@ class Truth:
         values = _from_mission(mission)
         for name, items in overrides:
             values[name].update(dict(items))
-        tables = {name: from_mapping(TRUTH_TABLES[name], values[name], f"{where} [{name}]")
-                  for name in TRUTH_TABLES}
+        tables: dict[str, Any] = {
+            name: from_mapping(TRUTH_TABLES[name], values[name], f"{where} [{name}]")
+            for name in TRUTH_TABLES
+        }
         truth = cls(**tables)
         truth.sonar_area(mission.area, where)  # the false-contact cell must tile the area
         return truth

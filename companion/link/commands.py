@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from companion.dialect import mavlink, mavutil
+from companion.geometry import VectorLike
 from companion.link.errors import CommandDenied, LinkTimeout, ParamRejected
 from companion.link.statustext import send_statustext
 from companion.link.transport import Transport
@@ -137,14 +138,14 @@ class Commands:
 
     # --- streamed messages -----------------------------------------------------------------
 
-    def setpoint(self, *, position: Sequence[float], time_ms: int) -> None:
+    def setpoint(self, *, position: VectorLike, time_ms: int) -> None:
         """Position-only SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, z down, m)."""
         x, y, z = (float(v) for v in position)
         self.t.mav.set_position_target_local_ned_send(
             time_ms, self.target_system, self.target_component, mavlink.MAV_FRAME_LOCAL_NED,
             POSITION_ONLY, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
 
-    def camera_request(self, *, request_id: int, position: Sequence[float], time_ms: int) -> None:
+    def camera_request(self, *, request_id: int, position: VectorLike, time_ms: int) -> None:
         """AUV_CAMERA_REQUEST: ask the camera to judge NED ``position`` (m)."""
         self.t.mav.auv_camera_request_send(time_ms, self.target_system, self.camera_component,
                                            request_id & 0xFFFF, *(float(v) for v in position))

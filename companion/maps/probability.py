@@ -87,7 +87,7 @@ def _check_sensor(pd: float, pf: float) -> None:
         raise ValueError(f"need 0 < pf < 0.5 < pd < 1 (section 3.1), got pd={pd}, pf={pf}")
 
 
-def _check_p(p: np.ndarray) -> np.ndarray:
+def _check_p(p: float | np.ndarray) -> np.ndarray:
     a = np.asarray(p, dtype=float)
     if not np.all((a >= 0.0) & (a <= 1.0)):
         raise ValueError(f"probabilities must lie in [0, 1], got {p!r}")

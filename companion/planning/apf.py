@@ -34,11 +34,12 @@ Interpretations
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import numpy as np
 
 from companion.config import PlannerParams
+from companion.geometry import VectorLike
 from companion.planning.vectors import Sphere, Vec, as_vec, norm, sub
 
 __all__ = [
@@ -55,13 +56,13 @@ __all__ = [
 RHO_MIN = 1e-3
 
 
-def attraction_potential(pos: Sequence[float], goal: Sequence[float], k_att: float) -> float:
+def attraction_potential(pos: VectorLike, goal: VectorLike, k_att: float) -> float:
     """Eq. 33: ``1/2 k_att |X - Xg|^2``."""
     d = norm(sub(as_vec(pos, "pos"), as_vec(goal, "goal")))
     return 0.5 * k_att * d * d
 
 
-def attraction_force(pos: Sequence[float], goal: Sequence[float], k_att: float) -> np.ndarray:
+def attraction_force(pos: VectorLike, goal: VectorLike, k_att: float) -> np.ndarray:
     """Eq. 34 (as a gradient): ``k_att (Xg - X)``, magnitude ``k_att |X - Xg|``."""
     return np.array(_attraction(as_vec(pos, "pos"), as_vec(goal, "goal"), k_att))
 
@@ -71,7 +72,7 @@ def _attraction(p: Vec, g: Vec, k_att: float) -> Vec:
 
 
 def surface_distance(
-    pos: Sequence[float], centre: Sequence[float], radius: float, safety_margin: float
+    pos: VectorLike, centre: VectorLike, radius: float, safety_margin: float
 ) -> float:
     """rho of Eq. 35: distance (m) from ``pos`` to the obstacle's safety surface (< 0 inside)."""
     d = norm(sub(as_vec(pos, "pos"), as_vec(centre, "centre")))
@@ -86,7 +87,7 @@ def _radius(radius: float) -> float:
 
 
 def repulsion_potential(
-    pos: Sequence[float], centre: Sequence[float], radius: float, params: PlannerParams
+    pos: VectorLike, centre: VectorLike, radius: float, params: PlannerParams
 ) -> float:
     """Eq. 35 (corrected): ``1/2 r^s k_rep (1/rho - 1/rho0)^2`` within ``rho0``, else 0."""
     rho = surface_distance(pos, centre, radius, params.safety_margin)
@@ -98,7 +99,7 @@ def repulsion_potential(
 
 
 def repulsion_force(
-    pos: Sequence[float], centre: Sequence[float], radius: float, params: PlannerParams
+    pos: VectorLike, centre: VectorLike, radius: float, params: PlannerParams
 ) -> np.ndarray:
     """``-grad`` of Eq. 35: away from the centre, ``r^s k_rep (1/rho - 1/rho0) / rho^2``."""
     c = as_vec(centre, "centre")
@@ -129,8 +130,8 @@ def _total(p: Vec, g: Vec, spheres: Iterable[Sphere], params: PlannerParams) -> 
 
 
 def total_force(
-    pos: Sequence[float],
-    goal: Sequence[float],
+    pos: VectorLike,
+    goal: VectorLike,
     obstacles: tuple[np.ndarray, np.ndarray],
     params: PlannerParams,
 ) -> np.ndarray:

@@ -26,11 +26,11 @@ Interpretations
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import numpy as np
 
-from companion.geometry import finite_ned
+from companion.geometry import VectorLike, finite_ned
 from companion.observations import Contact, ContactKind
 from companion.planning.vectors import Sphere, Vec, as_vec
 
@@ -120,18 +120,18 @@ class ObstacleMap:
         )
         self._counts[best] = k
 
-    def clearance(self, pos: Sequence[float]) -> float:
+    def clearance(self, pos: VectorLike) -> float:
         """Smallest distance (m) from ``pos`` to any obstacle surface (< 0 inside; inf if none)."""
         p = as_vec(pos, "pos")
         return min((math.dist(p, s[:3]) - s[3] for s in self._spheres), default=math.inf)
 
-    def containing(self, point: Sequence[float], margin: float) -> list[Sphere]:
+    def containing(self, point: VectorLike, margin: float) -> list[Sphere]:
         """The obstacles ``(north, east, down, radius)`` whose safety sphere (``radius +
         margin``, m) holds ``point`` (:func:`in_safety_sphere`), in the order of :attr:`spheres`."""
         p = as_vec(point, "point")
         return [s for s in self._spheres if in_safety_sphere(p, s, margin)]
 
-    def blocks(self, point: Sequence[float], margin: float = 0.0) -> bool:
+    def blocks(self, point: VectorLike, margin: float = 0.0) -> bool:
         """True when ``point`` lies inside some obstacle's safety sphere (``radius + margin``, m)."""
         _check_margin(margin)
         p = as_vec(point, "point")

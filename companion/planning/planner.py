@@ -69,7 +69,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from companion.config import PlannerParams
-from companion.geometry import Grid
+from companion.geometry import Grid, VectorLike
 from companion.planning.apf import _total
 from companion.planning.obstacles import ObstacleMap, in_safety_sphere
 from companion.planning.turn_limits import (
@@ -80,7 +80,7 @@ from companion.planning.turn_limits import (
     is_vertical,
     turn_angle,
 )
-from companion.planning.vectors import Sphere, Vec, as_vec, dot, sub, unit
+from companion.planning.vectors import Sphere, Vec, as_vec, clip, dot, sub, unit
 
 __all__ = ["Planner"]
 
@@ -142,7 +142,7 @@ class Planner:
         self._best = math.inf
         self._stalled = 0
 
-    def reached(self, position: Sequence[float], goal: Sequence[float]) -> bool:
+    def reached(self, position: VectorLike, goal: VectorLike) -> bool:
         """True when ``position`` is within ``arrive_distance`` of ``goal`` (m)."""
         return math.dist(as_vec(position, "position"), as_vec(goal, "goal")) <= (
             self.params.arrive_distance
@@ -152,9 +152,9 @@ class Planner:
 
     def step(
         self,
-        position: Sequence[float],
-        heading: Sequence[float] | None,
-        goal: Sequence[float],
+        position: VectorLike,
+        heading: VectorLike | None,
+        goal: VectorLike,
         obstacles: ObstacleMap,
     ) -> np.ndarray:
         """Next NED position (m) from ``position`` towards ``goal``.
@@ -169,9 +169,9 @@ class Planner:
 
     def _step(
         self,
-        position: Sequence[float],
-        heading: Sequence[float] | None,
-        goal: Sequence[float],
+        position: VectorLike,
+        heading: VectorLike | None,
+        goal: VectorLike,
         obstacles: ObstacleMap,
     ) -> np.ndarray:
         p = as_vec(position, "position")
@@ -264,7 +264,7 @@ class Planner:
 
     def _safe_goal(self, g: Vec, obstacles: ObstacleMap) -> Vec:
         """``g`` moved into the area and out of every safety sphere (sets ``unreachable``)."""
-        g = tuple(min(max(x, lo), hi) for x, lo, hi in zip(g, self._lo, self._hi, strict=True))
+        g = clip(g, self._lo, self._hi)
         m = self.params.safety_margin
         for _ in range(len(obstacles) + 1):
             inside = obstacles.containing(g, m)
@@ -275,10 +275,7 @@ class Planner:
             off = sub(g, s[:3])
             u = unit(off) if math.hypot(*off) > 1e-9 else _UP
             R = (s[3] + m) * (1.0 + 1e-9) + 1e-6
-            g = tuple(
-                min(max(c + R * ui, lo), hi)
-                for c, ui, lo, hi in zip(s[:3], u, self._lo, self._hi, strict=True)
-            )
+            g = clip((s[0] + R * u[0], s[1] + R * u[1], s[2] + R * u[2]), self._lo, self._hi)
         return g
 
     def _watch(self, dg: float) -> None:
@@ -352,11 +349,12 @@ class Planner:
     def _fallback(self, p: Vec, h: Vec | None, w: Vec, spheres: Sequence[Sphere]) -> Vec:
         """The safety step's search (module notes, item 4)."""
         L = self._L
-        best, best_key = None, None
+        best: Vec | None = None
+        best_key: tuple[float, ...] | None = None  # set together with best
         for v in self._candidates(h):
             q = (p[0] + L * v[0], p[1] + L * v[1], p[2] + L * v[2])
             if self._inside(q) and self._safe(p, q, spheres):
-                key = (not is_vertical(v), min(self._room(q, v, h), 0.0), dot(v, w))
+                key: tuple[float, ...] = (not is_vertical(v), min(self._room(q, v, h), 0.0), dot(v, w))
                 if best_key is None or key > best_key:
                     best, best_key = q, key
         if best is not None:
@@ -373,7 +371,7 @@ class Planner:
                     if best_key is None or key > best_key:
                         best, best_key = q, key
                     break
-        if best is None:
+        if best is None or best_key is None:
             self.holds += 1
             return p
         if best_key[0] < 0.0:

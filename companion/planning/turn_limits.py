@@ -41,11 +41,11 @@ Interpretations
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
 from companion.config import PlannerParams
+from companion.geometry import VectorLike
 from companion.planning.vectors import Vec, as_vec, dot, unit
 
 __all__ = [
@@ -113,12 +113,12 @@ def _level(h: Vec, params: PlannerParams) -> Vec:
     return from_angles(azimuth(h), math.copysign(params.max_climb, g))
 
 
-def _prev(v_prev: Sequence[float] | None) -> Vec | None:
+def _prev(v_prev: VectorLike | None) -> Vec | None:
     return None if v_prev is None else unit(as_vec(v_prev, "v_prev"), "v_prev")
 
 
 def limit_direction(
-    v_prev: Sequence[float] | None, v_wanted: Sequence[float], params: PlannerParams
+    v_prev: VectorLike | None, v_wanted: VectorLike, params: PlannerParams
 ) -> np.ndarray:
     """The direction actually flown (Eq. 29-32 and the climb limit) when ``v_wanted`` is wanted.
 
@@ -148,7 +148,7 @@ def _limit(h: Vec | None, w: Vec, params: PlannerParams) -> Vec:
     return from_angles(a1 + da, g1 + dg)
 
 
-def turn_ok(v_prev: Sequence[float] | None, v_next: Sequence[float], params: PlannerParams) -> bool:
+def turn_ok(v_prev: VectorLike | None, v_next: VectorLike, params: PlannerParams) -> bool:
     """True when moving along ``v_next`` after ``v_prev`` respects Eq. 29-32 and the climb limit.
 
     Allowed: ``v_next`` within ``direct_turn`` of (levelled) ``v_prev`` (Eq. 29),

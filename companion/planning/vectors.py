@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from companion.geometry import finite_ned
+from companion.geometry import VectorLike, finite_ned
 
-__all__ = ["Vec", "Sphere", "as_vec", "sub", "dot", "norm", "unit"]
+__all__ = ["Vec", "Sphere", "as_vec", "clip", "sub", "dot", "norm", "unit"]
 
 #: A 3-vector ``(north, east, down)`` of plain floats.
 Vec = tuple[float, float, float]
@@ -22,11 +22,16 @@ Vec = tuple[float, float, float]
 Sphere = tuple[float, float, float, float]
 
 
-def as_vec(value: Sequence[float], name: str) -> Vec:
+def as_vec(value: VectorLike, name: str) -> Vec:
     """``value`` as a finite float 3-tuple (:func:`companion.geometry.finite_ned`); ValueError
     naming ``name`` otherwise."""
     n, e, d = finite_ned(value, name).tolist()
     return (n, e, d)
+
+
+def clip(a: Vec, lo: Sequence[float], hi: Sequence[float]) -> Vec:
+    """``a`` moved into the box ``[lo, hi]``, axis by axis."""
+    return (min(max(a[0], lo[0]), hi[0]), min(max(a[1], lo[1]), hi[1]), min(max(a[2], lo[2]), hi[2]))
 
 
 def sub(a: Vec, b: Vec) -> Vec:

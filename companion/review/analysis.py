@@ -42,7 +42,7 @@ from companion.maps.perception import PerceptionMaps
 from companion.observations import ContactKind
 from companion.planning.obstacles import ObstacleMap
 from companion.planning.turn_limits import turn_ok
-from companion.review.tlog import MissionLog
+from companion.review.tlog import Look, MissionLog
 
 __all__ = ["Review", "review", "area_box"]
 
@@ -141,6 +141,13 @@ def _turn_violations(track: np.ndarray, cfg: MissionConfig) -> int:
     return bad
 
 
+def _judged(lk: Look) -> np.ndarray:
+    """Where the camera judged the answered look ``lk`` (the log sets it with the result)."""
+    if lk.judged is None:
+        raise ValueError(f"camera look {lk.request_id} has the result {lk.result!r} but no position")
+    return lk.judged
+
+
 def _replay(log: MissionLog, cfg: MissionConfig, every: int,
             on_progress: Callable[[float], None] | None) -> tuple[list, np.ndarray]:
     """Coverage and total uncertainty every ``every`` complete scans; the seen fraction per column."""
@@ -153,7 +160,7 @@ def _replay(log: MissionLog, cfg: MissionConfig, every: int,
     for scan in scans:
         while vi < len(verdicts) and verdicts[vi][0] <= scan.time:
             lk = verdicts[vi][1]
-            where = lk.judged if lk.result == "confirmed" else lk.position
+            where = _judged(lk) if lk.result == "confirmed" else lk.position
             if grid.contains(where):
                 cell = int(grid.ned_to_flat(where))
                 (maps.confirm if lk.result == "confirmed" else maps.reject)(cell)
@@ -200,7 +207,7 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
         max_speed=speed,
         times=times,
         track=track,
-        confirmed=[(lk.time, lk.judged) for lk in log.looks if lk.result == "confirmed"],
+        confirmed=[(lk.time, _judged(lk)) for lk in log.looks if lk.result == "confirmed"],
         looks_nothing=results.count("nothing"),
         looks_out_of_range=results.count("out of range"),
         looks_unanswered=results.count(None),

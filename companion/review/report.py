@@ -92,8 +92,8 @@ class _Plot:
         self.x0, self.x1 = x if x[1] > x[0] else (x[0], x[0] + 1.0)
         self.y0, self.y1 = y if y[1] > y[0] else (y[0], y[0] + 1.0)
         self.flip_y = flip_y
-        self.w = self.W - 2 * self.PAD
-        self.h = self.H - 2 * self.PAD
+        self.w: float = self.W - 2 * self.PAD
+        self.h: float = self.H - 2 * self.PAD
         if equal:
             s = min(self.w / (self.x1 - self.x0), self.h / (self.y1 - self.y0))
             self.w, self.h = s * (self.x1 - self.x0), s * (self.y1 - self.y0)

@@ -220,7 +220,7 @@ class Searcher:
         known = any(float(np.linalg.norm(f - verdict.position)) < 1.0 for f in self.found)
         if verdict.confirmed and not known:
             self.tracker.confirm(self.suspect.id, verdict.position)
-            self.maps.confirm(self.grid.ned_to_flat(verdict.position))
+            self.maps.confirm(self.grid.flat_of(verdict.position))
             self.found.append(np.asarray(verdict.position, dtype=float).copy())
             msg = f"target confirmed at {np.round(verdict.position, 1).tolist()}"
         else:
@@ -232,7 +232,7 @@ class Searcher:
     def _reject(self, where: np.ndarray) -> None:
         assert self.suspect is not None
         self.tracker.reject(self.suspect.id)
-        self.maps.reject(self.grid.ned_to_flat(where))
+        self.maps.reject(self.grid.flat_of(where))
         self.suspect, self.mode = None, Mode.SEARCH
 
     def _finished(self) -> bool:

@@ -16,9 +16,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from companion.params import ConfigError, param, validate
 from sim_vehicle.truth import Truth
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = ["VehicleParams", "ParamSpec", "PARAMS", "ParamStore", "ParamRejected"]
 
@@ -105,7 +109,7 @@ class ParamStore:
         except KeyError:
             raise KeyError(f"unknown parameter {name!r}") from None
 
-    def _table(self, table: str) -> object:
+    def _table(self, table: str) -> DataclassInstance:
         return self.vehicle if table == "vehicle" else getattr(self.truth, table)
 
     def get(self, name: str) -> float:

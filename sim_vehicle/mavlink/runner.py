@@ -76,6 +76,8 @@ class _Clock:
 
 def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     """Run the full software vehicle until ``opts.duration`` (vehicle s) or KeyboardInterrupt."""
+    if opts.connect is None:
+        raise ValueError("the vehicle needs a connection string (RunOptions.connect)")
     sim = Simulation(mission, world, opts.seed)
     link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT, opts.signing_key)
     suite = SensorSuite(sim.truth, sim.area, sim.world, sim.rng_sonar)
