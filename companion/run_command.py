@@ -39,8 +39,12 @@ def _param(text: str) -> tuple[str, float]:
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The ``run`` subcommand's options."""
     p.add_argument("--mission", required=True, type=Path, help="mission file (TOML)")
-    p.add_argument("--connect", required=True,
-                   help="pymavlink connection string, e.g. udpin:127.0.0.1:14550")
+    p.add_argument("--connect", required=True, action="append", metavar="URL",
+                   help="pymavlink connection string, e.g. udpin:127.0.0.1:14550, tcp:HOST:5760 or "
+                        "/dev/ttyACM0,115200; repeat for several links (autopilot, sensors, ground "
+                        "stations): the companion routes between them as MAVLink routes")
+    p.add_argument("--baudrate", type=positive_int, default=115200,
+                   help="serial baud rate for a device given without one (default 115200)")
     p.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
                    help="paper (default), coverage or lawnmower")
     p.add_argument("--lockstep", action="store_true",
@@ -72,7 +76,8 @@ def run_command(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
                                                                    max_steps=args.max_steps))
     opts = CompanionOptions(
-        connect=args.connect, strategy=args.strategy, sysid=args.sysid, lockstep=args.lockstep,
+        connect=tuple(args.connect), baud=args.baudrate, strategy=args.strategy, sysid=args.sysid,
+        lockstep=args.lockstep,
         tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
         on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
         signing_key=None if args.signing_key is None else load_key(args.signing_key))

@@ -2,9 +2,10 @@
 
 * the CLI flies 300 steps of the 7.1 mission: no collision or area exit in the
   vehicle's ground-truth report, and the ``.tlog`` reads with ``mavlogdump.py``;
-* DESIGN.md's requirement: the lockstep MAVLink mission and
-  :func:`harness.runner.run_trial` with the same mission, world and seed are
-  the same mission step for step. The wire carries float32 (positions,
+* the same mission executive on its two backends — the MAVLink link to the
+  lockstep software vehicle, and the simulator in-process
+  (:func:`harness.runner.run_trial`) — with the same mission, world and seed
+  gives the same mission step for step. The wire carries float32 (positions,
   contacts, setpoints); the runner keeps float64. The reference is therefore
   the batch runner driving the same searcher through a float32 *wire model*
   (inputs and outputs rounded as MAVLink rounds them, nothing else changed),
@@ -133,7 +134,7 @@ class WireModel(STRATEGIES["paper"]):
         return out
 
 
-def test_lockstep_mavlink_mission_equals_batch_runner_step_for_step(lockstep_vehicle, monkeypatch):
+def test_the_same_executive_on_two_backends_gives_the_same_mission(lockstep_vehicle, monkeypatch):
     port, _, start = lockstep_vehicle
     seed = 2
     cfg = load_mission(MISSION)

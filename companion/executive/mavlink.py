@@ -89,7 +89,9 @@ TRACKING_TOLERANCE = 1.0
 class CompanionOptions:
     """How to run the companion.
 
-    ``connect``: pymavlink connection string; ``sysid``: the vehicle's system id
+    ``connect``: pymavlink connection string, or several (routed:
+    :class:`~companion.link.Transport`); ``baud``: serial baud rate where a
+    device string does not carry one; ``sysid``: the vehicle's system id
     (None: the first autopilot heartbeat's); ``lockstep``: answer every step;
     ``tlog``: telemetry log to write; ``max_steps``: stop after this many steps
     (None: the mission's ``max_steps``); ``planner_pose``: ``"scan"`` or
@@ -101,8 +103,9 @@ class CompanionOptions:
     ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`).
     """
 
-    connect: str
+    connect: str | tuple[str, ...]
     strategy: str = "paper"
+    baud: int = 115200
     sysid: int | None = None
     lockstep: bool = False
     tlog: Path | None = None
@@ -118,6 +121,10 @@ class CompanionOptions:
     signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        links = (self.connect,) if isinstance(self.connect, str) else tuple(self.connect)
+        if not links:
+            raise ValueError("need at least one --connect")
+        object.__setattr__(self, "connect", links)
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r} (known: {', '.join(STRATEGIES)})")
         if self.planner_pose not in ("scan", "filter"):
@@ -150,7 +157,7 @@ class MavlinkBackend:
         self.texts = StatusTextAssembler()
         self.cache = MessageCache()
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
-                              tlog=opts.tlog, signing_key=opts.signing_key)
+                              tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud)
         self.link.listeners += [self.cache.update, self._on_message]
         self.cmd: Commands | None = None
         self.sysid = 0

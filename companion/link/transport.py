@@ -1,20 +1,22 @@
-"""Transport: one pymavlink connection, every packet in and out written to a ``.tlog``.
+"""Transport: pymavlink connections routed as MAVLink routes, every packet written to a ``.tlog``.
 
-:class:`Transport` opens the connection through :func:`companion.dialect.connect`
-(MAVLink 2, our dialect), sends through its encoder (``transport.mav``) and
-receives with :meth:`Transport.pump`, which hands each decoded message to the
-registered listeners (the cache, the process) before returning them.
+:class:`Transport` opens its connections through :func:`companion.dialect.connect`
+(MAVLink 2, our dialect), sends through one encoder (``transport.mav``: one
+component, one sequence) whose frames it routes to the right links, and
+receives with :meth:`Transport.pump`, which routes what it hears onwards and
+hands each decoded message addressed to us to the registered listeners (the
+cache, the process) before returning them.
 
 The ``.tlog`` is the standard telemetry-log format that ``mavlogdump.py``,
 MAVExplorer and MAVProxy read: per packet an 8-byte big-endian timestamp in
 microseconds, then the raw MAVLink packet. The timestamp is the companion's
 wall clock (unix time), as MAVProxy writes it; the vehicle's time is inside
-each message (``time_boot_ms``). Both directions are logged, in the order
-they were sent or received.
+each message (``time_boot_ms``). Everything sent and received is logged
+once, in the order it was sent or received (a forwarded message as received).
 
 The waits here are wall-clock: they bound how long a dead link can block. All
 protocol timing (steps, the watchdog, heartbeats) uses vehicle time and lives
-in :mod:`companion.process`.
+in :mod:`companion.executive`.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from __future__ import annotations
 import select
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -30,9 +32,10 @@ from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
-__all__ = ["Transport", "Listener", "drain"]
+__all__ = ["Transport", "Listener", "drain", "split_url"]
 
 Listener = Callable[[Any], None]
+_NETWORK = ("udp", "tcp", "uds:", "unix:", "ws")
 
 
 
@@ -51,25 +54,81 @@ def drain(conn: Any, timeout: float) -> list[Any]:
             out.append(msg)
     return out
 
-class Transport:
-    """A pymavlink connection (``url``: any connection string) as ``system``/``component``.
+def split_url(url: str, baud: int) -> tuple[str, int]:
+    """A serial device may carry its baud rate: ``/dev/ttyACM0,115200`` -> (device, 115200)."""
+    device, sep, rate = url.rpartition(",")
+    if sep and device and not url.startswith(_NETWORK) and rate.isdigit():
+        return device, int(rate)
+    return url, baud
 
-    ``tlog``: path of the telemetry log to write (None: no log); ``signing_key``:
-    sign everything sent and accept only messages signed with it
-    (:mod:`companion.link.signing`; None: no signing).
+
+def _target(msg: Any) -> tuple[int, int]:
+    """(target_system, target_component) of ``msg``; 0 for a field the message lacks (broadcast)."""
+    return getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
+
+
+class _Outbox:
+    """The file our own encoder writes to: it keeps each packed frame for :meth:`Transport._sent`,
+    which routes it by the message's target (pymavlink writes the frame, then calls back)."""
+
+    def __init__(self) -> None:
+        self.frame = b""
+
+    def write(self, buf: bytes) -> None:
+        self.frame = bytes(buf)
+
+
+class Transport:
+    """One or more pymavlink connections (``urls``) as ``system``/``component``, routed.
+
+    ``urls``: a connection string or several (serial ``/dev/ttyACM0,115200`` or
+    with ``baud``, ``udpin:``/``udpout:``, ``tcp:``); ``tlog``: path of the
+    telemetry log to write (None: no log); ``signing_key``: sign everything
+    sent and accept only messages signed with it (:mod:`companion.link.signing`;
+    None: no signing).
+
+    **Routing** (the MAVLink routing rules, as a companion computer between an
+    autopilot, its sensors and ground stations does it): every message heard
+    teaches which system/component is behind which link. What we send goes to
+    the links of its target (every link when it is a broadcast — no target, or
+    target system 0 — or its target was not heard of yet). What we hear is handed to the listeners when it is
+    broadcast or addressed to us, and forwarded, unchanged (signature
+    included), to every other link when broadcast, or to the link of its
+    target when addressed elsewhere; never back to the link it came from, and
+    not at all when the target was never heard of. ``forwarded`` counts those.
     """
 
-    def __init__(self, url: str, *, system: int, component: int, tlog: Path | None = None,
-                 signing_key: bytes | None = None) -> None:
-        self.url = url
-        self.conn = connect(url, source_system=system, source_component=component)
-        self.mav: mavlink.MAVLink = self.conn.mav
+    def __init__(self, urls: str | Sequence[str], *, system: int, component: int,
+                 tlog: Path | None = None, signing_key: bytes | None = None,
+                 baud: int = 115200) -> None:
+        self.urls = [urls] if isinstance(urls, str) else list(urls)
+        if not self.urls:
+            raise ValueError("need at least one connection")
+        self.links = []
+        try:
+            for url in self.urls:
+                device, rate = split_url(url, baud)
+                self.links.append(connect(device, source_system=system, source_component=component,
+                                          baud=rate))
+        except ValueError:
+            for link in self.links:
+                link.close()
+            raise
+        self._outbox = _Outbox()
+        self.mav: mavlink.MAVLink = mavlink.MAVLink(self._outbox, srcSystem=system,
+                                                     srcComponent=component)
         if signing_key is not None:
-            sign(self.mav, signing_key)
+            for m in (self.mav, *(link.mav for link in self.links)):
+                sign(m, signing_key)
         self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
         self.mav.set_send_callback(self._sent)
         self.listeners: list[Listener] = []
-        self.sent = self.received = 0
+        self.routes: dict[tuple[int, int], int] = {}
+        self.sent = self.received = self.forwarded = 0
+
+    @property
+    def url(self) -> str:
+        return ", ".join(self.urls)
 
     @property
     def system(self) -> int:
@@ -85,20 +144,64 @@ class Transport:
             raise ValueError(f"system id must be in 1..255, got {system}")
         self.mav.srcSystem = system
 
-    def _write_log(self, msg: Any) -> None:
+    def _write_log(self, frame: bytes) -> None:
         if self._log is not None:
-            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
+            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+
+    def _links_for(self, target: tuple[int, int], arrived: int | None) -> list[int]:
+        """Indices of the links a message for ``target`` goes out on (see the class notes)."""
+        system, component = target
+        if system == 0:
+            out = range(len(self.links))
+        elif component == 0:
+            out = sorted({i for (s, _), i in self.routes.items() if s == system})
+        else:
+            out = [self.routes[target]] if target in self.routes else []
+        return [i for i in out if i != arrived]
 
     def _sent(self, msg: Any) -> None:
+        frame = self._outbox.frame
         self.sent += 1
-        self._write_log(msg)
+        self._write_log(frame)
+        # a target not heard of yet (commands before the first answer): every link
+        for i in self._links_for(_target(msg), None) or range(len(self.links)):
+            self.links[i].write(frame)
+
+    def _for_us(self, msg: Any) -> bool:
+        system, component = _target(msg)
+        return system in (0, self.system) and component in (0, self.component)
+
+    def _route(self, msg: Any, arrived: int) -> bool:
+        """Learn where ``msg`` came from and forward it (see the class notes); False for our
+        own frame come back (a loop in the network), which goes nowhere."""
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if source == (self.system, self.component):
+            return False
+        self.routes[source] = arrived
+        if len(self.links) > 1:
+            frame = bytes(msg.get_msgbuf())
+            for i in self._links_for(_target(msg), arrived):
+                self.links[i].write(frame)
+                self.forwarded += 1
+        return True
 
     def pump(self, timeout: float) -> list[Any]:
-        """Wait at most ``timeout`` wall seconds for data; dispatch and return every message."""
-        out = drain(self.conn, timeout)
+        """Wait at most ``timeout`` wall seconds for data on any link; route everything heard;
+        dispatch and return the messages for us."""
+        if timeout > 0:
+            fds = [fd for link in self.links if (fd := getattr(link, "fd", None)) is not None]
+            if fds:
+                select.select(fds, [], [], timeout)
+            else:  # pragma: no cover - transports without a selectable descriptor
+                time.sleep(timeout)
+        out = []
+        for i, link in enumerate(self.links):
+            for msg in drain(link, 0.0):
+                self.received += 1
+                self._write_log(bytes(msg.get_msgbuf()))
+                if self._route(msg, i) and self._for_us(msg):
+                    out.append(msg)
         for msg in out:
-            self.received += 1
-            self._write_log(msg)
             for listener in self.listeners:
                 listener(msg)
         return out
@@ -113,8 +216,9 @@ class Transport:
         raise LinkTimeout(f"no {what} within {timeout:g} s on {self.url}")
 
     def close(self) -> None:
-        """Close the connection and the log."""
-        self.conn.close()
+        """Close the connections and the log."""
+        for link in self.links:
+            link.close()
         if self._log is not None:
             self._log.close()
             self._log = None
