@@ -151,8 +151,9 @@ class Transport:
     def _links_for(self, target: tuple[int, int], arrived: int | None) -> list[int]:
         """Indices of the links a message for ``target`` goes out on (see the class notes)."""
         system, component = target
+        out: list[int]
         if system == 0:
-            out = range(len(self.links))
+            out = list(range(len(self.links)))
         elif component == 0:
             out = sorted({i for (s, _), i in self.routes.items() if s == system})
         else:
