@@ -33,6 +33,7 @@ class CompanionResult(MissionRecord):
     pose_accepted: int = 0
     pose_rejected: int = 0
     pose_resets: int = 0
+    reboots: int = 0
     statustexts: list[tuple[int, int, str]] = field(default_factory=list)
     sent: int = 0
     received: int = 0
@@ -54,7 +55,8 @@ class CompanionResult(MissionRecord):
             "incomplete_scans": self.incomplete_scans, "lost_scans": self.lost_scans,
             "lost_contacts": self.lost_contacts, "pose_accepted": self.pose_accepted,
             "pose_rejected": self.pose_rejected, "pose_resets": self.pose_resets,
-            "watchdog_trips": self.watchdog_trips, "messages_sent": self.sent,
+            "watchdog_trips": self.watchdog_trips, "vehicle_reboots": self.reboots,
+            "paused_steps": self.paused_steps, "messages_sent": self.sent,
             "messages_received": self.received,
         }
 
@@ -91,6 +93,7 @@ class Companion:
             **{k.name: getattr(r, k.name) for k in dataclasses.fields(MissionRecord)},
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
+            reboots=b.reboots,
             statustexts=b.statustexts, sent=b.link.sent, received=b.link.received)
 
 

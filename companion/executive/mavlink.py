@@ -3,9 +3,29 @@
 **Set-up** (:meth:`MavlinkBackend.connect`): wait for the autopilot's
 HEARTBEAT and take its system id (we are component 191, heartbeats
 ``MAV_TYPE_ONBOARD_CONTROLLER`` / ``MAV_AUTOPILOT_INVALID`` at 1 Hz of vehicle
-time); apply any ``PARAM_SET``; switch to GUIDED and arm (each COMMAND_ACK
-checked: :class:`~companion.link.CommandDenied` / :class:`~companion.link.LinkTimeout`
-otherwise).
+time); apply any ``PARAM_SET``; then engage.
+
+**Engaging** is a small state machine driven by what the vehicle says, never
+a one-shot request: GUIDED is asked for only once the vehicle has a position
+estimate (a ``LOCAL_POSITION_NED``, or a sonar scan, which carries the
+vehicle's pose: ArduSub refuses GUIDED until its EKF has a position, ~41 s
+after boot) or ``timeout`` wall seconds after connecting without one (then
+the vehicle's refusal says what it is waiting for), then arming. A refusal is not an error: it is told to the
+operator (STATUSTEXT) and retried after a backoff (1, 2, 4, then every 8 s
+of vehicle time, or of wall time if that passes first), while the link is
+served as usual (in lockstep the steps are answered, so the vehicle's clock
+goes on). A request left unanswered is retried the same way, but
+:data:`ENGAGE_UNANSWERED` in a row end the run with the
+:class:`~companion.link.LinkTimeout`: a vehicle that hears us answers, even
+to say no.
+The same happens after the vehicle **rebooted** — its ``time_boot_ms`` went
+back by more than :data:`REBOOT_BACKSTEP_MS`, or its heartbeats stopped for
+:data:`HEARTBEAT_LOSS` wall seconds — : the link state (clock, pose filter,
+scan assembly) starts again, the vehicle is taken back to GUIDED and armed,
+and the *same* search carries on. A vehicle switched out of GUIDED or
+disarmed *without* a reboot is a pilot taking over: the search pauses and
+the companion does not fight the pilot; it resumes when the pilot gives
+GUIDED and arming back.
 
 **Observations.** Each sonar scan (``AUV_SONAR_SCAN`` + its contacts,
 assembled by :class:`~companion.link.ScanAssembler`) is one step. A scan whose
@@ -63,6 +83,7 @@ from companion.executive.backend import Observation, Severity, Stale
 from companion.executive.executive import ON_DONE
 from companion.link import (
     AssembledScan,
+    CommandDenied,
     Commands,
     LinkTimeout,
     MessageCache,
@@ -83,6 +104,16 @@ AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 SENSORS = mavlink.MAV_COMP_ID_PERIPHERAL  # 158
 #: m: off the setpoint before last by at most this, the vehicle is taken to be tracking the setpoints
 TRACKING_TOLERANCE = 1.0
+#: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
+REBOOT_BACKSTEP_MS = 1000
+#: wall s without an autopilot heartbeat after which the vehicle is taken to be lost (it may reboot)
+HEARTBEAT_LOSS = 3.0
+#: s between attempts to engage (vehicle or wall time, whichever passes first): doubling
+#: from the first, up to the last
+ENGAGE_BACKOFF = (1.0, 8.0)
+#: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
+#: one that never answers does not hear us: a signing key or a one-way link)
+ENGAGE_UNANSWERED = 3
 
 
 @dataclass(frozen=True)
@@ -158,7 +189,7 @@ class MavlinkBackend:
         self.cache = MessageCache()
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
                               tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud)
-        self.link.listeners += [self.cache.update, self._on_message]
+        self.link.listeners += [self._watch_boot, self.cache.update, self._on_message]
         self.cmd: Commands | None = None
         self.sysid = 0
         self.statustexts: list[tuple[int, int, str]] = []
@@ -167,6 +198,16 @@ class MavlinkBackend:
         self.verdict: Verdict | None = None
         self.request_id = 0
         self.guided = False
+        self.want_engaged = True
+        self.ever_engaged = False
+        self.lost_vehicle = False
+        self.position_ready = False
+        self.reboots = 0
+        self._engage_at = self._engage_wall = self._position_deadline = 0.0
+        self._unanswered = 0
+        self._backoff = ENGAGE_BACKOFF[0]
+        self._boot_ms: int | None = None
+        self._last_beat_wall: float | None = None
         self.last_scan_ms: int | None = None
         self.last_position: np.ndarray | None = None
         self.started_ms = 0
@@ -176,6 +217,41 @@ class MavlinkBackend:
 
     # --- incoming --------------------------------------------------------------------------
 
+    def _watch_boot(self, msg: Any) -> None:
+        """Listener (first): notice a vehicle reboot from its clock or its heartbeats."""
+        if not self.sysid or msg.get_srcSystem() != self.sysid or \
+                msg.get_srcComponent() != AUTOPILOT:
+            return
+        if msg.get_type() == "HEARTBEAT":
+            wall = time.monotonic()
+            if self._last_beat_wall is not None and wall - self._last_beat_wall > HEARTBEAT_LOSS:
+                self.lost_vehicle = True
+            self._last_beat_wall = wall
+        t = getattr(msg, "time_boot_ms", None)
+        if t is None:
+            return
+        if self._boot_ms is not None and t < self._boot_ms - REBOOT_BACKSTEP_MS:
+            self._restart()
+        self._boot_ms = t if self._boot_ms is None else max(self._boot_ms, t)
+
+    def _restart(self) -> None:
+        """The vehicle rebooted: its clock and our view of it start again; the search goes on."""
+        self.reboots += 1
+        self.lost_vehicle = True
+        self._boot_ms = None
+        self.cache.restart()
+        self.filter = PoseFilter(self.opts.pose_filter)
+        self.assembler = ScanAssembler()
+        self.scans.clear()
+        self.sent_setpoints.clear()
+        self.verdict = None
+        self.position_ready = False
+        self.guided = False
+        self.last_scan_ms = None
+        self._last_stale_s = self._last_beat_s = -1
+        self._engage_at = self._engage_wall = 0.0
+        self._backoff = ENGAGE_BACKOFF[0]
+
     def _on_message(self, msg: Any) -> None:
         """Listener: fold each vehicle message into the filter, the assembler, the state."""
         if not self.sysid:
@@ -184,11 +260,13 @@ class MavlinkBackend:
             return
         comp, kind = msg.get_srcComponent(), msg.get_type()
         if comp == AUTOPILOT and kind == "LOCAL_POSITION_NED":
+            self.position_ready = True
             self.filter.update(msg.time_boot_ms / 1000.0, ned(msg))
         elif comp == AUTOPILOT and kind == "HEARTBEAT":
             self.guided = (msg.custom_mode == GUIDED
                            and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
         elif comp == SENSORS and kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
+            self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
             self.scans.extend(self.assembler.add(msg))
         elif comp == SENSORS and kind == "AUV_CAMERA_VERDICT" and msg.request_id == self.request_id:
             self.verdict = verdict_from_msg(msg)
@@ -213,18 +291,54 @@ class MavlinkBackend:
     # --- set-up ----------------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Wait for the autopilot's heartbeat, apply the PARAM_SETs, GUIDED, arm."""
+        """Wait for the autopilot's heartbeat, apply the PARAM_SETs, then try to engage.
+
+        A vehicle that cannot be engaged yet (no position estimate within
+        ``timeout``, GUIDED or arming refused) is engaged later, from the loop.
+        """
         o = self.opts
         self.link.wait_for(lambda _m: self.cmd is not None, o.timeout, "autopilot HEARTBEAT")
         cmd = self._commands()
         cmd.heartbeat()
         for name, value in o.params:
             cmd.param_set(name=name, value=value, timeout=o.timeout)
-        cmd.set_mode("GUIDED", timeout=o.timeout)
-        cmd.arm(timeout=o.timeout)
-        self.guided = True
-        self.started_ms = self.cache.now_ms or 0
+        self._position_deadline = time.monotonic() + o.timeout
+        try:
+            self.link.wait_for(lambda _m: self.position_ready, o.timeout, "position estimate")
+        except LinkTimeout:
+            self.say("companion: no position estimate from the vehicle yet", Severity.INFO)
+        self._engage()
         self._last_rx = time.monotonic()
+
+    def _engage(self) -> None:
+        """GUIDED and armed, when the vehicle can take them (see the module docstring)."""
+        if self.guided or not self.want_engaged or self.cmd is None:
+            return
+        if not self.position_ready and time.monotonic() < self._position_deadline:
+            return
+        if self.ever_engaged and not self.lost_vehicle:
+            return  # a pilot took it: do not fight the pilot
+        now, wall = self.cache.now or 0.0, time.monotonic()
+        if now < self._engage_at and wall < self._engage_wall:
+            return
+        try:
+            self.cmd.set_mode("GUIDED", timeout=self.opts.timeout)
+            self.cmd.arm(timeout=self.opts.timeout)
+        except (CommandDenied, LinkTimeout) as exc:
+            self._unanswered = self._unanswered + 1 if isinstance(exc, LinkTimeout) else 0
+            if self._unanswered >= ENGAGE_UNANSWERED:
+                raise
+            self._engage_at, self._engage_wall = now + self._backoff, wall + self._backoff
+            self.say(f"companion: {exc}; retrying in {self._backoff:g} s", Severity.WARNING)
+            self._backoff = min(2 * self._backoff, ENGAGE_BACKOFF[1])
+            return
+        self._unanswered = 0
+        if self.lost_vehicle:
+            self.say("companion: vehicle back in GUIDED, search resumed", Severity.INFO)
+        self.guided = self.ever_engaged = True
+        self.lost_vehicle = False
+        self._backoff = ENGAGE_BACKOFF[0]
+        self.started_ms = self.cache.now_ms or 0
 
     def close(self) -> None:
         self.link.close()
@@ -234,6 +348,7 @@ class MavlinkBackend:
     def next_observation(self, stale_after: float) -> Observation | Stale:
         """Pump the link until a scan is assembled (or the watchdog's :class:`Stale`)."""
         while True:
+            self._engage()
             if self.scans:
                 return self._observation(self.scans.popleft())
             msgs = self.link.pump(0.05)
@@ -289,6 +404,7 @@ class MavlinkBackend:
 
     def finish(self, end: str, setpoint: np.ndarray | None, time: float, action: str) -> None:
         """End of search: hold at ``setpoint`` or surface (answering the step in lockstep)."""
+        self.want_engaged = False
         if end != "done" or setpoint is None:
             return
         cmd = self._commands()

@@ -46,6 +46,11 @@ class MessageCache:
         stamp = int(t) if t is not None else (self.now_ms or 0)
         self._latest[msg.get_type()] = Stamped(msg, stamp)
 
+    def restart(self) -> None:
+        """Forget the clock and every message: the vehicle rebooted and its time starts again."""
+        self.now_ms = None
+        self._latest.clear()
+
     def latest(self, kind: str) -> Stamped | None:
         """The latest message of type ``kind`` (e.g. ``"ATTITUDE"``) with its stamp, or None."""
         return self._latest.get(kind)
