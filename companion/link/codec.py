@@ -1,15 +1,27 @@
 """Codec: the dialect's sonar and camera messages <-> :mod:`companion.observations`.
 
-A sonar scan arrives as one ``AUV_SONAR_SCAN`` summary followed by
-``contact_count`` ``AUV_SONAR_CONTACT`` messages with its ``scan_id``
-(``docs/dialect.md``). :class:`ScanAssembler` turns that stream into complete
-:class:`~companion.observations.Scan` objects:
+A sonar scan arrives as one ``AUV_SONAR_SCAN`` summary and ``contact_count``
+``AUV_SONAR_CONTACT`` messages with its ``scan_id`` (``docs/dialect.md``).
+:class:`ScanAssembler` turns that stream into :class:`AssembledScan` objects
+over a link that loses, duplicates, delays and reorders frames, or carries the
+sonar apart from the autopilot:
 
-* a scan is complete when all its contacts have arrived (at once for a scan
-  with no contacts);
-* when the next summary arrives first, the pending scan is finished as
-  *incomplete*: its missing contact indices were lost;
-* a gap in ``scan_id`` counts lost scans.
+* several scans may be pending at once, keyed by ``scan_id``; a contact joins
+  its scan by ``scan_id`` and ``index``, in whatever order the frames come. A
+  contact whose summary has not come yet is kept (a bounded number, for at
+  most the timeout) and joins the scan when the summary arrives;
+* a scan is complete when all ``contact_count`` contacts have arrived; it is
+  returned by the :meth:`~ScanAssembler.add` call that completes it (at once
+  for a scan with no contacts);
+* a pending scan is finished as *incomplete* only when it is older than the
+  vehicle-time timeout (:meth:`~ScanAssembler.expire`) or when the caller says
+  nothing more is coming (:meth:`~ScanAssembler.flush`);
+* a gap in ``scan_id`` counts lost scans; a scan from the gap that arrives
+  late is still delivered and then no longer counts as lost.
+
+Scans are returned in the order they finish, not in ``scan_id`` order: a late
+scan comes after newer ones. Each carries its own time and sensor pose, which
+is what a receiver applies it with.
 
 An incomplete scan must not reach the probability map as it is: the map would
 read the lost contacts as "nothing there" in the cells they came from.
@@ -22,6 +34,7 @@ on the wire and seconds here.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +43,25 @@ import numpy as np
 from companion.dialect import mavlink
 from companion.observations import Contact, ContactKind, Scan, Verdict
 
-__all__ = ["AssembledScan", "ScanAssembler", "contact_from_msg", "verdict_from_msg", "ned"]
+__all__ = [
+    "AssembledScan", "DEFAULT_TIMEOUT_MS", "ID_WINDOW", "MAX_EARLY_CONTACTS", "MAX_PENDING",
+    "SCAN_ID_MODULUS", "ScanAssembler", "contact_from_msg", "verdict_from_msg", "ned",
+]
+
+SCAN_ID_MODULUS = 1 << 32
+"""``scan_id`` is uint32 in both sonar messages; ids are compared modulo this (they wrap)."""
+
+ID_WINDOW = 256
+"""How many scan ids, back from the newest, the assembler remembers (finished, lost)."""
+
+MAX_PENDING = 64
+"""At most this many scans wait for contacts; one more finishes the oldest at once."""
+
+MAX_EARLY_CONTACTS = 256
+"""At most this many contacts wait for their summary; one more drops the oldest (an orphan)."""
+
+DEFAULT_TIMEOUT_MS = 1000
+"""Vehicle ms a scan waits for its missing contacts (the software vehicle scans at 1 Hz)."""
 
 
 def ned(msg: Any) -> np.ndarray:
@@ -52,9 +83,19 @@ def verdict_from_msg(msg: Any) -> Verdict | None:
                    confirmed=msg.result == mavlink.AUV_CAMERA_RESULT_CONFIRMED)
 
 
+def _delta(a: int, b: int) -> int:
+    """``a - b`` for scan ids, modulo :data:`SCAN_ID_MODULUS`: in [-2**31, 2**31)."""
+    half = SCAN_ID_MODULUS // 2
+    return (a - b + half) % SCAN_ID_MODULUS - half
+
+
 @dataclass(frozen=True)
 class AssembledScan:
-    """One scan off the wire: ids, vehicle time (ms), sensor pose, and the Scan if complete."""
+    """One scan off the wire: ids, vehicle time (ms), sensor pose, and the Scan if complete.
+
+    ``expected`` is the summary's ``contact_count``, ``lost_contacts`` how many
+    of them never arrived (0 when complete).
+    """
 
     scan_id: int
     time_ms: int
@@ -70,61 +111,287 @@ class AssembledScan:
 
 @dataclass
 class _Pending:
+    """A scan whose summary has come: its contacts so far, by index."""
+
     summary: Any
     contacts: dict[int, Contact]
 
 
-class ScanAssembler:
-    """Feed every scan/contact message to :meth:`add`; it returns the scans finished by it.
+@dataclass
+class _Early:
+    """Contacts, by index, of a scan whose summary has not come; ``time_ms`` their stamp."""
 
-    Counters: ``lost_scans`` (gaps in ``scan_id``), ``lost_contacts`` (missing
-    from finished scans), ``orphans`` (contacts of no pending scan).
+    time_ms: int
+    contacts: dict[int, Contact]
+
+
+@dataclass(frozen=True)
+class _Finished:
+    """What is remembered of a finished scan: its stamp, count, and which contacts it got."""
+
+    time_ms: int
+    expected: int
+    received: int  # bit i set: contact i was applied
+
+
+class ScanAssembler:
+    """Feed every scan/contact message to :meth:`add`; it returns the scans it completes.
+
+    Call :meth:`expire` with the vehicle's time (ms) as it advances to finish
+    scans whose contacts are overdue, and :meth:`flush` when nothing more is
+    coming. A scan is finished exactly once; all three return scans in the
+    order they finish.
+
+    Interpreted: of ``AUV_SONAR_SCAN``, ``scan_id``, ``time_boot_ms``,
+    ``contact_count``, ``x, y, z`` and ``range`` (``pd``, ``pf`` are not used);
+    of ``AUV_SONAR_CONTACT``, ``scan_id``, ``index`` (matched against the
+    summary), ``time_boot_ms`` (how long it may wait for its summary) and
+    ``kind, x, y, z, sigma, radius`` (:func:`contact_from_msg`). Other message
+    types are ignored.
+
+    ``scan_id`` is judged against the newest id seen, modulo
+    :data:`SCAN_ID_MODULUS` (so the uint32 wrap is seamless), within
+    :data:`ID_WINDOW` ids of it. A summary further back than that is too old to
+    tell from a duplicate and is dropped as one. A summary *behind* the newest
+    but stamped *later* than it, or one with a remembered id and another
+    ``time_boot_ms``, means the sender restarted its count: the assembler
+    starts a new sequence there (pending scans are finished incomplete, ids of
+    the old sequence are forgotten; nothing is counted lost). A vehicle reboot
+    (``time_boot_ms`` restarting too) is not detected.
+
+    Counters (only ever read, never reset):
+
+    * ``lost_scans`` — scan ids skipped between the lowest and the newest seen
+      (gaps in ``scan_id``); a skipped scan that arrives late is taken off
+      again, so this counts the scans not (yet) received;
+    * ``lost_contacts`` — contacts missing from finished scans (the sum of
+      :attr:`AssembledScan.lost_contacts`);
+    * ``orphans`` — contacts that belong to no scan: an ``index`` beyond the
+      summary's ``contact_count``, a scan id older than the window, or a
+      contact whose summary did not come in time (timeout, :meth:`flush`) or
+      that was dropped to keep at most :data:`MAX_EARLY_CONTACTS` waiting;
+    * ``duplicates`` — frames received again and ignored: a summary of a scan
+      pending or finished, a contact already applied (or already waiting);
+    * ``late_contacts`` — contacts, never received before, of a scan already
+      finished (incomplete): dropped, the scan has gone.
+
+    Every contact frame received is therefore applied, waiting for its
+    summary, or counted once in ``orphans``, ``duplicates`` or
+    ``late_contacts``; every summary received is delivered once (when it
+    finishes) or counted in ``duplicates``.
     """
 
-    def __init__(self) -> None:
-        self._pending: _Pending | None = None
-        self._last_id: int | None = None
+    def __init__(self, timeout_ms: int = DEFAULT_TIMEOUT_MS) -> None:
+        if isinstance(timeout_ms, bool) or not isinstance(timeout_ms, int):
+            raise TypeError(f"timeout_ms must be an int (vehicle ms), got {timeout_ms!r}")
+        if timeout_ms <= 0:
+            raise ValueError(f"timeout_ms must be > 0, got {timeout_ms}")
+        self.timeout_ms = timeout_ms
+        self._pending: dict[int, _Pending] = {}
+        self._early: dict[int, _Early] = {}
+        self._early_count = 0
+        self._finished: dict[int, _Finished] = {}
+        self._missing: set[int] = set()
+        self._newest: tuple[int, int] | None = None  # (scan_id, time_boot_ms) of the newest scan
+        self._lowest = 0  # lowest scan_id of the sequence still in the window
         self.lost_scans = self.lost_contacts = self.orphans = 0
+        self.duplicates = self.late_contacts = 0
 
     @property
     def pending_time_ms(self) -> int | None:
-        """``time_boot_ms`` of the scan still waiting for contacts, None if none."""
-        return None if self._pending is None else self._pending.summary.time_boot_ms
+        """``time_boot_ms`` of the oldest scan still waiting for contacts, None if none."""
+        return min((p.summary.time_boot_ms for p in self._pending.values()), default=None)
 
     def add(self, msg: Any) -> list[AssembledScan]:
-        """Fold one ``AUV_SONAR_SCAN`` or ``AUV_SONAR_CONTACT`` in (other types: ignored)."""
+        """Fold one ``AUV_SONAR_SCAN`` or ``AUV_SONAR_CONTACT`` in (other types: ignored).
+
+        Returns the scans this message finished: the scan it completed, and,
+        when a summary arrives, any pending scans it forced out (a restarted
+        sequence, more than :data:`MAX_PENDING` waiting).
+        """
         kind = msg.get_type()
-        out: list[AssembledScan] = []
         if kind == "AUV_SONAR_SCAN":
-            out += self.flush()
-            if self._last_id is not None and msg.scan_id > self._last_id + 1:
-                self.lost_scans += msg.scan_id - self._last_id - 1
-            self._last_id = msg.scan_id
-            self._pending = _Pending(msg, {})
-        elif kind == "AUV_SONAR_CONTACT":
-            p = self._pending
-            if p is None or msg.scan_id != p.summary.scan_id or msg.index >= p.summary.contact_count:
-                self.orphans += 1
-                return out
-            p.contacts[msg.index] = contact_from_msg(msg)
-        else:
-            return out
-        p = self._pending
-        if p is not None and len(p.contacts) == p.summary.contact_count:
-            out += self.flush()
-        return out
+            return self._add_summary(msg)
+        if kind == "AUV_SONAR_CONTACT":
+            return self._add_contact(msg)
+        return []
+
+    def expire(self, now_ms: int) -> list[AssembledScan]:
+        """Finish the pending scans stamped before ``now_ms - timeout_ms``, oldest first.
+
+        ``now_ms`` is the vehicle's current ``time_boot_ms``. Those scans are
+        finished incomplete (a complete scan is never pending). Contacts that
+        have waited as long for their summary are dropped as orphans.
+        """
+        cutoff = now_ms - self.timeout_ms
+        for sid in [sid for sid, e in self._early.items() if e.time_ms < cutoff]:
+            self._drop_early(sid)
+        return self._finish_all(sid for sid, p in self._pending.items() if p.summary.time_boot_ms < cutoff)
 
     def flush(self) -> list[AssembledScan]:
-        """Finish the pending scan now (incomplete if contacts are missing); [] if none."""
-        p, self._pending = self._pending, None
-        if p is None:
+        """Finish every pending scan now (incomplete if contacts are missing), oldest first.
+
+        For when nothing more is coming (the end of a log, a quiet link in
+        lockstep): contacts still waiting for their summary become orphans.
+        """
+        for sid in list(self._early):
+            self._drop_early(sid)
+        return self._finish_all(self._pending)
+
+    # --- summaries -------------------------------------------------------------------------
+
+    def _add_summary(self, msg: Any) -> list[AssembledScan]:
+        sid, t = int(msg.scan_id), int(msg.time_boot_ms)
+        known = self._known_time(sid)
+        if known == t:
+            self.duplicates += 1
             return []
+        out: list[AssembledScan] = []
+        if self._newest is None or known is not None:
+            out += self._start_sequence(sid, t)
+        else:
+            d = _delta(sid, self._newest[0])
+            if d < 0 and t > self._newest[1]:
+                out += self._start_sequence(sid, t)
+            elif d > 0:
+                self._advance(sid, t, d)
+            elif d > -ID_WINDOW:
+                self._arrived_late(sid)
+            else:
+                self.duplicates += 1
+                return out
+        p = self._pending[sid] = _Pending(msg, {})
+        early = self._early.pop(sid, None)
+        if early is not None:
+            self._early_count -= len(early.contacts)
+            for i, c in early.contacts.items():
+                self._apply(p, i, c)
+        out += self._finish_if_complete(sid)
+        if len(self._pending) > MAX_PENDING:
+            out += self._finish_all(self._pending, limit=len(self._pending) - MAX_PENDING)
+        return out
+
+    def _known_time(self, sid: int) -> int | None:
+        """``time_boot_ms`` of the pending or remembered finished scan ``sid``, None if neither."""
+        p = self._pending.get(sid)
+        if p is not None:
+            return int(p.summary.time_boot_ms)
+        f = self._finished.get(sid)
+        return None if f is None else f.time_ms
+
+    def _start_sequence(self, sid: int, t: int) -> list[AssembledScan]:
+        """Begin a sequence of scan ids at ``sid`` (the first summary, or the sender restarted)."""
+        out = self._finish_all(self._pending)
+        self._finished.clear()
+        self._missing.clear()
+        self._newest, self._lowest = (sid, t), sid
+        return out
+
+    def _advance(self, sid: int, t: int, d: int) -> None:
+        """``sid`` is ``d`` > 0 ids past the newest: slide the window, count the gap as lost."""
+        assert self._newest is not None
+        newest = self._newest[0]
+        for k in range(min(d, ID_WINDOW)):  # the ids leaving the window
+            gone = (newest - ID_WINDOW + 1 + k) % SCAN_ID_MODULUS
+            self._missing.discard(gone)
+            self._finished.pop(gone, None)
+        self.lost_scans += d - 1
+        self._missing.update((newest + k) % SCAN_ID_MODULUS for k in range(max(1, d - ID_WINDOW + 1), d))
+        self._newest = (sid, t)
+        start = (sid - ID_WINDOW + 1) % SCAN_ID_MODULUS
+        if _delta(self._lowest, start) < 0:
+            self._lowest = start
+
+    def _arrived_late(self, sid: int) -> None:
+        """``sid`` is behind the newest, within the window, and was never seen."""
+        if sid in self._missing:
+            self._missing.discard(sid)
+            self.lost_scans -= 1
+        elif _delta(sid, self._lowest) < 0:  # before the first one seen: the ids between were lost
+            gap = _delta(self._lowest, sid) - 1
+            self.lost_scans += gap
+            self._missing.update((sid + k) % SCAN_ID_MODULUS for k in range(1, gap + 1))
+            self._lowest = sid
+
+    # --- contacts --------------------------------------------------------------------------
+
+    def _add_contact(self, msg: Any) -> list[AssembledScan]:
+        sid, i = int(msg.scan_id), int(msg.index)
+        p = self._pending.get(sid)
+        if p is not None:
+            if i in p.contacts:
+                self.duplicates += 1
+                return []
+            self._apply(p, i, contact_from_msg(msg))
+            return self._finish_if_complete(sid)
+        f = self._finished.get(sid)
+        if f is not None:
+            if i >= f.expected:
+                self.orphans += 1
+            elif f.received >> i & 1:
+                self.duplicates += 1
+            else:
+                self.late_contacts += 1
+        elif self._newest is not None and _delta(sid, self._newest[0]) <= -ID_WINDOW:
+            self.orphans += 1
+        else:
+            self._keep_early(sid, i, msg)
+        return []
+
+    def _apply(self, p: _Pending, index: int, contact: Contact) -> None:
+        """Put ``contact`` into pending scan ``p`` at ``index`` (an orphan if out of range)."""
+        if index < p.summary.contact_count:
+            p.contacts[index] = contact
+        else:
+            self.orphans += 1
+
+    def _keep_early(self, sid: int, index: int, msg: Any) -> None:
+        """Keep a contact until its summary comes (bounded: the oldest waiting is dropped)."""
+        e = self._early.setdefault(sid, _Early(int(msg.time_boot_ms), {}))
+        if index in e.contacts:
+            self.duplicates += 1
+            return
+        e.contacts[index] = contact_from_msg(msg)
+        self._early_count += 1
+        if self._early_count > MAX_EARLY_CONTACTS:
+            oldest_sid = next(iter(self._early))
+            oldest = self._early[oldest_sid]
+            del oldest.contacts[next(iter(oldest.contacts))]
+            self._early_count -= 1
+            self.orphans += 1
+            if not oldest.contacts:
+                del self._early[oldest_sid]
+
+    def _drop_early(self, sid: int) -> None:
+        """Give up on the contacts waiting for summary ``sid``: they are orphans."""
+        n = len(self._early.pop(sid).contacts)
+        self._early_count -= n
+        self.orphans += n
+
+    # --- finishing -------------------------------------------------------------------------
+
+    def _finish_if_complete(self, sid: int) -> list[AssembledScan]:
+        p = self._pending[sid]
+        return [self._finish(sid)] if len(p.contacts) == p.summary.contact_count else []
+
+    def _finish_all(self, ids: Iterable[int], limit: int | None = None) -> list[AssembledScan]:
+        """Finish the pending scans ``ids``, oldest (``time_boot_ms``, then id) first; ``limit`` of them."""
+        newest = 0 if self._newest is None else self._newest[0]
+        order = sorted(ids, key=lambda s: (self._pending[s].summary.time_boot_ms, _delta(s, newest)))
+        return [self._finish(sid) for sid in order[:limit]]
+
+    def _finish(self, sid: int) -> AssembledScan:
+        """Take pending scan ``sid`` out, remember it, and assemble it (Scan only if complete)."""
+        p = self._pending.pop(sid)
         s = p.summary
         lost = s.contact_count - len(p.contacts)
         self.lost_contacts += lost
+        if self._newest is not None and _delta(sid, self._newest[0]) > -ID_WINDOW:
+            self._finished[sid] = _Finished(int(s.time_boot_ms), int(s.contact_count),
+                                            sum(1 << i for i in p.contacts))
         scan = None
         if lost == 0:
             contacts = tuple(p.contacts[i] for i in range(s.contact_count))
             scan = Scan(time=s.time_boot_ms / 1000.0, position=ned(s), range=float(s.range),
                         contacts=contacts)
-        return [AssembledScan(s.scan_id, s.time_boot_ms, ned(s), s.contact_count, lost, scan)]
+        return AssembledScan(s.scan_id, s.time_boot_ms, ned(s), s.contact_count, lost, scan)
