@@ -65,6 +65,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="wall seconds to wait for the heartbeat and each command answer")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
+    p.add_argument("--position-only", action="store_true",
+                   help="bare position setpoints, without the planned velocity as feed-forward")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -80,7 +82,8 @@ def run_command(args: argparse.Namespace) -> int:
         lockstep=args.lockstep,
         tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
         on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
-        signing_key=None if args.signing_key is None else load_key(args.signing_key))
+        signing_key=None if args.signing_key is None else load_key(args.signing_key),
+        setpoint_velocity=not args.position_only)
     n = cfg.mission.expected_targets
     with Progress(cfg.mission.max_steps, f"{args.strategy} over MAVLink",
                   enabled=False if args.quiet else None) as bar:

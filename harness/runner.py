@@ -34,7 +34,7 @@ import numpy as np
 
 from companion.config import MissionConfig
 from companion.executive import MissionExecutive, MissionRecord, Observation, Severity
-from companion.link.commands import GUIDED, POSITION_ONLY
+from companion.link.commands import GUIDED, POSITION_VELOCITY
 from companion.observations import Verdict
 from companion.strategies import STRATEGIES, Searcher
 from sim_vehicle.mavlink.sensors import SensorSuite
@@ -97,7 +97,8 @@ class SimBackend:
             return
         sim = self.sim
         start = sim.motion.position
-        if sim.autopilot.set_position_target(_LOCAL_NED, POSITION_ONLY, position, np.zeros(3), time):
+        velocity = (position - start) / sim.step_length  # the feed-forward, as over MAVLink
+        if sim.autopilot.set_position_target(_LOCAL_NED, POSITION_VELOCITY, position, velocity, time):
             self.refused += 1
         sim.begin_step(time)
         end = sim.motion.position

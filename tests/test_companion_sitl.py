@@ -92,7 +92,9 @@ def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, t
         capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
     setpoints = [ln for ln in dump if "SET_POSITION_TARGET_LOCAL_NED" in ln]
     assert len(setpoints) == STEPS
-    assert all("type_mask : 3576" in ln and "coordinate_frame : 1" in ln for ln in setpoints)
+    # position + velocity feed-forward (0x0DC0), frame LOCAL_NED; the vehicle moves: vx, vy set
+    assert all("type_mask : 3520" in ln and "coordinate_frame : 1" in ln for ln in setpoints)
+    assert sum("vx : 0.0," not in ln or "vy : 0.0," not in ln for ln in setpoints) > STEPS // 2
     ours = [ln for ln in dump if "HEARTBEAT" in ln and "type : 18" in ln and "autopilot : 8" in ln]
     assert ours and all("srcSystem=1 srcComponent=191" in ln for ln in ours)
     assert sum("COMMAND_ACK" in ln and "result : 0" in ln for ln in dump) >= 2  # GUIDED, arm

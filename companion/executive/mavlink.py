@@ -28,10 +28,12 @@ the companion does not fight the pilot; it resumes when the pilot gives
 GUIDED and arming back.
 
 **Observations.** Each sonar scan (``AUV_SONAR_SCAN`` + its contacts,
-assembled by :class:`~companion.link.ScanAssembler`) is one step. A scan whose
-contacts did not all arrive is finished as incomplete when the next summary
-or later telemetry arrives, or in lockstep after ``resend`` wall seconds with
-nothing received; it steps the search without a scan.
+assembled by :class:`~companion.link.ScanAssembler`: contacts matched to their
+scan by id whatever order they arrive in, duplicates applied once) is one
+step. A scan whose contacts did not all arrive is finished as incomplete
+once it is a second of vehicle time old, or in lockstep after ``resend`` wall
+seconds with nothing received; it steps the search without a scan. A scan
+that arrives late is still used, with its own pose and time.
 
 **Which position where.** The *map* always uses the scan's own sensor pose
 (``AUV_SONAR_SCAN.x/y/z``): it says which volume was looked at, and the
@@ -55,6 +57,16 @@ flown — as long as the vehicle is tracking: its position within
 ``TRACKING_TOLERANCE`` of the setpoint before last. Otherwise (a failsafe
 stopped it, a command was not flown) it plans from the position itself. In
 lockstep the vehicle waits for each answer, so there is no latency.
+
+**Setpoints** carry velocity feed-forward (type_mask 0x0DC0): the planned
+position at the end of the coming step, with the step's planned velocity
+(``(setpoint - position) / [planner] step``). A real ArduSub then follows one
+moving target instead of restarting its waypoint leg from rest at each new
+position target (bare 1 Hz position targets 2 m apart crawl at ~0.3 m/s);
+the software vehicle flies to exactly that position over the step.
+``setpoint_velocity=False`` (``--position-only``) sends bare positions, for
+autopilots that do not take velocity. The watchdog's and the end's holds are
+position-only (hold still there).
 
 **Time.** Everything is vehicle time (``time_boot_ms``): the step's time, the
 1 Hz heartbeat, the staleness the watchdog acts on. Only waits for a dead link
@@ -131,7 +143,8 @@ class CompanionOptions:
     ``params``: PARAM_SETs to apply first; ``timeout``: wall s for each command
     answer and for the first heartbeat; ``link_timeout``: wall s without any
     message before giving up; ``resend``: wall s between command resends;
-    ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`).
+    ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`);
+    ``setpoint_velocity``: send the planned velocity as feed-forward with each setpoint.
     """
 
     connect: str | tuple[str, ...]
@@ -150,6 +163,7 @@ class CompanionOptions:
     link_timeout: float = 30.0
     resend: float = 0.5
     signing_key: bytes | None = field(default=None, repr=False)
+    setpoint_velocity: bool = True
 
     def __post_init__(self) -> None:
         links = (self.connect,) if isinstance(self.connect, str) else tuple(self.connect)
@@ -369,7 +383,8 @@ class MavlinkBackend:
                 return stale
 
     def _observation(self, a: AssembledScan) -> Observation:
-        self.last_scan_ms = a.time_ms
+        self.last_scan_ms = a.time_ms if self.last_scan_ms is None else max(self.last_scan_ms,
+                                                                              a.time_ms)
         if not self.guided:
             return Observation(a.time_ms / 1000.0, a.position, a.scan, engaged=False)
         t = a.time_ms / 1000.0
@@ -385,7 +400,10 @@ class MavlinkBackend:
                                         time_ms=_ms(time))
 
     def send_setpoint(self, position: np.ndarray, time: float) -> None:
-        self._commands().setpoint(position=position, time_ms=_ms(time))
+        velocity = None
+        if self.opts.setpoint_velocity and self.last_position is not None:
+            velocity = (position - self.last_position) / self.cfg.planner.step
+        self._commands().setpoint(position=position, time_ms=_ms(time), velocity=velocity)
         self.sent_setpoints.append(position)
 
     def hold(self, time: float) -> None:
@@ -439,11 +457,11 @@ class MavlinkBackend:
         self._commands().step_done(time_ms=self.cache.now_ms or 0)
 
     def _flush_stale_scan(self, quiet: bool) -> None:
-        """Finish a scan whose contacts are overdue (see the module docstring)."""
-        p = self.assembler.pending_time_ms
-        if p is None:
-            return
-        if (self.cache.now_ms or 0) > p or (self.opts.lockstep and quiet):
+        """Finish scans whose contacts are overdue (see the module docstring)."""
+        now = self.cache.now_ms
+        if now is not None:
+            self.scans.extend(self.assembler.expire(now))
+        if self.opts.lockstep and quiet and self.assembler.pending_time_ms is not None:
             self.scans.extend(self.assembler.flush())
 
     def _stale(self, stale_after: float) -> Stale | None:

@@ -28,12 +28,14 @@ from companion.link.errors import CommandDenied, LinkTimeout, ParamRejected
 from companion.link.statustext import send_statustext
 from companion.link.transport import Transport
 
-__all__ = ["Commands", "POSITION_ONLY", "SUB_MODES", "GUIDED"]
+__all__ = ["Commands", "POSITION_ONLY", "POSITION_VELOCITY", "SUB_MODES", "GUIDED"]
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use x, y, z only (ignore velocity,
 #: acceleration, yaw, yaw rate). ArduSub ignores the position when any of bits
 #: 0-2 is set, so 0x0DFC (bit 2) would be refused.
 POSITION_ONLY = 0x0DF8
+#: ... use x, y, z and vx, vy, vz (velocity feed-forward; ignore acceleration, yaw, yaw rate)
+POSITION_VELOCITY = 0x0DC0
 #: ArduSub mode name -> custom_mode number (pymavlink's table for MAV_TYPE_SUBMARINE)
 SUB_MODES: dict[str, int] = dict(mavutil.mode_mapping_byname(mavlink.MAV_TYPE_SUBMARINE))
 #: ArduSub's GUIDED custom_mode (4), the one mode the companion flies in
@@ -138,12 +140,16 @@ class Commands:
 
     # --- streamed messages -----------------------------------------------------------------
 
-    def setpoint(self, *, position: VectorLike, time_ms: int) -> None:
-        """Position-only SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, z down, m)."""
+    def setpoint(self, *, position: VectorLike, time_ms: int,
+                 velocity: VectorLike | None = None) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED, z down, m): position-only, or with
+        ``velocity`` (NED m/s) as feed-forward (:data:`POSITION_VELOCITY`)."""
         x, y, z = (float(v) for v in position)
+        vx, vy, vz = (0.0, 0.0, 0.0) if velocity is None else (float(v) for v in velocity)
+        mask = POSITION_ONLY if velocity is None else POSITION_VELOCITY
         self.t.mav.set_position_target_local_ned_send(
             time_ms, self.target_system, self.target_component, mavlink.MAV_FRAME_LOCAL_NED,
-            POSITION_ONLY, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
+            mask, x, y, z, vx, vy, vz, 0, 0, 0, 0, 0)
 
     def camera_request(self, *, request_id: int, position: VectorLike, time_ms: int) -> None:
         """AUV_CAMERA_REQUEST: ask the camera to judge NED ``position`` (m)."""

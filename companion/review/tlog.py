@@ -134,6 +134,7 @@ class _Reader:
 
     def _auv_sonar_scan(self, msg: Any, src: tuple[int, int]) -> None:
         self.log.scans.extend(self.assembler.add(msg))
+        self.log.scans.extend(self.assembler.expire(int(self.now * 1000)))
 
     _auv_sonar_contact = _auv_sonar_scan
 
@@ -155,6 +156,7 @@ class _Reader:
     def finish(self) -> MissionLog:
         log = self.log
         log.scans.extend(self.assembler.flush())
+        log.scans.sort(key=lambda a: a.time_ms)  # the order they were taken (a late one arrives late)
         log.lost_scans, log.lost_contacts = self.assembler.lost_scans, self.assembler.lost_contacts
         log.positions = np.array(self.positions, dtype=float).reshape(-1, 4)
         log.setpoints = np.array(self.setpoints, dtype=float).reshape(-1, 4)
