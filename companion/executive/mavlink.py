@@ -73,6 +73,12 @@ position-only (hold still there).
 are wall-clock (``timeout``, ``link_timeout``), since in lockstep the vehicle's
 clock stops while it waits for us.
 
+**Lockstep over a lossy link.** Every step's answer (setpoint or
+``AUV_STEP_DONE``) is idempotent (the vehicle takes the latest time it was
+answered) and is sent again when the vehicle sends that step's scan again
+(it does while it waits: our answer was lost) or the link has been quiet for
+``resend`` wall seconds, at most every :data:`ANSWER_AGAIN` s.
+
 **Pilot takes over.** While the vehicle is not in GUIDED or not armed, the
 observations say so (``engaged`` False); the executive then answers each step
 with :meth:`skip_step` (``AUV_STEP_DONE`` in lockstep).
@@ -82,6 +88,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -123,6 +130,8 @@ HEARTBEAT_LOSS = 3.0
 #: s between attempts to engage (vehicle or wall time, whichever passes first): doubling
 #: from the first, up to the last
 ENGAGE_BACKOFF = (1.0, 8.0)
+#: wall s: a lockstep answer is sent again at most this often
+ANSWER_AGAIN = 0.2
 #: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
 #: one that never answers does not hear us: a signing key or a one-way link)
 ENGAGE_UNANSWERED = 3
@@ -222,6 +231,10 @@ class MavlinkBackend:
         self._backoff = ENGAGE_BACKOFF[0]
         self._boot_ms: int | None = None
         self._last_beat_wall: float | None = None
+        self._last_answer: Callable[[], None] | None = None
+        self._answered_ms = -1
+        self._answered_wall = 0.0
+        self.answers_resent = 0
         self.last_scan_ms: int | None = None
         self.last_position: np.ndarray | None = None
         self.started_ms = 0
@@ -262,6 +275,7 @@ class MavlinkBackend:
         self.position_ready = False
         self.guided = False
         self.last_scan_ms = None
+        self._last_answer, self._answered_ms = None, -1
         self._last_stale_s = self._last_beat_s = -1
         self._engage_at = self._engage_wall = 0.0
         self._backoff = ENGAGE_BACKOFF[0]
@@ -281,6 +295,9 @@ class MavlinkBackend:
                            and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
         elif comp == SENSORS and kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
             self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
+            if self.opts.lockstep and kind == "AUV_SONAR_SCAN" and \
+                    msg.time_boot_ms == self._answered_ms:
+                self._answer_again()  # the vehicle asks again: our answer was lost
             self.scans.extend(self.assembler.add(msg))
         elif comp == SENSORS and kind == "AUV_CAMERA_VERDICT" and msg.request_id == self.request_id:
             self.verdict = verdict_from_msg(msg)
@@ -375,8 +392,11 @@ class MavlinkBackend:
             self._heartbeat()
             if self.scans:
                 continue
-            if self.opts.lockstep and quiet and self.last_scan_ms is None:
-                self._kick()
+            if self.opts.lockstep and quiet:
+                if self.last_scan_ms is None:
+                    self._kick()
+                else:
+                    self._answer_again()
                 self._last_rx = time.monotonic()
             stale = self._stale(stale_after)
             if stale is not None:
@@ -399,11 +419,24 @@ class MavlinkBackend:
         self._commands().camera_request(request_id=self.request_id, position=position,
                                         time_ms=_ms(time))
 
+    def _answer(self, send: Callable[[], None], time_ms: int) -> None:
+        """Send a step's answer and keep it: in lockstep it is sent again when the vehicle asks
+        again (its scan comes a second time: our answer was lost) or the link goes quiet."""
+        send()
+        self._last_answer, self._answered_ms = send, time_ms
+        self._answered_wall = time.monotonic()
+
+    def _answer_again(self) -> None:
+        if self._last_answer is not None and time.monotonic() - self._answered_wall > ANSWER_AGAIN:
+            self.answers_resent += 1
+            self._answer(self._last_answer, self._answered_ms)
+
     def send_setpoint(self, position: np.ndarray, time: float) -> None:
         velocity = None
         if self.opts.setpoint_velocity and self.last_position is not None:
             velocity = (position - self.last_position) / self.cfg.planner.step
-        self._commands().setpoint(position=position, time_ms=_ms(time), velocity=velocity)
+        cmd, t = self._commands(), _ms(time)
+        self._answer(lambda: cmd.setpoint(position=position, time_ms=t, velocity=velocity), t)
         self.sent_setpoints.append(position)
 
     def hold(self, time: float) -> None:
@@ -418,7 +451,8 @@ class MavlinkBackend:
 
     def skip_step(self, time: float) -> None:
         if self.opts.lockstep:
-            self._commands().step_done(time_ms=_ms(time))
+            cmd, t = self._commands(), _ms(time)
+            self._answer(lambda: cmd.step_done(time_ms=t), t)
 
     def finish(self, end: str, setpoint: np.ndarray | None, time: float, action: str) -> None:
         """End of search: hold at ``setpoint`` or surface (answering the step in lockstep)."""
@@ -426,13 +460,14 @@ class MavlinkBackend:
         if end != "done" or setpoint is None:
             return
         cmd = self._commands()
+        t = _ms(time)
         if action == "surface":
             cmd.set_mode("SURFACE", timeout=self.opts.timeout)
             if self.opts.lockstep:
-                cmd.step_done(time_ms=_ms(time))
+                self._answer(lambda: cmd.step_done(time_ms=t), t)
             self.say("companion: search done, surfacing", Severity.INFO)
         else:
-            cmd.setpoint(position=setpoint, time_ms=_ms(time))
+            self._answer(lambda: cmd.setpoint(position=setpoint, time_ms=t), t)
             self.say("companion: search done, holding", Severity.INFO)
 
     def say(self, text: str, severity: Severity) -> None:
