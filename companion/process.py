@@ -17,10 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.estimation.pose_filter import PoseFilter
 from companion.executive import CompanionOptions, MavlinkBackend, MissionExecutive, MissionRecord
 from companion.strategies import STRATEGIES, Searcher
 
-__all__ = ["CompanionOptions", "CompanionResult", "Companion", "run_companion"]
+__all__ = ["CompanionOptions", "CompanionResult", "Companion", "run_companion", "matched_speed"]
 
 
 @dataclass
@@ -61,29 +62,49 @@ class CompanionResult(MissionRecord):
         }
 
 
+def matched_speed(cfg: MissionConfig, vehicle_speed: float | None) -> MissionConfig:
+    """``cfg`` with the planned speed lowered to what the vehicle can fly (its ``WPNAV_SPEED``).
+
+    The planner's step (speed x step time) then follows the vehicle: a step the
+    vehicle cannot fly would be flown short, every step, and the plan (turn
+    limits, arrival) would be about a vehicle that is not there. The mission's
+    speed stays the upper bound.
+    """
+    if vehicle_speed is None or not 0 < vehicle_speed < cfg.planner.speed:
+        return cfg
+    return dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, speed=vehicle_speed))
+
+
 class Companion:
     """One companion session over one link; :meth:`run` it once.
 
     The link opens at construction, so a vehicle started afterwards is heard
-    from its first message. ``filter`` is the backend's pose filter.
+    from its first message. The searcher is made once connected, with the
+    planned speed matched to the vehicle (:func:`matched_speed`): ``cfg`` is the
+    mission as flown.
     """
 
     def __init__(self, cfg: MissionConfig, opts: CompanionOptions,
                  on_step: Callable[[int, Searcher], None] | None = None) -> None:
-        self.cfg, self.opts = cfg, opts
-        self.searcher = STRATEGIES[opts.strategy](cfg)
+        self.cfg, self.opts, self.on_step = cfg, opts, on_step
         self.backend = MavlinkBackend(cfg, opts)
-        limit = cfg.mission.max_steps if opts.max_steps is None else opts.max_steps
-        self.executive = MissionExecutive(self.searcher, self.backend, max_steps=limit,
-                                          watchdog=opts.watchdog, on_done=opts.on_done,
-                                          on_step=on_step)
-        self.filter = self.backend.filter
+
+    @property
+    def filter(self) -> PoseFilter:
+        """The backend's pose filter (a new one after a vehicle reboot)."""
+        return self.backend.filter
 
     def run(self) -> CompanionResult:
         """Connect, search until done or ``max_steps``, close the link; the result."""
-        b = self.backend
+        b, o = self.backend, self.opts
         try:
             b.connect()
+            self.cfg = b.cfg = matched_speed(self.cfg, b.vehicle_speed())
+            limit = self.cfg.mission.max_steps if o.max_steps is None else o.max_steps
+            self.searcher = STRATEGIES[o.strategy](self.cfg)
+            self.executive = MissionExecutive(self.searcher, b, max_steps=limit,
+                                              watchdog=o.watchdog, on_done=o.on_done,
+                                              on_step=self.on_step)
             self.executive.run()
         finally:
             b.close()

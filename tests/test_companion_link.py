@@ -13,7 +13,7 @@ from companion.dialect import connect, mavlink
 from companion.link import MessageCache, ScanAssembler, verdict_from_msg
 from companion.mission import load_mission
 from companion.observations import ContactKind
-from companion.process import Companion, CompanionOptions
+from companion.process import Companion, CompanionOptions, matched_speed
 from tests.test_sim_vehicle_mavlink import MISSION, free_udp_port
 
 
@@ -79,8 +79,9 @@ def test_cache_stamps_untimed_messages_with_the_latest_vehicle_time():
 
 
 class ScriptedVehicle(threading.Thread):
-    """Autopilot + sonar on one socket: ACKs every command, positions at 4 Hz of its own clock,
-    scans at whole seconds except during ``gap`` (s); records what the companion sends."""
+    """Autopilot + sonar on one socket: ACKs every command, answers a read of WPNAV_SPEED as
+    ArduPilot does, positions at 4 Hz of its own clock, scans at whole seconds except during
+    ``gap`` (s); records what the companion sends."""
 
     def __init__(self, port: int, gap: tuple[float, float], end: float) -> None:
         super().__init__(daemon=True)
@@ -98,6 +99,9 @@ class ScriptedVehicle(threading.Thread):
                 self.conn.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191)
                 if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                     self.armed.set()
+            elif m.get_type() == "PARAM_REQUEST_READ" and m.param_id == "WPNAV_SPEED":
+                self.conn.mav.param_value_send(b"WPNAV_SPEED", 200.0,
+                                               mavlink.MAV_PARAM_TYPE_REAL32, 1, 0)
 
     def run(self) -> None:
         mav, t = self.conn.mav, 0.0
@@ -165,3 +169,10 @@ def test_long_statustext_goes_in_chunks_and_comes_back_whole():
         asm = StatusTextAssembler()
         out = [t for t in (asm.add(m) for m in sent) if t is not None]
         assert out == [text]
+
+
+def test_the_planned_speed_follows_what_the_vehicle_can_fly():
+    cfg = load_mission(MISSION)
+    assert matched_speed(cfg, 1.0).planner.speed == 1.0 and matched_speed(cfg, 1.0).step_length == 1.0
+    assert matched_speed(cfg, None) is cfg and matched_speed(cfg, 0.0) is cfg
+    assert matched_speed(cfg, 3.0).planner.speed == cfg.planner.speed  # the mission's is the cap

@@ -371,6 +371,15 @@ class MavlinkBackend:
         self._backoff = ENGAGE_BACKOFF[0]
         self.started_ms = self.cache.now_ms or 0
 
+    def vehicle_speed(self) -> float | None:
+        """The vehicle's horizontal speed limit (m/s: ArduPilot's ``WPNAV_SPEED``, cm/s), or None
+        when it does not say within a second."""
+        try:
+            return self._commands().param_get(name="WPNAV_SPEED",
+                                              timeout=min(self.opts.timeout, 1.0)) / 100.0
+        except LinkTimeout:
+            return None
+
     def close(self) -> None:
         self.link.close()
 

@@ -19,7 +19,7 @@ with vehicle time.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from companion.dialect import mavlink, mavutil
@@ -117,26 +117,38 @@ class Commands:
         self.command_long(command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, params=(message_id, us),
                           timeout=timeout, what=f"set interval of message {message_id}")
 
+    def _param_answer(self, name: str, send: Callable[[], None], timeout: float) -> Any:
+        """Send (again every ``resend`` s) until the target's PARAM_VALUE for ``name`` comes."""
+        end = time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            send()
+            try:
+                return self.t.wait_for(lambda m: m.get_type() == "PARAM_VALUE"
+                                       and m.param_id == name and self._from_target(m),
+                                       min(left, self.resend), f"PARAM_VALUE {name}")
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(f"no PARAM_VALUE for {name} within {timeout:g} s")
+
+    def param_get(self, *, name: str, timeout: float) -> float:
+        """PARAM_REQUEST_READ ``name``: its value; :class:`LinkTimeout` when there is no answer
+        (ArduPilot does not answer for a parameter it does not have)."""
+        ans = self._param_answer(name, lambda: self.t.mav.param_request_read_send(
+            self.target_system, self.target_component, name.encode(), -1), timeout)
+        return float(ans.param_value)
+
     def param_set(self, *, name: str, value: float, timeout: float) -> float:
         """PARAM_SET ``name`` = ``value`` (REAL32); the value the vehicle confirms.
 
         Raises :class:`ParamRejected` when the PARAM_VALUE answer holds another value.
         """
-        end = time.monotonic() + timeout
-        while (left := end - time.monotonic()) > 0:
-            self.t.mav.param_set_send(self.target_system, self.target_component, name.encode(),
-                                      float(value), mavlink.MAV_PARAM_TYPE_REAL32)
-            try:
-                ans = self.t.wait_for(lambda m: m.get_type() == "PARAM_VALUE"
-                                      and m.param_id == name and self._from_target(m),
-                                      min(left, self.resend), f"PARAM_VALUE {name}")
-            except LinkTimeout:
-                continue
-            tol = 1e-6 * max(1.0, abs(value))
-            if abs(ans.param_value - value) > tol:
-                raise ParamRejected(name, value, ans.param_value)
-            return float(ans.param_value)
-        raise LinkTimeout(f"no PARAM_VALUE for {name} within {timeout:g} s")
+        ans = self._param_answer(name, lambda: self.t.mav.param_set_send(
+            self.target_system, self.target_component, name.encode(), float(value),
+            mavlink.MAV_PARAM_TYPE_REAL32), timeout)
+        tol = 1e-6 * max(1.0, abs(value))
+        if abs(ans.param_value - value) > tol:
+            raise ParamRejected(name, value, ans.param_value)
+        return float(ans.param_value)
 
     # --- streamed messages -----------------------------------------------------------------
 
