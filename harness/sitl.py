@@ -74,7 +74,7 @@ def _measure(tlog: Path, planned_speed: float) -> dict:
 
 def run_ardusub_mission(ardusub: Path, mission: Path, world: Path, out: Path, *,
                         speedup: float = 10.0, seed: int = 0, max_steps: int | None = None,
-                        timeout: float = 600.0) -> dict:
+                        timeout: float = 600.0, position_only: bool = False) -> dict:
     """Run one mission (see the module docstring) in the current network namespace; the result."""
     out.mkdir(parents=True, exist_ok=True)
     py = sys.executable
@@ -94,6 +94,8 @@ def run_ardusub_mission(ardusub: Path, mission: Path, world: Path, out: Path, *,
                      "--quiet", "--timeout", "20"]
         if max_steps is not None:
             companion += ["--max-steps", str(max_steps)]
+        if position_only:
+            companion.append("--position-only")
         comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         procs.append(comp)
@@ -137,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int)
     p.add_argument("--timeout", type=float, default=600.0, help="wall s for the whole mission")
+    p.add_argument("--position-only", action="store_true",
+                   help="the companion sends bare position setpoints (no velocity feed-forward)")
     p.add_argument("--isolate", action="store_true",
                    help="run in a private network namespace (unshare -n)")
     args = p.parse_args(argv)
@@ -150,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         return subprocess.run(["unshare", "-n", "sh", "-c", cmd], cwd=ROOT).returncode
     result = run_ardusub_mission(Path(args.ardusub).resolve(), args.mission.resolve(),
                                  args.world.resolve(), args.out.resolve(), speedup=args.speedup,
-                                 seed=args.seed, max_steps=args.max_steps, timeout=args.timeout)
+                                 seed=args.seed, max_steps=args.max_steps, timeout=args.timeout,
+                                 position_only=args.position_only)
     print(json.dumps({k: v for k, v in result.items() if k != "companion_stderr"}, indent=1))
     return 0 if result["companion_exit"] == 0 else 1
 
