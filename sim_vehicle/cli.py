@@ -5,6 +5,7 @@ Examples::
     python -m sim_vehicle --mission missions/paper_7_1.mission.toml \\
         --world missions/paper_7_1.world.toml --connect udpout:127.0.0.1:14550
     python -m sim_vehicle ... --lockstep --seed 3
+    python -m sim_vehicle ... --sensor-connect udpout:127.0.0.1:14560
     python -m sim_vehicle ... --sensors-only --autopilot udpin:0.0.0.0:14551
 
 Bad input (unreadable files, bad values) ends with one ``error:`` line and exit status 2.
@@ -49,6 +50,16 @@ def _origin(text: str) -> tuple[float, float, float]:
     return lat, lon, alt
 
 
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if sep and name:
+            return name, float(value)
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"must be NAME=NUMBER, got {text!r}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_vehicle", description=(
         "ArduSub-like software vehicle with simulated sonar and camera, over MAVLink 2."))
@@ -56,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", required=True, type=Path, help="world file (TOML, ground truth)")
     p.add_argument("--connect", help="pymavlink connection string to the companion/GCS, e.g. "
                    "udpout:127.0.0.1:14550, udpin:0.0.0.0:14551, tcp:HOST:PORT, tcpin:0.0.0.0:P")
+    p.add_argument("--sensor-connect", metavar="URL",
+                   help="the sonar/camera component's own link: its scans, verdicts and heartbeat "
+                   "go only there and camera requests are taken from there (default: --connect)")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--speedup", type=_positive, default=1.0,
                        help="vehicle clock runs X times real time (default 1)")
@@ -66,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--origin", type=_origin, default=(-35.363261, 149.165230, 0.0),
                    help="LAT,LON,ALT of the local origin for GLOBAL_POSITION_INT")
     p.add_argument("--duration", type=_positive, help="stop after this many vehicle seconds")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="set a vehicle parameter (SIM_*) at boot, as PARAM_SET would; repeatable")
     p.add_argument("--report", type=Path, help="write the ground-truth summary (JSON) here")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
@@ -83,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--sensors-only and --autopilot go together")
     if not args.sensors_only and not args.connect:
         parser.error("--connect is required (except with --sensors-only)")
+    if args.sensors_only and (args.sensor_connect or args.param):
+        parser.error("--sensor-connect and --param are for the full vehicle")
     from companion.link.signing import load_key
     from sim_vehicle.mavlink.runner import RunOptions, run_sensors_only, run_vehicle
 
@@ -95,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = RunOptions(connect=args.connect, sysid=args.sysid, speedup=args.speedup,
                       lockstep=args.lockstep, seed=args.seed, origin=args.origin,
                       duration=args.duration, report=args.report, autopilot=args.autopilot,
+                      sensor_connect=args.sensor_connect, params=tuple(args.param),
                       signing_key=key)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:

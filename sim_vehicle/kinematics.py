@@ -37,6 +37,9 @@ Interpretations
     vehicle can turn on the spot.
   - a move with no horizontal part (at most ``STEER_MIN`` = 1 mm, below which
     float32 wire positions round) keeps the heading (r = 0).
+* A step may be given a lower speed cap than ``speed`` (``max_speed``): the
+  mean speed a leg's acceleration ramp allows over that step
+  (:func:`ramp_step`). The path is still one straight segment per step.
 """
 
 from __future__ import annotations
@@ -49,7 +52,8 @@ import numpy as np
 from sim_vehicle.truth import MotionTruth
 from sim_vehicle.world import as_point
 
-__all__ = ["STEER_MIN", "VehicleState", "yaw_rate_limit", "step_toward", "step_velocity"]
+__all__ = ["STEER_MIN", "VehicleState", "yaw_rate_limit", "step_toward", "step_velocity",
+           "ramp_step"]
 
 _EPS = 1e-9  # rad, and relative: numerical slack when checking that a step is feasible
 #: m: a smaller horizontal offset is carried along a vertical move without steering. Over
@@ -107,13 +111,15 @@ def yaw_rate_limit(limits: MotionTruth) -> float:
 
 
 def step_toward(
-    state: VehicleState, setpoint: np.ndarray, dt: float, limits: MotionTruth
+    state: VehicleState, setpoint: np.ndarray, dt: float, limits: MotionTruth,
+    max_speed: float | None = None,
 ) -> VehicleState:
     """The state after flying ``dt`` seconds towards the NED position ``setpoint`` (m).
 
     Reaches ``setpoint`` exactly (the returned position equals it) when the
     straight move there is within every limit of the module docstring;
-    otherwise moves as far towards it as the limits allow.
+    otherwise moves as far towards it as the limits allow. ``max_speed``
+    (m/s, None: ``limits.speed``) caps this step's speed below the top speed.
     """
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0 s, got {dt!r}")
@@ -150,7 +156,7 @@ def step_toward(
     # speed: |(u, w)| dt <= speed dt; scaling keeps heading and climb angle
     move = np.array([horiz[0], horiz[1], dz])
     length = float(np.linalg.norm(move))
-    reach = limits.speed * dt
+    reach = (limits.speed if max_speed is None else min(max_speed, limits.speed)) * dt
     if length > reach * (1.0 + _EPS):
         feasible = False
         move *= reach / length
@@ -177,3 +183,15 @@ def step_velocity(
     v = as_point(velocity, "velocity setpoint")
     return step_toward(state, state.position + v * dt, dt, limits)
 
+
+def ramp_step(speed: float, accel: float, top: float, dt: float) -> tuple[float, float]:
+    """(mean speed, end speed) in m/s over ``dt`` s of accelerating at ``accel`` (m/s^2) from
+    ``speed`` up to ``top`` and no further (a leg flown from rest starts at ``speed`` = 0)."""
+    start = min(speed, top)
+    if accel <= 0.0 or start >= top:
+        return top, top
+    end = start + accel * dt
+    if end <= top:
+        return 0.5 * (start + end), end
+    t_top = (top - start) / accel  # reaches the top speed within the step
+    return (0.5 * (start + top) * t_top + top * (dt - t_top)) / dt, top

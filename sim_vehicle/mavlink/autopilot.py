@@ -3,7 +3,8 @@
 A plain object with no sockets and no clock of its own: every call takes the
 vehicle time ``now`` (s). Commands return an :class:`Outcome` (the
 ``MAV_RESULT`` to put in ``COMMAND_ACK`` and an optional STATUSTEXT);
-:meth:`Autopilot.guidance` tells the physics what to fly for the next step.
+:meth:`Autopilot.guidance` tells the physics where the vehicle should be at a
+given time (the physics asks at the start of the step it is about to fly).
 
 Mirrors ArduSub where it matters to a companion:
 
@@ -16,6 +17,22 @@ Mirrors ArduSub where it matters to a companion:
   (velocity-only, a partial mask, another frame, a position outside the area)
   is ignored with a STATUSTEXT saying why; in other modes setpoints are
   ignored, with one STATUSTEXT per mode entry.
+* **Two kinds of target.** A position-only target is a *waypoint leg*: ArduSub
+  hands it to its waypoint navigator, which starts a new leg from rest every
+  time one arrives. Each accepted position-only target gets a new leg number
+  (:attr:`Guidance.leg`) so the physics can restart its speed ramp
+  (``SIM_WP_ACCEL``, :class:`~sim_vehicle.mavlink.simulation.Simulation`). A
+  position + velocity target is a moving point ``p + v (t - t_msg)`` (``t_msg``:
+  when it was handled) tracked without any leg: :attr:`Guidance.leg` is None.
+  With a zero velocity the point is ``p`` itself, with no arithmetic, so such a
+  target is flown exactly like a position-only one without a ramp.
+* **No GUIDED before a position estimate.** ArduSub's EKF has no position for
+  a while after boot (about 41 s in SITL) and refuses GUIDED until then with
+  ``MAV_RESULT_FAILED`` and "Mode change failed: GUIDED requires position".
+  Here the estimate is ready ``ekf_delay`` s after boot (``SIM_EKF_DELAY``,
+  default 0); the other modes need no position, as in ArduSub. Unlike ArduSub,
+  nothing happens to a vehicle already in GUIDED when the delay is raised
+  later (there is no EKF failsafe).
 * Entering GUIDED holds the current position until a setpoint arrives; a
   position-only target is held until the next one.
 * Setpoint-loss failsafe (like PX4's ``COM_OF_LOSS_T``): in GUIDED, when no
@@ -44,6 +61,7 @@ VEL_IGNORE = 0x038  #: vx, vy, vz ignore bits
 _ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 _DENIED = mavlink.MAV_RESULT_DENIED
 _UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+_FAILED = mavlink.MAV_RESULT_FAILED
 
 
 @dataclass(frozen=True)
@@ -60,9 +78,14 @@ class Outcome:
 
 @dataclass(frozen=True)
 class Guidance:
-    """What to fly next: towards ``target`` (NED m), or nowhere when ``target`` is None (idle)."""
+    """What to fly next: towards ``target`` (NED m), or nowhere when ``target`` is None (idle).
+
+    ``leg``: the number of the waypoint leg a position-only target started, None
+    for every other target (holding, surfacing, a position + velocity target).
+    """
 
     target: np.ndarray | None
+    leg: int | None = None
 
 
 class Autopilot:
@@ -70,12 +93,17 @@ class Autopilot:
 
     Read-only attributes: ``mode`` (SubMode), ``armed``, ``failsafe`` (True while
     holding for lack of setpoints), ``setpoint`` (NED m or None),
-    ``setpoint_velocity`` (NED m/s), ``setpoint_time`` (s).
+    ``setpoint_velocity`` (NED m/s), ``setpoint_time`` (s), ``legs`` (position-only
+    targets accepted so far). ``ekf_delay``: s after boot before GUIDED is possible.
     """
 
-    def __init__(self, area: AreaParams, loss_timeout: float, mode: SubMode = SubMode.MANUAL):
+    def __init__(self, area: AreaParams, loss_timeout: float, mode: SubMode = SubMode.MANUAL,
+                 ekf_delay: float = 0.0):
         self.area = area
         self.loss_timeout = loss_timeout
+        self.ekf_delay = ekf_delay
+        self.legs = 0
+        self._leg: int | None = None
         self.mode = mode
         self.armed = False
         self.failsafe = False
@@ -103,9 +131,15 @@ class Autopilot:
         mode = SubMode(int(custom_mode))
         if mode not in SIMULATED_MODES:
             return Outcome(_DENIED, f"mode {mode.name} not supported by the software vehicle")
+        if mode == SubMode.GUIDED and not self.position_ready(now):
+            return Outcome(_FAILED, "Mode change failed: GUIDED requires position")
         changed = mode != self.mode
         self._enter(mode, now, position)
         return Outcome(_ACCEPTED, f"mode {mode.name}" if changed else "")
+
+    def position_ready(self, now: float) -> bool:
+        """True once the position estimate exists (``ekf_delay`` s after boot)."""
+        return now >= self.ekf_delay - 1e-9
 
     def _enter(self, mode: SubMode, now: float, position: np.ndarray) -> None:
         self.mode = mode
@@ -113,6 +147,7 @@ class Autopilot:
         self.setpoint = None
         self.setpoint_velocity = np.zeros(3)
         self.setpoint_time = now
+        self._leg = None
         self._hold = np.array(position, dtype=float)
         self._told_not_guided = False
 
@@ -143,6 +178,11 @@ class Autopilot:
             return (f"setpoint ignored: ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) is outside the "
                     "search area")
         self.setpoint, self.setpoint_velocity, self.setpoint_time = p, v, now
+        if vel_bits:  # position only: a new waypoint leg
+            self.legs += 1
+            self._leg = self.legs
+        else:
+            self._leg = None
         if self.failsafe:
             self.failsafe = False
             return "setpoints resumed"
@@ -162,14 +202,20 @@ class Autopilot:
         return ""
 
     def guidance(self, now: float, position: np.ndarray) -> Guidance:
-        """Where to fly at vehicle time ``now`` from ``position``."""
+        """Where the vehicle at ``position`` should be at vehicle time ``now``.
+
+        A position + velocity target with a nonzero velocity is the moving point
+        ``p + v (now - t_msg)``; every other target is a fixed point.
+        """
         if not self.armed:
             return Guidance(None)
         if self.mode == SubMode.SURFACE:
             return Guidance(np.array([position[0], position[1], 0.0]))
         if self.mode == SubMode.GUIDED and self.setpoint is not None:
-            dt = now - self.setpoint_time
-            return Guidance(self.setpoint + self.setpoint_velocity * dt)
+            if self.setpoint_velocity.any():
+                dt = now - self.setpoint_time
+                return Guidance(self.setpoint + self.setpoint_velocity * dt)
+            return Guidance(self.setpoint, self._leg)
         assert self.mode in HOLDING_MODES or self.mode == SubMode.GUIDED
         return Guidance(self._hold)
 

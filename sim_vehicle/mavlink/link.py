@@ -1,20 +1,26 @@
-"""Transport: one pymavlink connection shared by the components of this process.
+"""Transport: pymavlink connections shared by the components of this process.
 
 Each component (autopilot, sensors) gets its own encoder
 (:meth:`Link.encoder`) with its own component id and sequence numbers, writing
-to the same connection. :meth:`Link.poll` waits (at most ``timeout`` s of wall
-time) for incoming data and returns every message decoded.
+to its link's connection, or through a :class:`DelayedWriter` that holds the
+frames back on a :class:`~.delay.DelayLine`. :meth:`Link.poll` waits (at most
+``timeout`` s of wall time) for incoming data and returns every message
+decoded; :func:`poll_links` does the same for several links at once.
 """
 
 from __future__ import annotations
 
+import select
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from companion.dialect import connect, mavlink
 from companion.link.signing import sign
 from companion.link.transport import drain
+from sim_vehicle.mavlink.delay import DelayLine
 
-__all__ = ["Link"]
+__all__ = ["Link", "DelayedWriter", "poll_links"]
 
 
 class Link:
@@ -32,12 +38,18 @@ class Link:
         if signing_key is not None:
             sign(self.conn.mav, signing_key)
 
-    def encoder(self, component: int) -> mavlink.MAVLink:
-        """An encoder sending as ``component`` of this system over this connection."""
-        enc = mavlink.MAVLink(self.conn, srcSystem=self.sysid, srcComponent=component)
+    def encoder(self, component: int, out: Any = None) -> mavlink.MAVLink:
+        """An encoder sending as ``component`` of this system over this connection, or through
+        ``out`` (a file-like object with ``write``, e.g. a :class:`DelayedWriter`)."""
+        enc = mavlink.MAVLink(self.conn if out is None else out, srcSystem=self.sysid,
+                              srcComponent=component)
         if self.signing_key is not None:
             sign(enc, self.signing_key)
         return enc
+
+    def write(self, frame: bytes) -> None:
+        """Send one packed frame as it is (a forwarded message)."""
+        self.conn.write(frame)
 
     def poll(self, timeout: float) -> list[Any]:
         """Messages received within ``timeout`` s (returns as soon as something arrived)."""
@@ -45,3 +57,49 @@ class Link:
 
     def close(self) -> None:
         self.conn.close()
+
+
+def poll_links(links: Sequence[Link], timeout: float) -> list[tuple[int, Any]]:
+    """(link index, message) for everything received on ``links`` within ``timeout`` wall s
+    (returns as soon as something arrived on any of them)."""
+    if len(links) == 1:
+        return [(0, m) for m in links[0].poll(timeout)]
+    if timeout > 0:
+        fds = [fd for link in links if (fd := getattr(link.conn, "fd", None)) is not None]
+        if fds:
+            select.select(fds, [], [], timeout)
+        else:  # pragma: no cover - transports without a selectable descriptor
+            time.sleep(timeout)
+    return [(i, m) for i, link in enumerate(links) for m in link.poll(0.0)]
+
+
+class DelayedWriter:
+    """The file an encoder writes to when its frames are delayed: each frame goes onto
+    ``line`` (stamped with ``clock()``) and reaches ``link`` at :meth:`flush` once due;
+    while the line holds nothing and has no delay set, frames go straight out.
+
+    ``clock`` is in the line's seconds; ``rate`` is how many of them pass per wall second.
+    """
+
+    def __init__(self, link: Link, line: DelayLine, clock: Callable[[], float],
+                 rate: float = 1.0) -> None:
+        self.link = link
+        self.line = line
+        self.clock = clock
+        self.rate = rate
+
+    def write(self, buf: bytes) -> None:
+        if self.line.holding:
+            self.line.push(bytes(buf), self.clock())
+        else:
+            self.link.write(buf)
+
+    def flush(self) -> None:
+        """Send every frame that is due."""
+        for frame in self.line.due(self.clock()):
+            self.link.write(frame)
+
+    def wall_to_next(self) -> float | None:
+        """Wall seconds until the next held frame is due (None when nothing is held)."""
+        due = self.line.next_due
+        return None if due is None else max(0.0, (due - self.clock()) / self.rate)

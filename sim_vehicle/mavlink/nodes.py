@@ -96,6 +96,8 @@ class VehicleNode:
             pitch = math.atan2(-s.w, s.u) if (s.u or s.w) else 0.0
             e.attitude_send(t, 0.0, pitch, s.psi, 0.0, 0.0, s.r)
         elif msg_id in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+            if not ap.position_ready(now):  # as ArduPilot: no estimate yet, no message
+                return True
             p = sim.position_fix(now)
             if p is None:  # a dropout: no fix, no message
                 return True

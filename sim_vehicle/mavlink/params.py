@@ -3,7 +3,9 @@
 Each MAVLink parameter maps onto one field of a table of the vehicle's own
 truth: the simulated sonar, motion and camera (:class:`~sim_vehicle.truth.Truth`,
 which start from the world file and the mission) or :class:`VehicleParams`
-(the position-report errors and the setpoint-loss failsafe). None of them
+(the position-report errors, the setpoint-loss failsafe and the habits of
+ArduSub a companion meets: the late position estimate, waypoint legs flown
+from rest, the sensor link's latency). None of them
 changes what the companion believes: setting ``SIM_SONAR_PD`` makes the
 simulated sonar worse, not the companion's map more pessimistic. A
 ``PARAM_SET`` is checked twice: against the parameter's own range below, and
@@ -24,12 +26,26 @@ from sim_vehicle.truth import Truth
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-__all__ = ["VehicleParams", "ParamSpec", "PARAMS", "ParamStore", "ParamRejected"]
+__all__ = ["ARDUSUB_EKF_DELAY", "ARDUSUB_WP_ACCEL", "VehicleParams", "ParamSpec", "PARAMS",
+           "ParamStore", "ParamRejected"]
+
+
+#: m/s^2: the SIM_WP_ACCEL that makes 1 Hz position-only targets 2 m apart crawl at 0.3 m/s,
+#: as ArduSub does (each 1 s leg from rest covers a/2 = 0.3 m). Not the default: see VehicleParams.
+ARDUSUB_WP_ACCEL = 0.6
+#: s after boot at which ArduSub's EKF uses GPS and GUIDED becomes possible (measured, SITL)
+ARDUSUB_EKF_DELAY = 41.0
 
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """What the vehicle adds to its truth: position-report errors and the setpoint failsafe."""
+    """What the vehicle adds to its truth: report errors, failsafe, ArduSub's habits.
+
+    The habits default to off (0), so a mission flies as it always has; the
+    values ArduSub shows are :data:`ARDUSUB_EKF_DELAY` and :data:`ARDUSUB_WP_ACCEL`.
+    ``wp_accel`` in particular is off by default because the in-process runner and
+    the position-only companion are calibrated on full-speed 2 m steps.
+    """
 
     pos_noise: float = param(0.5, units="m", lo=0.0, doc="1-sigma noise per axis of position reports")
     outlier_prob: float = param(0.01, lo=0.0, hi=1.0, doc="probability a position report is an outlier")
@@ -38,6 +54,14 @@ class VehicleParams:
     setpoint_loss_timeout: float = param(
         3.0, units="s", lo=0.0, lo_open=True, doc="GUIDED holds position after this long without setpoints",
     )
+    ekf_delay: float = param(
+        0.0, units="s", lo=0.0, doc="vehicle time after boot before a position estimate exists",
+    )
+    wp_accel: float = param(
+        0.0, units="m/s^2", lo=0.0, doc="acceleration of a position-only leg from rest (0: no ramp)",
+    )
+    sensor_latency: float = param(0.0, units="s", lo=0.0, doc="delay of every sensor frame")
+    sensor_jitter: float = param(0.0, units="s", lo=0.0, doc="uniform extra delay per sensor frame")
 
 
 @dataclass(frozen=True)
@@ -68,6 +92,13 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_POS_DROP_P", "vehicle", "dropout_prob", 0.0, 1.0, "", "dropout probability"),
     ParamSpec("SIM_SP_LOSS_T", "vehicle", "setpoint_loss_timeout", 0.1, 3600.0, "s",
               "setpoint-loss failsafe timeout"),
+    ParamSpec("SIM_EKF_DELAY", "vehicle", "ekf_delay", 0.0, 3600.0, "s",
+              "no position estimate (no position messages, GUIDED refused) before this"),
+    ParamSpec("SIM_WP_ACCEL", "vehicle", "wp_accel", 0.0, 10.0, "m/s^2",
+              "position-only targets start a leg from rest at this acceleration; 0 = off"),
+    ParamSpec("SIM_SNS_LAT", "vehicle", "sensor_latency", 0.0, 60.0, "s", "sensor frame latency"),
+    ParamSpec("SIM_SNS_JIT", "vehicle", "sensor_jitter", 0.0, 60.0, "s",
+              "sensor frame jitter (uniform extra delay)"),
 )
 
 

@@ -6,6 +6,16 @@ vehicle sends that step's telemetry and sonar scan, then, in lockstep, waits
 for the companion's answer before starting the next step (protocol in
 ``docs/sim_vehicle.md``). Otherwise vehicle time follows the wall clock times
 ``speedup``.
+
+Links: the autopilot (component 1) talks on ``connect``. The sensors
+(component 158) talk there too, or, with ``sensor_connect``, only on that
+link of their own (scans, verdicts and their heartbeat go out there, camera
+requests are taken from there). With two links the autopilot forwards
+between them what ArduSub would (:mod:`.routing`). Every sensor frame goes
+through a :class:`~.delay.DelayLine` (``SIM_SNS_LAT``, ``SIM_SNS_JIT``) on a
+clock of wall seconds times ``speedup``, i.e. vehicle seconds; in lockstep,
+where vehicle time stands still while the vehicle waits for the answer that
+the delayed scan is needed for, on plain wall seconds.
 """
 
 from __future__ import annotations
@@ -14,12 +24,14 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from companion.config import MissionConfig
 from companion.dialect import mavlink as M
-from sim_vehicle.mavlink.link import Link
+from sim_vehicle.mavlink.delay import DelayLine
+from sim_vehicle.mavlink.link import DelayedWriter, Link, poll_links
 from sim_vehicle.mavlink.nodes import (
     AUTOPILOT_COMPONENT,
     SENSOR_COMPONENT,
@@ -27,8 +39,10 @@ from sim_vehicle.mavlink.nodes import (
     SensorNode,
     VehicleNode,
 )
+from sim_vehicle.mavlink.routing import Router
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation, rng_streams
+from sim_vehicle.randomness import link_rng
 from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
@@ -39,7 +53,11 @@ _HEARTBEAT_WALL = 1.0  # s: heartbeats keep coming while lockstep waits
 
 @dataclass(frozen=True)
 class RunOptions:
-    """How to run: link URL, ids, clock (``speedup`` or ``lockstep``), end time, report file."""
+    """How to run: link URLs, ids, clock (``speedup`` or ``lockstep``), end time, report file.
+
+    ``sensor_connect``: the sensors' own link (None: they share ``connect``);
+    ``params``: (name, value) of vehicle parameters set at boot, in order.
+    """
 
     connect: str | None
     sysid: int = 1
@@ -50,6 +68,8 @@ class RunOptions:
     duration: float | None = None
     report: Path | None = None
     autopilot: str | None = None
+    sensor_connect: str | None = None
+    params: tuple[tuple[str, float], ...] = ()
     signing_key: bytes | None = field(default=None, repr=False)
 
 
@@ -79,24 +99,62 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     if opts.connect is None:
         raise ValueError("the vehicle needs a connection string (RunOptions.connect)")
     sim = Simulation(mission, world, opts.seed)
+    for name, value in opts.params:  # ParamRejected is a ValueError
+        if name not in sim.params.names():
+            raise ValueError(f"unknown parameter {name!r} (known: {', '.join(sim.params.names())})")
+        sim.set_param(name, value)
     link = Link(opts.connect, opts.sysid, AUTOPILOT_COMPONENT, opts.signing_key)
+    links = [link]
+    if opts.sensor_connect is not None:
+        links.append(Link(opts.sensor_connect, opts.sysid, SENSOR_COMPONENT, opts.signing_key))
+    sensor_link = links[-1]
+    router = Router(opts.sysid, AUTOPILOT_COMPONENT, len(links))
+    rate = 1.0 if opts.lockstep else opts.speedup
+    line = DelayLine(link_rng(opts.seed), sim.params.vehicle.sensor_latency,
+                     sim.params.vehicle.sensor_jitter)
+    writer = DelayedWriter(sensor_link, line, lambda: time.monotonic() * rate, rate)
     suite = SensorSuite(sim.truth, sim.area, sim.world, sim.rng_sonar)
+
+    def params_changed() -> None:
+        suite.configure(sim.truth)
+        line.configure(sim.params.vehicle.sensor_latency, sim.params.vehicle.sensor_jitter)
+
     vehicle = VehicleNode(sim, link.encoder(AUTOPILOT_COMPONENT), opts.origin,
-                          on_params=lambda: suite.configure(sim.truth))
-    sensors = SensorNode(suite, link.encoder(SENSOR_COMPONENT), sim.true_position)
+                          on_params=params_changed)
+    sensors = SensorNode(suite, sensor_link.encoder(SENSOR_COMPONENT, writer), sim.true_position)
     clock = _Clock(opts.speedup, opts.lockstep)
     step_ms = int(round(sim.step_length * 1000))
     answered = [-1]  # latest time_boot_ms the companion has answered (lockstep)
 
-    def dispatch(wait: float) -> None:
-        for msg in link.poll(wait):
-            if msg.get_srcSystem() == opts.sysid and msg.get_srcComponent() in (
-                    AUTOPILOT_COMPONENT, SENSOR_COMPONENT):
-                continue
+    def receive(i: int, msg: Any) -> None:
+        if msg.get_srcSystem() == opts.sysid and msg.get_srcComponent() in (
+                AUTOPILOT_COMPONENT, SENSOR_COMPONENT):
+            return
+        frame = bytes(msg.get_msgbuf())
+        for j in router.forward(msg, i):
+            links[j].write(frame)
+        if i == 0:
             if msg.get_type() in ("AUV_STEP_DONE", "SET_POSITION_TARGET_LOCAL_NED"):
                 answered[0] = max(answered[0], msg.time_boot_ms)
             vehicle.handle(msg, clock.now)
+        if links[i] is sensor_link:
             sensors.handle(msg, clock.now)
+
+    def dispatch(wait: float) -> None:
+        """Handle what arrives within ``wait`` wall s (returning once something did), sending
+        delayed sensor frames as they fall due meanwhile."""
+        deadline = time.monotonic() + wait
+        while True:
+            writer.flush()
+            timeout = deadline - time.monotonic()
+            if (due := writer.wall_to_next()) is not None:
+                timeout = min(timeout, due)
+            got = poll_links(links, max(timeout, 0.0))
+            for i, msg in got:
+                receive(i, msg)
+            if got or time.monotonic() >= deadline:
+                break
+        writer.flush()
 
     def heartbeats() -> None:
         vehicle.send(M.MAVLINK_MSG_ID_HEARTBEAT, clock.now)
@@ -125,13 +183,15 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                 vehicle.check_setpoints(now)
                 vehicle.send_due(now)
             vehicle.check_safety(now)
+            writer.flush()
             clock.t_ms += clock.tick_ms
             while (left := clock.wall_left()) > 0:
                 dispatch(min(left, 0.05))
     except KeyboardInterrupt:
         pass
     finally:
-        link.close()
+        for each in links:
+            each.close()
     return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed}, opts)
 
 

@@ -7,7 +7,25 @@ At the start of each step the autopilot's guidance is fixed and
 Eq. 2 integrated that way is a straight segment, so positions in between (for
 telemetry at any rate, and for collision checks) are exact linear
 interpolations. A setpoint that arrives during a step is flown from the next
-step. The vehicle flies with its *true* motion limits
+step.
+
+Waypoint legs (``SIM_WP_ACCEL`` > 0): ArduSub flies a position-only target as
+a waypoint leg that starts from rest each time a target arrives. Here a new
+leg (a new position-only target) sets the vehicle's speed along its track to
+0; each step it then accelerates at ``SIM_WP_ACCEL`` up to the top speed, and
+the step's move is capped at the mean speed of that ramp
+(:func:`~sim_vehicle.kinematics.ramp_step`). The next step of the same leg
+starts from the speed the ramp reached (or, when the move was cut short by
+arriving or by the turn limit, from the step's actual speed). One 1 s step of
+a fresh leg covers ``a/2`` m, so targets sent once a step give ``a/2`` m/s
+(0.3 m/s with ArduSub's 0.6 m/s^2) whatever their spacing. Unlike ArduSub
+there is no deceleration at the end of a leg (the vehicle stops at the target
+as before) and telemetry shows each step's mean speed, not the ramp within
+it. Position + velocity targets, holds and SURFACE are not legs and fly at
+the top speed; with ``SIM_WP_ACCEL`` = 0 nothing is ramped (the legacy
+behaviour, bit for bit).
+
+The vehicle flies with its *true* motion limits
 (:class:`~sim_vehicle.truth.MotionTruth`, from the world file and the ``SIM_*``
 parameters, defaulting to the mission's planner values). The setpoint-loss
 failsafe is checked every tick (:meth:`check_setpoints`); when it fires
@@ -28,7 +46,7 @@ import math
 import numpy as np
 
 from companion.config import MissionConfig
-from sim_vehicle.kinematics import VehicleState, step_toward
+from sim_vehicle.kinematics import VehicleState, ramp_step, step_toward
 from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.noise import position_fix
 from sim_vehicle.mavlink.params import ParamStore, VehicleParams
@@ -59,7 +77,8 @@ class Simulation:
         self.area = mission.area
         self.world = world.draw_targets(rng_world, mission.area)
         self.params = ParamStore(Truth.of(mission, world.truth, world.source), vehicle)
-        self.autopilot = Autopilot(mission.area, self.params.vehicle.setpoint_loss_timeout)
+        vp = self.params.vehicle
+        self.autopilot = Autopilot(mission.area, vp.setpoint_loss_timeout, ekf_delay=vp.ekf_delay)
         self.state = VehicleState(position=np.array(mission.area.start, dtype=float))
         self._end = self.state
         self.step_start = 0.0
@@ -67,6 +86,8 @@ class Simulation:
         self.trajectory: list[np.ndarray] = []
         self._fix_time = math.nan
         self._fix: np.ndarray | None = None
+        self._leg: int | None = None  # the waypoint leg being flown, and its speed (m/s)
+        self._leg_speed = 0.0
 
     @property
     def truth(self) -> Truth:
@@ -82,6 +103,7 @@ class Simulation:
         """PARAM_SET through the store (ParamRejected on a bad value); applies the change."""
         new = self.params.set(name, value)
         self.autopilot.loss_timeout = self.params.vehicle.setpoint_loss_timeout
+        self.autopilot.ekf_delay = self.params.vehicle.ekf_delay
         return new
 
     # --- stepping ----------------------------------------------------------------------------
@@ -93,13 +115,27 @@ class Simulation:
         self.trajectory.append(self.state.position)
         p = self.state.position
         texts = self.check_setpoints(now)
-        target = self.autopilot.guidance(now, p).target
         dt = self.step_length
-        if target is None:
+        guide = self.autopilot.guidance(now, p)
+        if guide.target is None:
             self._end = VehicleState(position=p, psi=self.state.psi)
         else:
-            self._end = step_toward(self.state, target, dt, self.truth.motion)
+            self._end = self._fly(guide.target, guide.leg, dt)
         return texts
+
+    def _fly(self, target: np.ndarray, leg: int | None, dt: float) -> VehicleState:
+        """The step's end flying towards ``target``, ramped when it is waypoint leg ``leg``."""
+        accel, top = self.params.vehicle.wp_accel, self.truth.motion.speed
+        if leg is None or accel <= 0.0:
+            self._leg = None
+            return step_toward(self.state, target, dt, self.truth.motion)
+        if leg != self._leg:  # a new position-only target: the leg starts from rest
+            self._leg, self._leg_speed = leg, 0.0
+        mean, end_speed = ramp_step(self._leg_speed, accel, top, dt)
+        end = step_toward(self.state, target, dt, self.truth.motion, max_speed=mean)
+        moved = float(np.linalg.norm(end.position - self.state.position)) / dt
+        self._leg_speed = end_speed if moved >= mean * (1.0 - 1e-9) else moved
+        return end
 
     def check_setpoints(self, now: float) -> list[str]:
         """Setpoint-loss failsafe check at ``now`` (every tick); STATUSTEXTs.
