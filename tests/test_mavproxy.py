@@ -93,4 +93,5 @@ def test_mavproxy_sees_a_sub_sets_guided_and_logs_it(tmp_path):
     gcs = read_tlog(tlog)
     assert gcs.vehicle == "MAV_TYPE_SUBMARINE" and gcs.sysid == 1
     assert gcs.modes[0][1] == "MANUAL" and gcs.modes[-1][1] == "GUIDED"
-    assert gcs.scans and len(gcs.positions) == len(positions)
+    # the vehicle sends LOCAL_ then GLOBAL_POSITION_INT at each tick: the log may end between them
+    assert gcs.scans and abs(len(gcs.positions) - len(positions)) <= 1
