@@ -63,13 +63,14 @@ def guided_sim(**vehicle: float) -> Simulation:
 
 # --- parameters --------------------------------------------------------------------------------
 
-def test_new_parameters_are_range_checked_and_off_by_default():
+def test_new_parameters_are_range_checked_and_all_but_the_leg_habit_off_by_default():
     store = ParamStore(Truth.of(load_mission(MISSION)))
-    for name in ("SIM_EKF_DELAY", "SIM_WP_ACCEL", "SIM_SNS_LAT", "SIM_SNS_JIT"):
-        assert store.get(name) == 0.0
+    for name, default in (("SIM_EKF_DELAY", 0.0), ("SIM_WP_ACCEL", ARDUSUB_WP_ACCEL),
+                          ("SIM_SNS_LAT", 0.0), ("SIM_SNS_JIT", 0.0)):
+        assert store.get(name) == pytest.approx(default)
         with pytest.raises(ParamRejected):
             store.set(name, -1.0)
-        assert store.get(name) == 0.0
+        assert store.get(name) == pytest.approx(default)
     assert store.set("SIM_EKF_DELAY", 41.0) == 41.0 and store.vehicle.ekf_delay == 41.0
     assert store.set("SIM_WP_ACCEL", ARDUSUB_WP_ACCEL) == ARDUSUB_WP_ACCEL
     with pytest.raises(ParamRejected):

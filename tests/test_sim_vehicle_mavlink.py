@@ -61,7 +61,8 @@ def start_vehicle(*extra: str) -> tuple[subprocess.Popen, object]:
 
 @pytest.fixture
 def vehicle():
-    proc, gcs = start_vehicle("--speedup", str(SPEEDUP))
+    # these tests fly bare position targets at full speed: ArduSub's leg-from-rest habit off
+    proc, gcs = start_vehicle("--speedup", str(SPEEDUP), "--param", "SIM_WP_ACCEL=0")
     try:
         hb = gcs.wait_heartbeat(timeout=10)
         assert hb is not None, proc.stderr.read1().decode() if proc.poll() is not None else ""
@@ -254,7 +255,7 @@ def test_lockstep_waits_for_the_companion():
 
 def lockstep_run(seed: int, steps: int) -> list[tuple]:
     """Fly a scripted lockstep mission; every scan, contact and position report, in order."""
-    proc, gcs = start_vehicle("--lockstep", "--seed", str(seed))
+    proc, gcs = start_vehicle("--lockstep", "--seed", str(seed), "--param", "SIM_WP_ACCEL=0")
     waypoints = [(20.0, 40.0, 20.0), (40.0, 70.0, 30.0), (10.0, 80.0, 10.0)]
     kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED"]
     stream: list[tuple] = []
@@ -319,6 +320,7 @@ def test_failsafe_in_mid_step_stops_the_vehicle_there():
     mission = load_mission(MISSION)
     sim = Simulation(mission, load_world(WORLD, mission.area), seed=0)
     sim.set_param("SIM_SP_LOSS_T", 2.5)
+    sim.set_param("SIM_WP_ACCEL", 0.0)  # a bare position target at full speed
     ap, here = sim.autopilot, np.zeros(3)
     ap.arm(True, 0.0, here)
     ap.set_mode(SubMode.GUIDED, 0.0, here)

@@ -104,6 +104,7 @@ def test_sim_parameters_set_the_truth_never_the_mission():
     sim.set_param("SIM_SONAR_PD", 0.3)
     sim.set_param("SIM_SPEED", 1.0)
     sim.set_param("SIM_CAM_RANGE", 4.0)
+    sim.set_param("SIM_WP_ACCEL", 0.0)  # the bare position target below flown at full speed
     assert (sim.truth.sonar.pd, sim.truth.motion.speed, sim.truth.camera.range) == (0.3, 1.0, 4.0)
     assert MISSION.sonar.pd == 0.9 and MISSION.planner.speed == 2.0
     ap, start = sim.autopilot, sim.motion.position

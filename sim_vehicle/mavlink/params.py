@@ -41,10 +41,12 @@ ARDUSUB_EKF_DELAY = 41.0
 class VehicleParams:
     """What the vehicle adds to its truth: report errors, failsafe, ArduSub's habits.
 
-    The habits default to off (0), so a mission flies as it always has; the
-    values ArduSub shows are :data:`ARDUSUB_EKF_DELAY` and :data:`ARDUSUB_WP_ACCEL`.
-    ``wp_accel`` in particular is off by default because the in-process runner and
-    the position-only companion are calibrated on full-speed 2 m steps.
+    ``wp_accel`` defaults to ArduSub's habit (:data:`ARDUSUB_WP_ACCEL`): a
+    companion that streams bare position targets is visibly slow, as on the
+    real vehicle (the project's companion sends velocity feed-forward and is
+    not affected). ``ekf_delay`` defaults to 0 (ArduSub shows
+    :data:`ARDUSUB_EKF_DELAY`), so a mission starts at once unless a test or a
+    user asks for the wait.
     """
 
     pos_noise: float = param(0.5, units="m", lo=0.0, doc="1-sigma noise per axis of position reports")
@@ -58,7 +60,8 @@ class VehicleParams:
         0.0, units="s", lo=0.0, doc="vehicle time after boot before a position estimate exists",
     )
     wp_accel: float = param(
-        0.0, units="m/s^2", lo=0.0, doc="acceleration of a position-only leg from rest (0: no ramp)",
+        ARDUSUB_WP_ACCEL, units="m/s^2", lo=0.0,
+        doc="acceleration of a position-only leg from rest, as ArduSub (0: no ramp)",
     )
     sensor_latency: float = param(0.0, units="s", lo=0.0, doc="delay of every sensor frame")
     sensor_jitter: float = param(0.0, units="s", lo=0.0, doc="uniform extra delay per sensor frame")
