@@ -329,10 +329,12 @@ def test_lockstep_waits_for_the_answer_on_the_autopilot_link(two_links):
     got = collect([gcs, peer], 3.0)  # the process starts, then step 0
     pos = [w for w, i, m in got if i == 0 and m.get_type() == "LOCAL_POSITION_NED"
            and m.time_boot_ms == 0]
-    scan = [w for w, i, m in got if i == 1 and m.get_type() == "AUV_SONAR_SCAN"]
-    assert len(scan) == 1 and scan[0] - pos[0] == pytest.approx(0.4, abs=0.06)  # wall s
+    # the scan of step 0, and the same scan again while the vehicle waits for its answer
+    scan = [(w, m) for w, i, m in got if i == 1 and m.get_type() == "AUV_SONAR_SCAN"]
+    assert {m.time_boot_ms for _, m in scan} == {0}
+    assert scan[0][0] - pos[0] == pytest.approx(0.4, abs=0.06)  # wall s
     peer.mav.auv_step_done_send(0, 1, 1)  # on the sensor link: not the step's answer
-    assert not _of(collect([gcs, peer], 0.8), 1, "AUV_SONAR_SCAN")
+    assert {m.time_boot_ms for m in _of(collect([gcs, peer], 0.8), 1, "AUV_SONAR_SCAN")} <= {0}
     gcs.mav.auv_step_done_send(0, 1, 1)
     scans = _of(collect([gcs, peer], 1.0), 1, "AUV_SONAR_SCAN")
-    assert [m.time_boot_ms for m in scans] == [1000]
+    assert {m.time_boot_ms for m in scans} - {0} == {1000}

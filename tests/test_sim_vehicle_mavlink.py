@@ -243,8 +243,10 @@ def test_lockstep_waits_for_the_companion():
         for _ in range(4):
             s = wait(gcs, "AUV_SONAR_SCAN")
             scans.append(s.time_boot_ms)
-            # nothing newer arrives until we answer
-            assert gcs.recv_match(type="AUV_SONAR_SCAN", blocking=True, timeout=0.3) is None
+            # nothing newer arrives until we answer (the same scan again, while it waits)
+            again = gcs.recv_match(type="AUV_SONAR_SCAN", blocking=True, timeout=0.3)
+            assert again is not None and again.time_boot_ms == s.time_boot_ms
+            assert again.scan_id == s.scan_id
             gcs.mav.auv_step_done_send(s.time_boot_ms, 1, 1)
         assert scans == [0, 1000, 2000, 3000]
     finally:

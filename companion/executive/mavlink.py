@@ -131,7 +131,7 @@ HEARTBEAT_LOSS = 3.0
 #: from the first, up to the last
 ENGAGE_BACKOFF = (1.0, 8.0)
 #: wall s: a lockstep answer is sent again at most this often
-ANSWER_AGAIN = 0.2
+ANSWER_AGAIN = 0.1
 #: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
 #: one that never answers does not hear us: a signing key or a one-way link)
 ENGAGE_UNANSWERED = 3

@@ -225,6 +225,8 @@ class SensorNode:
         self.enc = enc
         self.sysid = enc.srcSystem
         self.position = position
+        self.last: tuple[int, Scan, int] | None = None  # the latest scan: id, scan, time_boot_ms
+        self.resent = 0
 
     def heartbeat(self) -> None:
         self.enc.heartbeat_send(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -236,7 +238,18 @@ class SensorNode:
         if p is None:
             return None
         scan_id, scan = self.suite.scan(p, now)
-        t, sonar = _ms(now), self.suite.truth.sonar
+        self.last = (scan_id, scan, _ms(now))
+        self._send(*self.last)
+        return scan
+
+    def resend_scan(self) -> None:
+        """Send the latest scan again, frame for frame (lockstep: the answer is overdue)."""
+        if self.last is not None:
+            self.resent += 1
+            self._send(*self.last)
+
+    def _send(self, scan_id: int, scan: Scan, t: int) -> None:
+        sonar = self.suite.truth.sonar
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
                                      sonar.pd, sonar.pf, len(scan.contacts))
         for i, c in enumerate(scan.contacts):
@@ -244,7 +257,6 @@ class SensorNode:
                     else M.AUV_CONTACT_KIND_TARGET)
             self.enc.auv_sonar_contact_send(t, scan_id, i, kind, *map(float, c.position),
                                             c.sigma, c.radius)
-        return scan
 
     def handle(self, msg: Any, now: float) -> None:
         """Answer an AUV_CAMERA_REQUEST addressed to this component."""

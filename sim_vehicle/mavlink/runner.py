@@ -49,6 +49,9 @@ from sim_vehicle.world import World
 __all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
 
 _HEARTBEAT_WALL = 1.0  # s: heartbeats keep coming while lockstep waits
+#: wall s: while lockstep waits this long for the step's answer, the step's scan is sent again
+#: (over a lossy link the scan or the answer may have been lost; both are idempotent)
+LOCKSTEP_RESEND = 0.1
 
 
 @dataclass(frozen=True)
@@ -173,11 +176,17 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                     sensors.heartbeat()
                 if opts.lockstep:
                     dispatch(0.0)
+                asked = time.monotonic()
                 while opts.lockstep and answered[0] < clock.t_ms:
                     dispatch(0.05)
-                    if time.monotonic() - last_beat >= _HEARTBEAT_WALL:
+                    wall = time.monotonic()
+                    if wall - last_beat >= _HEARTBEAT_WALL:
                         heartbeats()
-                        last_beat = time.monotonic()
+                        last_beat = wall
+                    if wall - asked >= LOCKSTEP_RESEND:
+                        sensors.resend_scan()
+                        writer.flush()
+                        asked = wall
                 vehicle.begin_step(now)
             else:
                 vehicle.check_setpoints(now)
