@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import statistics
 import sys
@@ -267,6 +268,58 @@ def mismatch(trials: int, workers: int) -> tuple[str, dict]:
     return text, raw
 
 
+def realworld(ardusub: str | None) -> tuple[str, dict]:
+    """ArduSub SITL (when its binary is given) and the lossy-link lockstep mission."""
+    import subprocess
+    import tempfile
+
+    from harness.links import lockstep_mission
+    from harness.proxy import Impairment
+
+    raw: dict = {}
+    lines: list[str] = []
+    if ardusub and os.path.exists(ardusub):
+        for label, extra in (("feed-forward (default)", []),
+                             ("bare positions (`--position-only`, 300 steps)",
+                              ["--position-only", "--max-steps", "300"])):
+            with tempfile.TemporaryDirectory() as tmp:
+                subprocess.run([sys.executable, "-m", "harness.sitl", "--ardusub", ardusub,
+                                "--out", tmp, "--isolate", *extra], cwd=ROOT, capture_output=True,
+                               timeout=900)
+                r = json.loads((Path(tmp) / "result.json").read_text())
+            raw[f"ardusub {label}"] = r
+            m, c = r.get("measured", {}), r.get("companion") or {}
+            lines.append(f"| ArduSub SITL, {label} | {c.get('targets_confirmed', '-')}/3 | "
+                         f"{c.get('end', '-')} | {c.get('steps', '-')} | {m.get('guided_at_s', '-')} | "
+                         f"{m.get('mean_speed', '-')} / {m.get('planned_speed', '-')} "
+                         f"({100 * m.get('speed_ratio', 0):.0f} %) | "
+                         f"{m.get('scans_lost_or_incomplete_pct', '-')} % |")
+    hostile = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
+    for label, imp in (("clean link", None), ("20 % loss, 5 % duplicates, 0-300 ms jitter", hostile)):
+        with tempfile.TemporaryDirectory() as tmp:
+            r = lockstep_mission(MISSIONS / "small.mission.toml", MISSIONS / "small.world.toml",
+                                 Path(tmp), seed=1, impairment=imp)
+        raw[f"small {label}"] = r
+        c, t = r["companion"], r["truth"] or {}
+        lost = 100.0 * (c["lost_scans"] + c["incomplete_scans"]) / max(c["steps"], 1)
+        lines.append(f"| software vehicle, lockstep, {label} | {r['found']}/3 | {c['end']} | "
+                     f"{c['steps']} | - | collisions {t.get('collisions', '-')} | {lost:.1f} % |")
+    text = "\n".join([
+        "The companion as deployed: `python -m companion run` with the MAVLink backend. ArduSub "
+        "SITL (`python -m harness.sitl`, `missions/sitl_small`: a 200 m x 200 m slab 40 m deep, 3 "
+        "targets; ArduSub's own autopilot at `--speedup 10`, the sonar as the sensors-only "
+        "component on its own link, the companion started before ArduSub has a position; the "
+        "planned speed is ArduSub's WPNAV_SPEED, 1 m/s). The software vehicle in lockstep on "
+        "`missions/small` (300 m cube, 3 targets, 1 obstacle), seed 1, clean and through the "
+        "hostile-link proxy (both directions impaired).",
+        "",
+        "| run | targets | end | steps | GUIDED at (sim s) | mean speed / planned (m/s) | "
+        "scans lost or incomplete |",
+        "|---|---|---|---|---|---|---|",
+        *lines])
+    return text, raw
+
+
 def _latency(mission: str, steps: int) -> dict:
     """Per-step latency of the core (map update + decision + planning) and runner speed."""
     cfg = _cfg(mission)
@@ -305,6 +358,7 @@ def speed(steps: int) -> tuple[str, dict]:
 
 TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "mismatch": "Model mismatch: the true sonar is not what the mission assumes",
+          "realworld": "Real autopilot and lossy link",
           "table5": "Table 5: attraction sources on and off, per target",
           "table6": "Table 6: total uncertainty every 600 steps",
           "speed": "Speed"}
@@ -318,7 +372,7 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "mismatch", "table5", "table6", "speed"):
+    for name in ("table3", "mismatch", "realworld", "table5", "table6", "speed"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -335,10 +389,12 @@ def main() -> int:
     ap.add_argument("--trials", type=int, help="Table 3 scenarios (default 100; fewer to compare "
                     "against the stored records without replacing them, with --out elsewhere)")
     ap.add_argument("--render", action="store_true", help="only rebuild the page from the stored sections")
+    ap.add_argument("--ardusub", default=os.environ.get("ARDUSUB_BIN"),
+                    help="ArduSub SITL binary for the real-autopilot rows (default $ARDUSUB_BIN)")
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
     n3 = args.trials or n3
-    todo = args.only or ["speed", "table6", "table5", "mismatch", "table3"]
+    todo = args.only or ["speed", "table6", "table5", "mismatch", "realworld", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -348,7 +404,8 @@ def main() -> int:
         t0 = time.perf_counter()
         fn = {"table3": lambda: table3(n3, args.workers), "table5": lambda: table5(n5, args.workers),
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
-              "mismatch": lambda: mismatch(nm, args.workers)}[name]
+              "mismatch": lambda: mismatch(nm, args.workers),
+              "realworld": lambda: realworld(args.ardusub)}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}

@@ -9,13 +9,8 @@ no collision, in at most 1.5x the steps of the same mission (same seed) on a cle
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
-from companion.mission import load_mission
-from companion.process import Companion, CompanionOptions
-from harness.proxy import Impairment, LossyProxy
-from tests.test_sim_vehicle_mavlink import free_udp_port, spawn_vehicle, stop
+from harness.links import lockstep_mission
+from harness.proxy import Impairment
 
 HOSTILE = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
 #: a slab of 3 x 3 cells of 40 m with two targets: ~100 steps, so that the suite stays short
@@ -38,34 +33,17 @@ position = [100.0, 40.0, 30.0]
 """
 
 
-def _fly(tmp_path: Path, name: str, hostile: bool) -> tuple:
-    port, report = free_udp_port(), tmp_path / f"{name}.json"
-    (tmp_path / "tiny.mission.toml").write_text(TINY_MISSION)
-    (tmp_path / "tiny.world.toml").write_text(TINY_WORLD)
-    MISSION, WORLD = tmp_path / "tiny.mission.toml", tmp_path / "tiny.world.toml"
-    cfg = load_mission(MISSION)
-    companion = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True,
-                                                timeout=15.0, link_timeout=20.0))
-    proxy = LossyProxy(0, ("127.0.0.1", port), HOSTILE, HOSTILE, seed=1) if hostile else None
-    target = port if proxy is None else proxy.__enter__().listen_address[1]
-    vehicle = spawn_vehicle("--mission", str(MISSION), "--world", str(WORLD), "--lockstep",
-                            "--seed", "3", "--connect", f"udpout:127.0.0.1:{target}",
-                            "--report", str(report))
-    try:
-        res = companion.run()
-    finally:
-        stop(vehicle)
-        if proxy is not None:
-            proxy.__exit__(None, None, None)
-    return res, json.loads(report.read_text()), proxy
-
-
 def test_every_target_through_a_hostile_link_in_at_most_1_5x_the_clean_steps(tmp_path):
-    clean, clean_truth, _ = _fly(tmp_path, "clean", hostile=False)
-    assert clean.end == "done" and len(clean.found) == 2
-    lossy, truth, proxy = _fly(tmp_path, "lossy", hostile=True)
-    assert proxy.forward.stats.dropped > 0 and proxy.back.stats.duplicated > 0  # it was hostile
-    assert lossy.end == "done" and len(lossy.found) == 2
-    assert lossy.steps <= 1.5 * clean.steps, (lossy.steps, clean.steps)
-    assert truth["collisions"] == 0 and truth["area_exits"] == 0
-    assert lossy.incomplete_scans <= 0.1 * lossy.steps
+    mission, world = tmp_path / "tiny.mission.toml", tmp_path / "tiny.world.toml"
+    mission.write_text(TINY_MISSION)
+    world.write_text(TINY_WORLD)
+    clean = lockstep_mission(mission, world, tmp_path / "clean", seed=3)
+    assert clean["companion"]["end"] == "done" and clean["found"] == 2
+    lossy = lockstep_mission(mission, world, tmp_path / "lossy", seed=3, impairment=HOSTILE)
+    p = lossy["proxy"]
+    assert p["to_companion"]["dropped"] > 0 and p["to_vehicle"]["duplicated"] > 0  # it was hostile
+    s = lossy["companion"]
+    assert s["end"] == "done" and lossy["found"] == 2
+    assert s["steps"] <= 1.5 * clean["companion"]["steps"], (s["steps"], clean["companion"]["steps"])
+    assert lossy["truth"]["collisions"] == 0 and lossy["truth"]["area_exits"] == 0
+    assert s["incomplete_scans"] <= 0.1 * s["steps"]
