@@ -21,6 +21,7 @@ the delayed scan is needed for, on plain wall seconds.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,9 @@ from sim_vehicle.world import World
 __all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
 
 _HEARTBEAT_WALL = 1.0  # s: heartbeats keep coming while lockstep waits
+#: wall s: the sensors-only component stops when its autopilot has been silent this long (its
+#: link is gone: a closed TCP connection would otherwise keep the loop spinning)
+AUTOPILOT_SILENCE = 30.0
 #: wall s: while lockstep waits this long for the step's answer, the step's scan is sent again
 #: (over a lossy link the scan or the answer may have been lost; both are idempotent)
 LOCKSTEP_RESEND = 0.1
@@ -229,10 +233,18 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
     step_ms = int(round(truth.motion.step * 1000))
     last_step, last_beat, asked = -1, 0.0, 0.0
     links = (auto,) if out is auto else (auto, out)
+    heard = time.monotonic()
     try:
         while True:
+            if time.monotonic() - heard > AUTOPILOT_SILENCE:
+                print(f"sim_vehicle: autopilot silent for {AUTOPILOT_SILENCE:g} s, stopping",
+                      file=sys.stderr)
+                raise KeyboardInterrupt
             for link in links:
-                for msg in link.poll(0.02 if link is auto else 0.0):
+                msgs = link.poll(0.02 if link is auto else 0.0)
+                if link is auto and msgs:
+                    heard = time.monotonic()
+                for msg in msgs:
                     if msg.get_type() == "LOCAL_POSITION_NED" and \
                             msg.get_srcSystem() == opts.sysid and \
                             msg.get_srcComponent() == AUTOPILOT_COMPONENT:
