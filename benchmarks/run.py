@@ -297,8 +297,12 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
     hostile = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
     for label, imp in (("clean link", None), ("20 % loss, 5 % duplicates, 0-300 ms jitter", hostile)):
         with tempfile.TemporaryDirectory() as tmp:
-            r = lockstep_mission(MISSIONS / "small.mission.toml", MISSIONS / "small.world.toml",
-                                 Path(tmp), seed=1, impairment=imp)
+            try:
+                r = lockstep_mission(MISSIONS / "small.mission.toml", MISSIONS / "small.world.toml",
+                                     Path(tmp), seed=1, impairment=imp, wall_timeout=1200.0)
+            except TimeoutError as exc:
+                lines.append(f"| software vehicle, lockstep, {label} | stalled: {exc} | | | | | |")
+                continue
         raw[f"small {label}"] = r
         c, t = r["companion"], r["truth"] or {}
         lost = 100.0 * (c["lost_scans"] + c["incomplete_scans"]) / max(c["steps"], 1)
@@ -394,7 +398,9 @@ def main() -> int:
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
     n3 = args.trials or n3
-    todo = args.only or ["speed", "table6", "table5", "mismatch", "realworld", "table3"]
+    # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link run
+    # can stall (harness.links)
+    todo = args.only or ["speed", "table6", "table5", "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:

@@ -13,6 +13,7 @@ import json
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -32,9 +33,14 @@ def _free_udp_port() -> int:
 
 
 def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
-                     impairment: Impairment | None = None, proxy_seed: int = 1) -> dict:
+                     impairment: Impairment | None = None, proxy_seed: int = 1,
+                     wall_timeout: float = 600.0) -> dict:
     """Fly one lockstep mission; its figures: the companion's summary, the vehicle's ground truth
-    (collisions, area exits), wall time and, through the proxy, its counters."""
+    (collisions, area exits), wall time and, through the proxy, its counters.
+
+    TimeoutError when the mission has not ended after ``wall_timeout`` s: through the hostile
+    proxy a lockstep exchange has been seen to stall for good (the vehicle sends its step's scan
+    again, the companion hears it and does not answer; not understood yet)."""
     out.mkdir(parents=True, exist_ok=True)
     port, report = _free_udp_port(), out / "vehicle.json"
     companion = Companion(load_mission(mission),
@@ -48,8 +54,14 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
         [sys.executable, "-m", "sim_vehicle", "--mission", str(mission), "--world", str(world),
          "--lockstep", "--seed", str(seed), "--connect", f"udpout:127.0.0.1:{target}",
          "--report", str(report)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    done: list[CompanionResult] = []
+    runner = threading.Thread(target=lambda: done.append(companion.run()), daemon=True)
     try:
-        res: CompanionResult = companion.run()
+        runner.start()
+        runner.join(wall_timeout)
+        if not done:
+            raise TimeoutError(f"the lockstep mission did not end within {wall_timeout:g} s")
+        res = done[0]
     finally:
         vehicle.send_signal(2)  # SIGINT: the vehicle writes its ground-truth report
         try:
