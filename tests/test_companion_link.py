@@ -176,3 +176,33 @@ def test_the_planned_speed_follows_what_the_vehicle_can_fly():
     assert matched_speed(cfg, 1.0).planner.speed == 1.0 and matched_speed(cfg, 1.0).step_length == 1.0
     assert matched_speed(cfg, None) is cfg and matched_speed(cfg, 0.0) is cfg
     assert matched_speed(cfg, 3.0).planner.speed == cfg.planner.speed  # the mission's is the cap
+
+
+def test_a_late_duplicate_is_not_a_reboot_two_old_messages_in_a_row_are():
+    """Over a lossy link a message can come seconds of vehicle time late (in lockstep the
+    vehicle's clock runs far faster than the wall clock that delays it)."""
+    from companion.executive import MavlinkBackend
+
+    port = free_udp_port()
+    backend = MavlinkBackend(load_mission(MISSION), CompanionOptions(connect=f"udpin:127.0.0.1:{port}"))
+    vehicle = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    try:
+        def send(t_ms: int) -> None:
+            vehicle.mav.local_position_ned_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            time.sleep(0.02)
+            backend.link.pump(0.05)
+
+        vehicle.mav.heartbeat_send(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                   0, 19, 3)
+        time.sleep(0.02)
+        backend.link.pump(0.05)
+        assert backend.sysid == 1
+        for t in (10000, 10250, 4000, 10500):  # one message 6 s late
+            send(t)
+        assert backend.reboots == 0
+        for t in (0, 250):  # the clock starts again
+            send(t)
+        assert backend.reboots == 1
+    finally:
+        backend.close()
+        vehicle.close()

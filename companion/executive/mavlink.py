@@ -19,7 +19,8 @@ goes on). A request left unanswered is retried the same way, but
 :class:`~companion.link.LinkTimeout`: a vehicle that hears us answers, even
 to say no.
 The same happens after the vehicle **rebooted** — its ``time_boot_ms`` went
-back by more than :data:`REBOOT_BACKSTEP_MS`, or its heartbeats stopped for
+back by more than :data:`REBOOT_BACKSTEP_MS` in two timed messages in a row
+(one alone is a late duplicate), or its heartbeats stopped for
 :data:`HEARTBEAT_LOSS` wall seconds — : the link state (clock, pose filter,
 scan assembly) starts again, the vehicle is taken back to GUIDED and armed,
 and the *same* search carries on. A vehicle switched out of GUIDED or
@@ -230,6 +231,7 @@ class MavlinkBackend:
         self._unanswered = 0
         self._backoff = ENGAGE_BACKOFF[0]
         self._boot_ms: int | None = None
+        self._backsteps = 0
         self._last_beat_wall: float | None = None
         self._last_answer: Callable[[], None] | None = None
         self._answered_ms = -1
@@ -258,14 +260,20 @@ class MavlinkBackend:
         if t is None:
             return
         if self._boot_ms is not None and t < self._boot_ms - REBOOT_BACKSTEP_MS:
-            self._restart()
+            # a single old message is a late duplicate (a lossy link delays by wall time, and in
+            # lockstep the vehicle's clock runs far faster); the second in a row is a reboot
+            self._backsteps += 1
+            if self._backsteps >= 2:
+                self._restart()
+            return
+        self._backsteps = 0
         self._boot_ms = t if self._boot_ms is None else max(self._boot_ms, t)
 
     def _restart(self) -> None:
         """The vehicle rebooted: its clock and our view of it start again; the search goes on."""
         self.reboots += 1
         self.lost_vehicle = True
-        self._boot_ms = None
+        self._boot_ms, self._backsteps = None, 0
         self.cache.restart()
         self.filter = PoseFilter(self.opts.pose_filter)
         self.assembler = ScanAssembler()
