@@ -53,7 +53,8 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
     vehicle = subprocess.Popen(
         [sys.executable, "-m", "sim_vehicle", "--mission", str(mission), "--world", str(world),
          "--lockstep", "--seed", str(seed), "--connect", f"udpout:127.0.0.1:{target}",
-         "--report", str(report)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+         "--report", str(report)], cwd=ROOT, stdout=subprocess.DEVNULL,
+        stderr=(out / "vehicle.err").open("w"))  # a file: an unread pipe would fill and block it
     done: list[CompanionResult] = []
     runner = threading.Thread(target=lambda: done.append(companion.run()), daemon=True)
     try:
