@@ -197,7 +197,7 @@ def test_a_late_duplicate_is_not_a_reboot_two_old_messages_in_a_row_are():
         time.sleep(0.02)
         backend.link.pump(0.05)
         assert backend.sysid == 1
-        for t in (10000, 10250, 4000, 10500):  # one message 6 s late
+        for t in (70000, 70250, 64000, 63000, 70500):  # two messages 6-7 s late (reordered)
             send(t)
         assert backend.reboots == 0
         for t in (0, 250):  # the clock starts again

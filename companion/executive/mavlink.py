@@ -19,8 +19,9 @@ goes on). A request left unanswered is retried the same way, but
 :class:`~companion.link.LinkTimeout`: a vehicle that hears us answers, even
 to say no.
 The same happens after the vehicle **rebooted** — its ``time_boot_ms`` went
-back by more than :data:`REBOOT_BACKSTEP_MS` in two timed messages in a row
-(one alone is a late duplicate), or its heartbeats stopped for
+back by more than :data:`REBOOT_BACKSTEP_MS`, to within
+:data:`REBOOT_NEAR_BOOT_MS` of boot, in two timed messages in a row (a late
+or duplicated message is not a reboot), or its heartbeats stopped for
 :data:`HEARTBEAT_LOSS` wall seconds — : the link state (clock, pose filter,
 scan assembly) starts again, the vehicle is taken back to GUIDED and armed,
 and the *same* search carries on. A vehicle switched out of GUIDED or
@@ -126,6 +127,9 @@ SENSORS = mavlink.MAV_COMP_ID_PERIPHERAL  # 158
 TRACKING_TOLERANCE = 1.0
 #: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
 REBOOT_BACKSTEP_MS = 1000
+#: ms: ... and stamped this soon after boot (a rebooted vehicle's clock starts near 0; a late
+#: message in mid-mission is stamped long after boot)
+REBOOT_NEAR_BOOT_MS = 60_000
 #: wall s without an autopilot heartbeat after which the vehicle is taken to be lost (it may reboot)
 HEARTBEAT_LOSS = 3.0
 #: s between attempts to engage (vehicle or wall time, whichever passes first): doubling
@@ -259,7 +263,8 @@ class MavlinkBackend:
         t = getattr(msg, "time_boot_ms", None)
         if t is None:
             return
-        if self._boot_ms is not None and t < self._boot_ms - REBOOT_BACKSTEP_MS:
+        if self._boot_ms is not None and t < min(self._boot_ms - REBOOT_BACKSTEP_MS,
+                                                  REBOOT_NEAR_BOOT_MS):
             # a single old message is a late duplicate (a lossy link delays by wall time, and in
             # lockstep the vehicle's clock runs far faster); the second in a row is a reboot
             self._backsteps += 1
