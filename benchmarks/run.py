@@ -19,8 +19,8 @@ Every trial is the companion's mission executive over the simulator's models
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
 
 Every figure on the page comes from this script; nothing is typed in by hand
-except the paper's own numbers and the independent references of DESIGN.md
-section 5, which are labelled as such.
+except the paper's own numbers and a few independent estimates under the same
+sensor model (the Table 3 notes say how each was reached), labelled as such.
 """
 
 from __future__ import annotations
@@ -141,9 +141,11 @@ def table3(trials: int, workers: int) -> tuple[str, dict]:
         f"{statistics.fmean(PAPER_TABLE3_COVERAGE):.0f} | "
         f"{statistics.median(PAPER_TABLE3_COVERAGE):.0f} | - | - | - | - | - | - |",
         "",
-        "Independent references under the same sensor model (DESIGN.md section 5, not measured "
-        "here): coverage baseline ~24,300 steps; lawnmower at 141 m ~16,500; realistic floor "
-        "(best lane pattern) ~13,500 (an estimate); loose physical bound ~7,640.",
+        "Independent references under the same sensor model, estimated outside this script and "
+        "not measured here: coverage baseline ~24,300 steps; lawnmower at 141 m ~16,500; "
+        "realistic floor ~13,500 (the best lane pattern: ~29 lanes of 100 m sonar disks cover "
+        "the 800 m x 800 m section, an estimate); loose physical bound ~7,640 (a 100 m sonar "
+        "sweeps at most pi 100^2 m^2 of new volume per metre flown).",
     ])
     return text, raw
 

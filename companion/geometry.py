@@ -13,8 +13,8 @@ addressed by its integer index ``(m, n, k)`` (0-based) or by a flat index
 ``numpy.ravel_multi_index((m, n, k), shape)`` (C order). The paper's Eq. 4
 index formula is wrong (erratum) and is not used.
 
-Sub-cell sample lattice (interpretation, see DESIGN "partly seen cells")
------------------------------------------------------------------------
+Sub-cell sample lattice (interpretation: cells the sonar sees only in part)
+--------------------------------------------------------------------------
 With 100 m cells and a 100 m sonar, most cells in view are only partly inside
 the sonar sphere. Each cell therefore carries ``s**3`` sample points on a
 regular lattice (``s`` per axis, at the centres of its ``s**3`` sub-cubes).

@@ -35,6 +35,7 @@ class CompanionResult(MissionRecord):
     pose_rejected: int = 0
     pose_resets: int = 0
     reboots: int = 0
+    planned_speed: float = 0.0
     statustexts: list[tuple[int, int, str]] = field(default_factory=list)
     sent: int = 0
     received: int = 0
@@ -51,6 +52,7 @@ class CompanionResult(MissionRecord):
         """The headline figures (JSON-able)."""
         return {
             "sysid": self.sysid, "steps": self.steps, "end": self.end,
+            "planned_speed": self.planned_speed,
             "targets_confirmed": len(self.found), "false_suspects": self.false_suspects,
             "coverage": round(self.coverage, 4), "path_m": round(self.path_length, 1),
             "incomplete_scans": self.incomplete_scans, "lost_scans": self.lost_scans,
@@ -114,7 +116,7 @@ class Companion:
             **{k.name: getattr(r, k.name) for k in dataclasses.fields(MissionRecord)},
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
-            reboots=b.reboots,
+            reboots=b.reboots, planned_speed=self.cfg.planner.speed,
             statustexts=b.statustexts, sent=b.link.sent, received=b.link.received)
 
 

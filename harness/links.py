@@ -21,12 +21,13 @@ from companion.mission import load_mission
 from companion.process import Companion, CompanionOptions, CompanionResult
 from harness.proxy import Impairment, LossyProxy
 
-__all__ = ["lockstep_mission"]
+__all__ = ["lockstep_mission", "free_udp_port"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -42,7 +43,7 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
     proxy a lockstep exchange has been seen to stall for good (the vehicle sends its step's scan
     again, the companion hears it and does not answer; not understood yet)."""
     out.mkdir(parents=True, exist_ok=True)
-    port, report = _free_udp_port(), out / "vehicle.json"
+    port, report = free_udp_port(), out / "vehicle.json"
     companion = Companion(load_mission(mission),
                           CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True,
                                            timeout=15.0, link_timeout=20.0))

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.dialect import mavlink
 from companion.executive import MissionExecutive, MissionRecord, Observation, Severity
 from companion.link.commands import GUIDED, POSITION_VELOCITY
 from companion.observations import Verdict
@@ -43,7 +44,6 @@ from sim_vehicle.world import World
 
 __all__ = ["SimBackend", "TrialResult", "run_mission", "run_trial"]
 
-_LOCAL_NED = 1  # MAV_FRAME_LOCAL_NED
 
 
 class SimBackend:
@@ -98,7 +98,8 @@ class SimBackend:
         sim = self.sim
         start = sim.motion.position
         velocity = (position - start) / sim.step_length  # the feed-forward, as over MAVLink
-        if sim.autopilot.set_position_target(_LOCAL_NED, POSITION_VELOCITY, position, velocity, time):
+        if sim.autopilot.set_position_target(mavlink.MAV_FRAME_LOCAL_NED, POSITION_VELOCITY,
+                                             position, velocity, time):
             self.refused += 1
         sim.begin_step(time)
         end = sim.motion.position

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.mission import load_mission
 from companion.review.tlog import read_tlog
 
 __all__ = ["run_ardusub_mission", "main", "can_isolate"]
@@ -120,10 +119,9 @@ def run_ardusub_mission(ardusub: Path, mission: Path, world: Path, out: Path, *,
     for name in ("companion", "sonar"):
         f = out / f"{name}.json"
         result[name] = json.loads(f.read_text()) if f.exists() else None
-    if (out / "companion.tlog").exists():
-        cfg = load_mission(mission)
-        planned = min(cfg.planner.speed, 1.0)  # ArduSub's default WPNAV_SPEED is 1 m/s
-        result["measured"] = _measure(out / "companion.tlog", planned)
+    if (out / "companion.tlog").exists() and result["companion"]:
+        # the speed the companion planned at: the mission's, lowered to ArduSub's WPNAV_SPEED
+        result["measured"] = _measure(out / "companion.tlog", result["companion"]["planned_speed"])
     (out / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
 

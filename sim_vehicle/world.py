@@ -87,8 +87,9 @@ class RandomTargets:
     """A random-target protocol (section 7.2, Table 3: "15 targets are randomly generated").
 
     ``region`` is ``(lo, hi)`` NED m or None for the whole area. The paper does
-    not say where its random targets lie; see DESIGN "Known traps" on the
-    inner-region variant.
+    not say where its random targets lie (its Table 2 targets all lie well
+    inside the cube, which may explain its low step counts); the shipped
+    ``paper_table3_inner`` world is that inner-region variant, labelled as such.
     """
 
     count: int = param(15, lo=1, doc="targets drawn per trial")

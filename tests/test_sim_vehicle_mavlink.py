@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ import pytest
 from companion.config import MissionConfig
 from companion.dialect import connect, mavlink, mavutil
 from companion.mission import load_mission
+from harness.links import free_udp_port
 from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.modes import SubMode
 from sim_vehicle.mavlink.params import ParamRejected, ParamStore
@@ -27,12 +27,6 @@ MISSION = ROOT / "missions" / "paper_7_1.mission.toml"
 WORLD = ROOT / "missions" / "paper_7_1.world.toml"
 SPEEDUP = 25.0
 POSITION_ONLY = 0x0DF8
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def spawn_vehicle(*args: str) -> subprocess.Popen:

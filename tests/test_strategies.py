@@ -60,7 +60,7 @@ def _known_empty(s, but=(), searched=False) -> None:
 
 
 def test_end_game_does_not_cycle_the_watchdog_sends_the_vehicle_to_what_is_left():
-    """DESIGN trap "end-game cycling": at cov >= 80 % with nothing uncertain nearby, Eq. 25's
+    """End-game cycling (a literal-reading trap): at cov >= 80 % with nothing uncertain nearby, Eq. 25's
     third row has no steering cost and equal gains everywhere; the vehicle must still go and
     look at the one uncertain cell left, 500 m away."""
     cfg = MissionConfig()

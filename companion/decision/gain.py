@@ -16,7 +16,7 @@ within an obstacle's safety sphere has gain 0 (section 4.1: "the search
 performance gain of the grid is set to 0") and is never chosen while another
 exists.
 
-Interpretations (DESIGN.md section 4 and errata):
+Interpretations (where the paper is ambiguous or misprinted):
 
 * phi(a) of Eq. 26-27 is the set of in-area cells whose centres are within the
   sonar range of a's centre (7 cells for 100 m cells, R = 100 m).

@@ -145,7 +145,7 @@ class MissionExecutive:
             return
         self._sample_uncertainty()
         step = r.steps
-        t0 = _time.perf_counter()
+        t0 = _time.perf_counter() if self.timing else 0.0
         out = self.searcher.step(StepInput(step=step, time=obs.time, position=obs.position,
                                            scan=obs.scan, verdict=obs.verdict, yaw=obs.yaw))
         if self.timing:
@@ -184,5 +184,5 @@ class MissionExecutive:
         r.found = [np.round(p, 2).tolist() for p in s.found]
         r.false_suspects = s.tracker.false_suspects
         r.coverage = float(s.maps.coverage)
-        r.stall_goals = getattr(s, "stall_goals", 0)
+        r.stall_goals = s.stall_goals
         r.turn_violations = s.planner.turn_violations

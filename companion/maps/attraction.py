@@ -18,8 +18,8 @@ unsearched cells is activated, ties going to the one nearest the vehicle;
 with none activatable there is no active source and the map is zero. The
 map changes only when the active source changes.
 
-Diffusion (Eq. 21, interpretation; DESIGN trap "Eq. 21 saturates")
------------------------------------------------------------------
+Diffusion (Eq. 21, interpretation; literal weights make it saturate)
+--------------------------------------------------------------------
 On a new activation the map is reset to 0, the source cell set to
 ``source_value`` and Eq. 21 (``shunting_step``, attraction constants, source
 clamped, no other input) integrated for as many unit steps as the network's

@@ -6,8 +6,8 @@ Eq. 21 (Grossberg's shunting neuron, one neuron per cell):
 
 summed over the 26 neighbours l of cell k (distances 1, sqrt2, sqrt3 cells).
 
-Neighbour weights (our reading; DESIGN trap "Eq. 21 saturates")
---------------------------------------------------------------
+Neighbour weights (our reading; literal weights make Eq. 21 saturate)
+---------------------------------------------------------------------
 The paper prints "w_kl = 0 and 1" and a constant mu with no formula. Taken
 literally (w = 1) the 26 weights sum to 26: near u = 0 the network grows at
 rate ``B * 26 - A > 0`` and every cell saturates close to ``B`` whether or

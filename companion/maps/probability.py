@@ -6,7 +6,7 @@ uncertainty ``mu_a = exp(-k |Q_a|)`` (Eq. 18). The paper updates ``Q`` by a
 constant per scan: ``+ ln(pf/pd)`` on a detection (Eq. 16), ``+ ln((1-pf)/(1-pd))``
 on a miss (Eq. 17), both being Eq. 11/12 in log-odds form.
 
-Sub-cell model (our reading of DESIGN's "partly seen cells" trap)
+Sub-cell model (our reading for cells the sonar sees only in part)
 -----------------------------------------------------------------
 With 100 m cells and a 100 m sonar most cells in view are only partly inside
 the sonar sphere, and a target in the unseen part can never be detected from

@@ -2,7 +2,7 @@
 
 The paper marks a cell searched (``S_a = 1``, Eq. 24) once it is "within the
 detection range" of the sonar. With cells as large as the sonar range that
-over-claims coverage (DESIGN, "partly seen cells"), so we count the cell's
+over-claims coverage (a cell is mostly seen only in part), so we count the cell's
 sample points of :class:`companion.geometry.SampleLattice` that were ever in
 view and call the cell searched once that fraction reaches
 ``StatusParams.searched_fraction``. With one point per cell (``sample_spacing

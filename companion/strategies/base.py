@@ -106,6 +106,8 @@ class Searcher:
     """Shared search shell; subclasses implement :meth:`next_goal`."""
 
     name = "base"
+    #: long-range goals set by a stall watchdog (strategies that have one count them)
+    stall_goals = 0
 
     def __init__(self, cfg: MissionConfig) -> None:
         self.cfg = cfg

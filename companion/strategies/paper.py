@@ -5,7 +5,7 @@ up to date (attraction activation, revisit pheromone, :meth:`PerceptionMaps.deci
 and the arbiter of Eq. 25 picks one of the 26 neighbouring cells, never the
 previous one; the planner then flies to its centre, sensing every step.
 
-End-game cycling (DESIGN errata): above 80 % coverage Eq. 25's uncertainty and
+End-game cycling (a trap of the literal reading): above 80 % coverage Eq. 25's uncertainty and
 exploration terms are near zero and the pheromone alone decides, so the
 vehicle can circle a few cells for ever. A progress watchdog guards against
 that: when ``stall_decisions`` consecutive decisions neither raised the
