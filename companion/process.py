@@ -6,22 +6,43 @@ searcher of the chosen strategy, the :class:`~companion.executive.MavlinkBackend
 :class:`~companion.executive.MissionExecutive` that drives one with the
 other, exactly as the in-process harness drives it over the simulator. See
 those modules for what happens when.
+
+It adds the two things a process that may die has to do:
+
+* **checkpoints** (:mod:`companion.checkpoint`): with a
+  :class:`~companion.checkpoint.CheckpointPolicy`, the search resumes from its
+  checkpoint when there is one of the same mission, and a checkpoint is
+  written every ``every`` steps and at the end, however the mission ends;
+* **stopping**: a ``KeyboardInterrupt`` (SIGINT, and SIGTERM as the command
+  line maps it) while the search runs ends the mission as "stopped", applies
+  the ``on_exit`` action — ``hold`` where the vehicle is (default: the
+  vehicle stays in GUIDED holding a position target, where a pilot or the
+  vehicle's own failsafes can take it over), ``surface`` (SURFACE mode) or
+  ``disarm`` — and returns the result as any other ending does.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.checkpoint import Checkpoint, CheckpointPolicy, fingerprint, save
 from companion.config import MissionConfig
 from companion.estimation.pose_filter import PoseFilter
 from companion.executive import CompanionOptions, MavlinkBackend, MissionExecutive, MissionRecord
+from companion.executive.backend import Severity
+from companion.link import LinkError
 from companion.strategies import STRATEGIES, Searcher
 
-__all__ = ["CompanionOptions", "CompanionResult", "Companion", "run_companion", "matched_speed"]
+__all__ = ["CompanionOptions", "CompanionResult", "Companion", "run_companion", "matched_speed",
+           "ON_EXIT"]
+
+#: what the vehicle is told when the companion is stopped mid-search (the first is the default)
+ON_EXIT = ("hold", "surface", "disarm")
 
 
 @dataclass
@@ -35,6 +56,7 @@ class CompanionResult(MissionRecord):
     pose_rejected: int = 0
     pose_resets: int = 0
     reboots: int = 0
+    resumed_at: int | None = None
     planned_speed: float = 0.0
     statustexts: list[tuple[int, int, str]] = field(default_factory=list)
     sent: int = 0
@@ -59,7 +81,8 @@ class CompanionResult(MissionRecord):
             "lost_contacts": self.lost_contacts, "pose_accepted": self.pose_accepted,
             "pose_rejected": self.pose_rejected, "pose_resets": self.pose_resets,
             "watchdog_trips": self.watchdog_trips, "vehicle_reboots": self.reboots,
-            "paused_steps": self.paused_steps, "messages_sent": self.sent,
+            "paused_steps": self.paused_steps, "resumed_at_step": self.resumed_at,
+            "messages_sent": self.sent,
             "messages_received": self.received,
         }
 
@@ -83,12 +106,22 @@ class Companion:
     The link opens at construction, so a vehicle started afterwards is heard
     from its first message. The searcher is made once connected, with the
     planned speed matched to the vehicle (:func:`matched_speed`): ``cfg`` is the
-    mission as flown.
+    mission as flown — unless it is resumed from ``checkpoint`` (see the module
+    docstring; a checkpoint of another mission raises
+    :class:`~companion.checkpoint.CheckpointError` here, before the link is
+    opened). ``on_exit``: one of :data:`ON_EXIT`.
     """
 
     def __init__(self, cfg: MissionConfig, opts: CompanionOptions,
-                 on_step: Callable[[int, Searcher], None] | None = None) -> None:
+                 on_step: Callable[[int, Searcher], None] | None = None, *,
+                 checkpoint: CheckpointPolicy | None = None, on_exit: str = "hold") -> None:
+        if on_exit not in ON_EXIT:
+            raise ValueError(f"on_exit must be one of {ON_EXIT}, got {on_exit!r}")
+        self.resumed = None if checkpoint is None else checkpoint.resume(cfg, opts.strategy)
         self.cfg, self.opts, self.on_step = cfg, opts, on_step
+        self.policy, self.on_exit = checkpoint, on_exit
+        self.fingerprint = fingerprint(cfg, opts.strategy)
+        self.executive: MissionExecutive | None = None
         self.backend = MavlinkBackend(cfg, opts)
 
     @property
@@ -97,30 +130,77 @@ class Companion:
         return self.backend.filter
 
     def run(self) -> CompanionResult:
-        """Connect, search until done or ``max_steps``, close the link; the result."""
+        """Connect, search until done, ``max_steps`` or stopped, close the link; the result."""
         b, o = self.backend, self.opts
         try:
             b.connect()
             self.cfg = b.cfg = matched_speed(self.cfg, b.vehicle_speed())
             limit = self.cfg.mission.max_steps if o.max_steps is None else o.max_steps
-            self.searcher = STRATEGIES[o.strategy](self.cfg)
+            r = self.resumed
+            if r is not None and self.policy is not None:
+                self.searcher = r.searcher
+                if r.pose_filter is not None:
+                    b.filter = r.pose_filter
+                b.say(f"companion: resumed at step {r.record.steps} from {self.policy.path}",
+                      Severity.INFO)
+            else:
+                self.searcher = STRATEGIES[o.strategy](self.cfg)
             self.executive = MissionExecutive(self.searcher, b, max_steps=limit,
                                               watchdog=o.watchdog, on_done=o.on_done,
-                                              on_step=self.on_step)
-            self.executive.run()
+                                              on_step=self._on_step,
+                                              record=None if r is None else r.record)
+            try:
+                self.executive.run()
+            except KeyboardInterrupt:
+                self._stop()
         finally:
+            if self.executive is not None:
+                self._checkpoint()
             b.close()
-        r = self.executive.record
+        rec = self.executive.record
         f, a = b.filter, b.assembler
         return CompanionResult(
-            **{k.name: getattr(r, k.name) for k in dataclasses.fields(MissionRecord)},
+            **{k.name: getattr(rec, k.name) for k in dataclasses.fields(MissionRecord)},
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
-            reboots=b.reboots, planned_speed=self.cfg.planner.speed,
+            reboots=b.reboots, resumed_at=None if self.resumed is None else self.resumed.record.steps,
+            planned_speed=self.cfg.planner.speed,
             statustexts=b.statustexts, sent=b.link.sent, received=b.link.received)
+
+    def _on_step(self, step: int, searcher: Searcher) -> None:
+        if self.policy is not None and (step + 1) % self.policy.every == 0:
+            self._checkpoint()
+        if self.on_step is not None:
+            self.on_step(step, searcher)
+
+    def _checkpoint(self) -> None:
+        if self.policy is None or self.executive is None:
+            return
+        save(self.policy.path, Checkpoint(
+            self.fingerprint, self.opts.strategy, self.searcher, self.executive.record,
+            self.backend.filter))
+
+    def _stop(self) -> None:
+        """Stopped mid-search: tell the vehicle the ``on_exit`` action (best effort: the vehicle
+        may be the reason we stop)."""
+        b, wait = self.backend, min(self.opts.timeout, 2.0)
+        if b.cmd is None:
+            return
+        try:
+            if self.on_exit == "hold":
+                b.hold(b.cache.now or 0.0)
+            elif self.on_exit == "surface":
+                b.cmd.set_mode("SURFACE", timeout=wait)
+            else:
+                b.cmd.disarm(timeout=wait)
+            b.say(f"companion: stopped, vehicle told to {self.on_exit}", Severity.WARNING)
+        except LinkError as exc:
+            print(f"companion: stopped; {self.on_exit} not confirmed: {exc}", file=sys.stderr)
 
 
 def run_companion(cfg: MissionConfig, opts: CompanionOptions,
-                  on_step: Callable[[int, Searcher], None] | None = None) -> CompanionResult:
+                  on_step: Callable[[int, Searcher], None] | None = None, *,
+                  checkpoint: CheckpointPolicy | None = None,
+                  on_exit: str = "hold") -> CompanionResult:
     """Run one companion session (see :class:`Companion`) and return what it did."""
-    return Companion(cfg, opts, on_step).run()
+    return Companion(cfg, opts, on_step, checkpoint=checkpoint, on_exit=on_exit).run()

@@ -5,6 +5,12 @@ The arguments are declared here and added to the main parser by
 and prints the summary. Link failures (no heartbeat, a command refused or
 unanswered) are one ``error:`` line and exit status 1; bad files or values
 exit 2 (as every subcommand).
+
+SIGINT (Ctrl-C) and SIGTERM (``systemctl stop``, ``docker stop``) stop the
+search cleanly: the vehicle is told the ``--on-exit`` action, the summary,
+the ``--json`` result and the ``--checkpoint`` are written, and the exit
+status is 128 + the signal's number (130, 143). A second signal while that
+happens ends the process at once.
 """
 
 from __future__ import annotations
@@ -12,14 +18,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import signal
 import sys
 from pathlib import Path
 
+from companion.checkpoint import CheckpointPolicy
 from companion.cli_args import positive_int
 from companion.link import LinkError
 from companion.link.signing import load_key
 from companion.mission import load_mission
-from companion.process import CompanionOptions, run_companion
+from companion.process import ON_EXIT, CompanionOptions, run_companion
 from companion.progress import Progress
 from companion.strategies import STRATEGIES
 
@@ -67,6 +75,15 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
     p.add_argument("--position-only", action="store_true",
                    help="bare position setpoints, without the planned velocity as feed-forward")
+    p.add_argument("--checkpoint", type=Path, metavar="FILE",
+                   help="keep the search state in FILE and resume from it after a crash or "
+                        "stop: a checkpoint of the same, unfinished mission is carried on, one of "
+                        "another mission is refused")
+    p.add_argument("--checkpoint-every", type=positive_int, default=10, metavar="STEPS",
+                   help="search steps between checkpoints (default 10; also written at the end)")
+    p.add_argument("--on-exit", choices=ON_EXIT, default=ON_EXIT[0],
+                   help="what the vehicle is told when the companion is stopped (SIGINT/SIGTERM) "
+                        "mid-search: hold where it is (default), surface, or disarm")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -84,20 +101,33 @@ def run_command(args: argparse.Namespace) -> int:
         on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
         signing_key=None if args.signing_key is None else load_key(args.signing_key),
         setpoint_velocity=not args.position_only)
+    policy = None if args.checkpoint is None else CheckpointPolicy(args.checkpoint,
+                                                                   args.checkpoint_every)
     n = cfg.mission.expected_targets
+    stopped_by: list[int] = []
+
+    def stop(signum: int, _frame: object) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # a second signal ends the process at once
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        stopped_by.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     with Progress(cfg.mission.max_steps, f"{args.strategy} over MAVLink",
                   enabled=False if args.quiet else None) as bar:
         def tick(step: int, searcher) -> None:
             if step % 20 == 0:
                 bar.set(step, f"found {len(searcher.found)}/{n} cov {searcher.maps.coverage:.0%}")
         try:
-            result = run_companion(cfg, opts, on_step=tick)
+            result = run_companion(cfg, opts, on_step=tick, checkpoint=policy,
+                                   on_exit=args.on_exit)
         except LinkError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # before the search started: nothing to save
             print("interrupted", file=sys.stderr)
-            return 130
+            return 128 + (stopped_by[0] if stopped_by else signal.SIGINT)
     summary = result.summary()
     print(f"mission {cfg.name}, strategy {args.strategy}, vehicle system {summary['sysid']}: "
           f"{summary['steps']} steps ({summary['end']}), {summary['targets_confirmed']}/{n} "
@@ -112,4 +142,8 @@ def run_command(args: argparse.Namespace) -> int:
         print("vehicle CRITICAL: " + "; ".join(critical))
     if args.json is not None:
         args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    if stopped_by:
+        print(f"stopped by {signal.Signals(stopped_by[0]).name}; vehicle told to {args.on_exit}",
+              file=sys.stderr)
+        return 128 + stopped_by[0]
     return 0

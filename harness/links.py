@@ -65,7 +65,7 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
             raise TimeoutError(f"the lockstep mission did not end within {wall_timeout:g} s")
         res = done[0]
     finally:
-        vehicle.send_signal(2)  # SIGINT: the vehicle writes its ground-truth report
+        vehicle.terminate()  # SIGTERM: the vehicle writes its ground-truth report
         try:
             vehicle.wait(10)
         except subprocess.TimeoutExpired:

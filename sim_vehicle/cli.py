@@ -115,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
                       duration=args.duration, report=args.report, autopilot=args.autopilot,
                       sensor_connect=args.sensor_connect, params=tuple(args.param),
                       signing_key=key)
+    # SIGTERM and SIGINT both end the run with its report; SIGINT explicitly, since a process
+    # started in the background of a shell script inherits it ignored
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         run = run_sensors_only if args.sensors_only else run_vehicle
         summary = run(mission, world, opts)

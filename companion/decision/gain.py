@@ -220,6 +220,14 @@ class DecisionRecord:
     gain: float
     contributions: Mapping[str, float]
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "contributions", MappingProxyType(dict(self.contributions)))
+
+    def __reduce__(self) -> tuple:
+        """Pickled with a plain dict (a mapping proxy does not pickle; a checkpoint holds these)."""
+        return (DecisionRecord, (self.step, self.cell, self.phase, self.gain,
+                                 dict(self.contributions)))
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -259,7 +267,7 @@ class Decision:
     def record(self, step: int) -> DecisionRecord:
         """This decision, taken at ``step``, as a :class:`DecisionRecord`."""
         return DecisionRecord(step, self.cell, self.phase, float(self.gain[self.chosen]),
-                              MappingProxyType(self.contributions()))
+                              self.contributions())
 
 
 class SearchGain:

@@ -33,17 +33,20 @@ from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from companion.executive.backend import Backend, Observation, Severity, Stale
 from companion.strategies import Searcher, StepInput
 
-__all__ = ["UNCERTAINTY_EVERY", "ON_DONE", "StepRecord", "MissionRecord", "MissionExecutive"]
+__all__ = ["UNCERTAINTY_EVERY", "RESUME_WINDOW", "ON_DONE", "StepRecord", "MissionRecord", "MissionExecutive"]
 
 #: Table 6 samples the total uncertainty every 600 steps.
 UNCERTAINTY_EVERY = 600
+#: vehicle s: an observation this much older than a resumed record's last step is from a vehicle
+#: clock started again, not the step taken before the restart
+RESUME_WINDOW = 60.0
 #: What the vehicle does when the search is done.
 ON_DONE = ("hold", "surface")
 
@@ -65,13 +68,15 @@ class MissionRecord:
     """What one mission did, as the companion saw it.
 
     ``end``: "done" (the search ended itself), "max_steps", "vehicle" (the
-    backend ended it) or "stopped" (interrupted); ``found``: confirmed target
+    backend ended it) or "stopped" (interrupted); ``last_time``: vehicle time
+    (s) of the last search step; ``found``: confirmed target
     positions (NED m); ``uncertainty``: total uncertainty every
     :data:`UNCERTAINTY_EVERY` steps; ``records``: every step (when kept);
     ``core_seconds``: wall time of each search step (when timed).
     """
 
     steps: int = 0
+    last_time: float | None = None
     end: str = ""
     found: list[list[float]] = field(default_factory=list)
     false_suspects: int = 0
@@ -93,13 +98,21 @@ class MissionExecutive:
     without scan or position before holding; ``on_done``: "hold" or
     "surface"; ``record_steps``: keep a :class:`StepRecord` per step;
     ``timing``: keep each search step's wall time; ``on_step(step, searcher)``:
-    called after every search step (progress display, tests).
+    called after every search step (progress display, checkpoints, tests);
+    ``record``: the record of the mission so far, to carry on a search resumed
+    from a checkpoint (its step count, counters and samples go on from there).
+    A resumed mission skips (answers without a search step) observations not
+    newer than the record's last step — the scan the vehicle sends again
+    because the step was taken just before the crash — unless they are more
+    than :data:`RESUME_WINDOW` s older: that is a vehicle clock started again
+    (a reboot), and the search simply carries on.
     """
 
     def __init__(
         self, searcher: Searcher, backend: Backend, *, max_steps: int, watchdog: float = 3.0,
         on_done: str = "hold", record_steps: bool = True, timing: bool = False,
         on_step: Callable[[int, Searcher], None] | None = None,
+        record: MissionRecord | None = None,
     ) -> None:
         if not max_steps >= 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
@@ -110,7 +123,8 @@ class MissionExecutive:
         self.searcher, self.backend = searcher, backend
         self.max_steps, self.watchdog, self.on_done = max_steps, watchdog, on_done
         self.record_steps, self.timing, self.on_step = record_steps, timing, on_step
-        self.record = MissionRecord()
+        self.record = MissionRecord() if record is None else replace(record, end="")
+        self._resumed_after = self.record.last_time
         self.holding = False
 
     def run(self) -> MissionRecord:
@@ -139,6 +153,11 @@ class MissionExecutive:
             b.say("companion: scans back, search resumed", Severity.INFO)
         if obs.scan is None:
             r.incomplete_scans += 1
+        if self._resumed_after is not None:
+            if self._resumed_after - RESUME_WINDOW < obs.time <= self._resumed_after:
+                b.skip_step(obs.time)  # taken before the restart
+                return
+            self._resumed_after = None
         if not obs.engaged:
             r.paused_steps += 1
             b.skip_step(obs.time)
@@ -158,6 +177,7 @@ class MissionExecutive:
             r.records.append(StepRecord(step, obs.time, obs.position, out.setpoint, out.mode.value,
                                         out.confirm_request))
         r.steps += 1
+        r.last_time = obs.time
         if self.on_step is not None:
             self.on_step(step, self.searcher)
         if out.done:

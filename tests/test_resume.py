@@ -1,0 +1,247 @@
+"""Crash and resume: the companion checkpoints its whole search and carries it on after ``kill -9``.
+
+* In-process: a search restored from its checkpoint takes exactly the decisions the uninterrupted
+  search takes (the checkpoint holds all of it); the file is refused when it is not one, belongs
+  to another mission, or names anything but the project's classes.
+* Processes (``python -m companion run`` against the software vehicle, over UDP): killed with
+  SIGKILL halfway and started again with the same command, the companion resumes from its
+  checkpoint and the mission finds every target in at most 5 % more vehicle steps than the
+  uninterrupted mission (same seed) in lockstep; in real time it resumes and finds every target.
+* SIGTERM mid-search: summary, JSON result and checkpoint written, the vehicle told to hold.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.checkpoint import MAGIC, Checkpoint, CheckpointError, CheckpointPolicy, fingerprint, load, save
+from companion.executive import MissionExecutive
+from companion.mission import load_mission
+from companion.strategies import STRATEGIES
+from harness.links import free_udp_port
+from harness.runner import SimBackend
+from sim_vehicle.world import load_world
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "small.mission.toml"
+WORLD = ROOT / "missions" / "small.world.toml"
+CUT = 100  # the step after which the in-process search is checkpointed
+
+
+def _cfg():
+    return load_mission(MISSION)
+
+
+def test_a_search_restored_from_its_checkpoint_takes_the_same_decisions(tmp_path):
+    cfg = _cfg()
+    world = load_world(WORLD, cfg.area)
+    path = tmp_path / "search.ckpt"
+    backend = SimBackend(cfg, world, seed=1)
+    searcher = STRATEGIES["paper"](cfg)
+    copies: list[SimBackend] = []
+    ex = MissionExecutive(searcher, backend, max_steps=CUT + 150)
+
+    def on_step(step: int, s) -> None:
+        if step == CUT - 1:  # the state after step CUT-1, as the companion saves it
+            save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", s, ex.record))
+            copies.append(copy.deepcopy(backend))
+
+    ex.on_step = on_step
+    whole = ex.run()
+    ckpt = load(path)
+    assert ckpt.record.steps == CUT and not ckpt.finished
+    # the vehicle copied at the checkpoint still waits for step CUT-1's answer: give it
+    (vehicle,) = copies
+    last = ckpt.record.records[-1]
+    if last.camera_request is not None:
+        vehicle.request_camera(last.camera_request, last.time)
+    vehicle.send_setpoint(last.setpoint, last.time)
+    resumed = MissionExecutive(ckpt.searcher, vehicle, max_steps=CUT + 150,
+                               record=ckpt.record).run()
+    assert resumed.steps == whole.steps and resumed.end == whole.end
+    a = np.array([r.setpoint for r in whole.records[CUT:]])
+    b = np.array([r.setpoint for r in resumed.records[CUT:]])
+    assert a.shape == b.shape and len(a) > 100
+    np.testing.assert_array_equal(a, b)
+    assert resumed.found == whole.found and resumed.coverage == whole.coverage
+
+
+def test_a_checkpoint_of_another_mission_or_a_finished_one_is_not_resumed(tmp_path):
+    cfg = _cfg()
+    path = tmp_path / "c.ckpt"
+    policy = CheckpointPolicy(path, every=5)
+    assert policy.resume(cfg, "paper") is None  # none yet
+    searcher = STRATEGIES["paper"](cfg)
+    ex = MissionExecutive(searcher, SimBackend(cfg, load_world(WORLD, cfg.area), seed=1),
+                          max_steps=3)
+    ex.run()
+    save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", searcher, ex.record))
+    assert policy.resume(cfg, "paper") is None  # that mission ended (max_steps)
+    ex.record.end = "stopped"
+    save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", searcher, ex.record))
+    assert policy.resume(cfg, "paper").record.steps == 3
+    with pytest.raises(CheckpointError, match="another mission or strategy"):
+        policy.resume(cfg, "lawnmower")
+    other = load_mission(ROOT / "missions" / "sitl_small.mission.toml")
+    with pytest.raises(CheckpointError, match="another mission"):
+        policy.resume(other, "paper")
+    with pytest.raises(ValueError, match="interval"):
+        CheckpointPolicy(path, every=0)
+
+
+class _Shell:
+    def __reduce__(self):
+        return (os.system, ("true",))
+
+
+@pytest.mark.parametrize("content, match", [
+    (b"hello", "not a checkpoint"),
+    (MAGIC + b"\x80\x05garbage", "unreadable"),
+    (MAGIC + pickle.dumps(_Shell()), "refers to posix.system"),
+    (MAGIC + pickle.dumps(fingerprint), "refers to companion.checkpoint.fingerprint"),
+    (MAGIC + pickle.dumps([1, 2]), "holds a list"),
+])
+def test_a_file_that_is_no_checkpoint_is_refused_naming_it(tmp_path, content, match):
+    path = tmp_path / "bad.ckpt"
+    path.write_bytes(content)
+    with pytest.raises(CheckpointError, match=match) as err:
+        load(path)
+    assert str(path) in str(err.value)
+
+
+def test_a_save_interrupted_halfway_leaves_the_previous_checkpoint(tmp_path):
+    cfg = _cfg()
+    path = tmp_path / "c.ckpt"
+    searcher = STRATEGIES["paper"](cfg)
+    ex = MissionExecutive(searcher, SimBackend(cfg, load_world(WORLD, cfg.area), seed=1),
+                          max_steps=2)
+    ex.run()
+    save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", searcher, ex.record))
+    before = path.read_bytes()
+
+    class Unpicklable:
+        def __reduce__(self):
+            raise KeyboardInterrupt  # as a signal arriving in the middle of the write
+
+    with pytest.raises(KeyboardInterrupt):
+        save(path, Checkpoint("x", "paper", Unpicklable(), ex.record))  # type: ignore[arg-type]
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["c.ckpt"]  # no temporary file left
+
+
+# --- the processes -----------------------------------------------------------------------------
+
+
+def _vehicle(port: int, report: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle", "--mission", str(MISSION), "--world", str(WORLD),
+         "--seed", "1", "--connect", f"udpout:127.0.0.1:{port}", "--report", str(report), *extra],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _companion(port: int, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "companion", "run", "--mission", str(MISSION), "--connect",
+         f"udpin:127.0.0.1:{port}", "--quiet", "--json", str(out / "result.json"),
+         "--timeout", "15", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+
+
+def _steps_in(path: Path) -> int:
+    try:
+        return load(path).record.steps
+    except CheckpointError:  # not written yet
+        return -1
+
+
+def _mission(tmp_path: Path, name: str, kill_at: int | None, *extra: str,
+             vehicle_extra: tuple[str, ...] = ()) -> tuple[dict, dict, list[str]]:
+    """One mission; with ``kill_at``, the companion is SIGKILLed once its checkpoint has that
+    many steps and started again with the same command. Its summary, the vehicle's report and
+    the companions' stderr."""
+    out = tmp_path / name
+    out.mkdir()
+    port, report, ckpt = free_udp_port(), out / "vehicle.json", out / "search.ckpt"
+    args = ("--checkpoint", str(ckpt), "--checkpoint-every", "1", *extra)
+    companion = _companion(port, out, *args)
+    vehicle = _vehicle(port, report, *vehicle_extra)
+    errors = []
+    try:
+        if kill_at is not None:
+            deadline = time.monotonic() + 120
+            while _steps_in(ckpt) < kill_at and companion.poll() is None:
+                assert time.monotonic() < deadline, "no checkpoint of that step"
+                time.sleep(0.05)
+            assert companion.poll() is None, companion.communicate()
+            companion.send_signal(signal.SIGKILL)
+            errors.append(companion.communicate()[1])
+            companion = _companion(port, out, *args)
+        companion.wait(150)
+        errors.append(companion.communicate()[1])
+    finally:
+        for p in (companion, vehicle):
+            if p.poll() is None:
+                p.terminate()
+                p.wait(10)
+    assert companion.returncode == 0, errors
+    return json.loads((out / "result.json").read_text()), json.loads(report.read_text()), errors
+
+
+def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_percent(tmp_path):
+    whole, whole_truth, _ = _mission(tmp_path, "whole", None, "--lockstep",
+                                     vehicle_extra=("--lockstep",))
+    assert whole["end"] == "done" and whole["targets_confirmed"] == 3
+    half = whole["steps"] // 2
+    cut, truth, errors = _mission(tmp_path, "cut", half, "--lockstep",
+                                  vehicle_extra=("--lockstep",))
+    assert cut["resumed_at_step"] is not None and cut["resumed_at_step"] >= half
+    assert cut["end"] == "done" and cut["targets_confirmed"] == 3
+    assert truth["collisions"] == 0 and truth["area_exits"] == 0
+    # the steps the vehicle flew, the lost ones included
+    assert truth["steps"] <= 1.05 * whole_truth["steps"], (truth["steps"], whole_truth["steps"])
+
+
+def test_killed_halfway_in_real_time_the_companion_resumes_and_finds_every_target(tmp_path):
+    cut, truth, _ = _mission(tmp_path, "rt", 150, vehicle_extra=("--speedup", "25"))
+    assert cut["resumed_at_step"] is not None and cut["resumed_at_step"] >= 150
+    assert cut["end"] == "done" and cut["targets_confirmed"] == 3
+    assert truth["collisions"] == 0 and truth["area_exits"] == 0
+
+
+@pytest.mark.parametrize("action", ["hold", "disarm"])
+def test_sigterm_writes_the_summary_the_json_and_the_checkpoint_and_applies_on_exit(tmp_path,
+                                                                                   action):
+    out = tmp_path / "term"
+    out.mkdir()
+    port, report, ckpt = free_udp_port(), out / "vehicle.json", out / "search.ckpt"
+    companion = _companion(port, out, "--lockstep", "--checkpoint", str(ckpt), "--on-exit", action)
+    vehicle = _vehicle(port, report, "--lockstep")
+    try:
+        deadline = time.monotonic() + 60
+        while _steps_in(ckpt) < 30:
+            assert time.monotonic() < deadline and companion.poll() is None
+            time.sleep(0.05)
+        companion.terminate()
+        stdout, stderr = companion.communicate(timeout=20)
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+    assert companion.returncode == 128 + signal.SIGTERM, stderr
+    assert "mission small" in stdout and f"stopped by SIGTERM; vehicle told to {action}" in stderr
+    summary = json.loads((out / "result.json").read_text())
+    assert summary["end"] == "stopped" and summary["steps"] >= 30
+    saved = load(ckpt)
+    assert saved.record.steps == summary["steps"] and saved.record.end == "stopped"
+    truth = json.loads(report.read_text())
+    assert truth["mode"] == "GUIDED" and truth["armed"] == (action == "hold")
