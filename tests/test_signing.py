@@ -1,5 +1,5 @@
 """MAVLink 2 signing between the real processes: a signed lockstep flight, every packet in the
-tlog signed and verified by pymavlink's own checker, and an unsigned companion ignored."""
+tlog signed and verified by our checker and by pymavlink's own, and an unsigned companion ignored."""
 
 from __future__ import annotations
 
@@ -57,10 +57,14 @@ def test_signed_flight_and_every_packet_verifies(tmp_path):
     packets = _packets(tlog)
     assert {(s, c) for s, c, _ in packets} >= {(1, 1), (1, 158), (1, 191)}
     assert all(signed for _, _, signed in packets)
-    # pymavlink's verifier with the key accepts every packet; with another key, none
-    for k, accepted in ((KEY, True), (bytes(KEY_LENGTH), False)):
+    # our verifier with the key accepts every packet, with another key none; pymavlink's own
+    # (the key set, its check_signature left in place) agrees on every genuine packet
+    for k, accepted, ours in ((KEY, True, True), (bytes(KEY_LENGTH), False, True), (KEY, True, False)):
         log = mavutil.mavlink_connection(str(tlog))
-        sign(log.mav, k)
+        if ours:
+            sign(log.mav, k)
+        else:
+            log.mav.signing.secret_key = k
         kinds = []
         while (m := log.recv_match()) is not None:
             kinds.append(m.get_type())
