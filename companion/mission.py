@@ -4,7 +4,10 @@ A mission file has one section per parameter table of :mod:`companion.config`
 plus an optional top-level ``name``. Ground truth (targets, obstacles) lives in
 a separate world file read only by the simulator (:mod:`sim_vehicle.world`).
 Every problem is reported as one :class:`~companion.params.ConfigError` line
-naming the file and the field.
+naming the file and the field: a missing or unreadable file, bytes that are
+not UTF-8 text, TOML syntax (with its line and column), a value out of its
+range, and the checks across tables of :meth:`MissionConfig.problem` (the
+memory limits among them), all before anything is built from the file.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(str(p), "", "no such file") from None
     except OSError as exc:
         raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), "", f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                                      f"offset {exc.start}): a TOML file is text") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), "", f"not valid TOML: {exc}") from None
 
@@ -53,7 +59,11 @@ def mission_from_dict(data: dict[str, Any], source: str = "mission") -> MissionC
         if not isinstance(section, dict):
             raise ConfigError(source, f"[{key}]", "must be a table")
         tables[key] = from_mapping(cls, section, f"{source} [{key}]")
-    return MissionConfig(name=name, **tables)
+    cfg = MissionConfig(name=name, **tables)
+    problem = cfg.problem()
+    if problem is not None:
+        raise ConfigError(source, *problem)
+    return cfg
 
 
 def load_mission(path: str | Path) -> MissionConfig:

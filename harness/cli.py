@@ -22,12 +22,12 @@ import numpy as np
 from companion.cli_args import positive_int
 from companion.config import MissionConfig
 from companion.mission import load_mission
-from companion.params import ConfigError
+from companion.params import ConfigError, from_mapping
 from companion.progress import Progress
 from companion.strategies import STRATEGIES
 from harness import proxy
 from harness.runner import TrialResult, run_trial
-from sim_vehicle.world import RandomTargets, World, load_world
+from sim_vehicle.world import RandomTargets, World, empty_world_warning, load_world
 
 __all__ = ["main", "build_parser", "configure", "summarise"]
 
@@ -67,11 +67,15 @@ def configure(args: argparse.Namespace) -> tuple[MissionConfig, World]:
     cfg = load_mission(args.mission)
     if args.world is not None:
         world = load_world(args.world, cfg.area)
+        warning = empty_world_warning(world, cfg.mission.expected_targets)
+        if warning:
+            print(warning, file=sys.stderr)
         n = world.random.count if world.random is not None else len(world.targets)
     else:
         empty = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
                       obstacle_radii=np.zeros(0), name="random")
-        world = dataclasses.replace(empty, random=RandomTargets(count=args.random_targets))
+        spec = from_mapping(RandomTargets, {"count": args.random_targets}, "--random-targets")
+        world = dataclasses.replace(empty, random=spec)
         n = args.random_targets
     mission = dataclasses.replace(cfg.mission, expected_targets=n)
     if args.max_steps is not None:

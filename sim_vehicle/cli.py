@@ -21,7 +21,7 @@ from pathlib import Path
 
 from companion.mission import load_mission
 from companion.params import ConfigError
-from sim_vehicle.world import load_world
+from sim_vehicle.world import empty_world_warning, load_world
 
 __all__ = ["main", "build_parser"]
 
@@ -110,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         key = None if args.signing_key is None else load_key(args.signing_key)
     except (ConfigError, ValueError) as exc:
         parser.exit(2, f"error: {exc}\n")
+    warning = empty_world_warning(world, mission.mission.expected_targets)
+    if warning:
+        print(warning, file=sys.stderr)
     opts = RunOptions(connect=args.connect, sysid=args.sysid, speedup=args.speedup,
                       lockstep=args.lockstep, seed=args.seed, origin=args.origin,
                       duration=args.duration, report=args.report, autopilot=args.autopilot,

@@ -27,7 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from companion.config import AreaParams, MissionConfig
+from companion.config import AreaParams, MissionConfig, lattice_problem, step_problem
 from companion.params import ConfigError, from_mapping, param
 
 __all__ = ["SonarTruth", "MotionTruth", "CameraTruth", "Truth", "TRUTH_TABLES", "check_truth_tables"]
@@ -137,6 +137,12 @@ class Truth:
         }
         truth = cls(**tables)
         truth.sonar_area(mission.area, where)  # the false-contact cell must tile the area
+        sonar = truth.sonar
+        problem = lattice_problem(mission.area.size, sonar.cell, sonar.sample_spacing, sonar.range,
+                                  ("[sonar] cell", "[sonar] sample_spacing", "[sonar] range")) \
+            or step_problem(truth.motion.step, "[motion] step")
+        if problem is not None:
+            raise ConfigError(where, *problem)
         return truth
 
     def sonar_area(self, area: AreaParams, where: str = "world") -> AreaParams:

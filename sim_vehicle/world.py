@@ -28,7 +28,14 @@ World file format (TOML)::
 Targets and obstacles are fixed for the whole mission (the paper's targets
 are stationary, section 2). Every problem is one :class:`ConfigError` line
 naming the file and the field, e.g. ``x.world.toml: targets[3].position: must
-be 3 numbers, got [1, 2]`` (indices are 0-based, in file order).
+be 3 numbers, got [1, 2]`` (indices are 0-based, in file order). A world holds
+at most :data:`~companion.config.MAX_TARGETS` targets (listed or drawn) and
+:data:`MAX_OBSTACLES` obstacles, counted before anything is built; coordinates
+lie within :data:`~companion.config.MAX_COORDINATE`; with the mission's area,
+no obstacle is wider than the area's diagonal and none contains the vehicle's
+start or a target. :func:`empty_world_warning` says when a world has no
+target for a mission that expects some (a warning: such a search runs to
+``max_steps``).
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.config import AreaParams
+from companion.config import MAX_COORDINATE, MAX_TARGETS, AreaParams
 from companion.mission import read_toml
 from companion.params import ConfigError, from_mapping, param
 from sim_vehicle.truth import TRUTH_TABLES, check_truth_tables
@@ -54,7 +61,13 @@ __all__ = [
     "collision",
     "clearance",
     "as_point",
+    "empty_world_warning",
+    "MAX_OBSTACLES",
 ]
+
+#: Obstacles a world may hold (the paper: 5); every scan and every random draw measures
+#: the distance to each.
+MAX_OBSTACLES = 1_000
 
 _DRAW_ROUNDS = 100  # batches of candidates tried by random_targets before giving up
 
@@ -92,7 +105,7 @@ class RandomTargets:
     ``paper_table3_inner`` world is that inner-region variant, labelled as such.
     """
 
-    count: int = param(15, lo=1, doc="targets drawn per trial")
+    count: int = param(15, lo=1, hi=MAX_TARGETS, doc="targets drawn per trial")
     min_clearance: float = param(10.0, units="m", lo=0.0, doc="kept from every obstacle surface")
     min_separation: float = param(0.0, units="m", lo=0.0, doc="least distance between two targets")
     one_per_cell: float = param(
@@ -233,13 +246,18 @@ def _vector(value: Any, where: str, field: str) -> np.ndarray:
         for v in value
     ):
         raise ConfigError(where, field, f"must be 3 numbers, got {value!r}")
+    if any(abs(v) > MAX_COORDINATE for v in value):
+        raise ConfigError(where, field, f"{value!r} lies beyond {MAX_COORDINATE:g} m of the origin")
     return np.array(value, dtype=float)
 
 
-def _blocks(data: dict[str, Any], key: str, where: str, fields: set[str]) -> list[dict[str, Any]]:
+def _blocks(data: dict[str, Any], key: str, where: str, fields: set[str],
+            limit: int) -> list[dict[str, Any]]:
     blocks = data.get(key, [])
     if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):
         raise ConfigError(where, key, f"must be an array of tables ([[{key}]])")
+    if len(blocks) > limit:
+        raise ConfigError(where, key, f"{len(blocks):,} blocks, more than the limit {limit:,}")
     for i, b in enumerate(blocks):
         for name in sorted(set(b) - fields):
             known = ", ".join(sorted(fields))
@@ -275,8 +293,39 @@ def _random_spec(data: Any, where: str, area: AreaParams | None) -> RandomTarget
     return dataclasses.replace(spec, region=(tuple(lo.tolist()), tuple(hi.tolist())))
 
 
+def _radius(value: Any, where: str, field: str, area: AreaParams | None) -> float:
+    """An obstacle radius: a number > 0 m, at most the area's diagonal (or MAX_COORDINATE)."""
+    top = MAX_COORDINATE if area is None else area.diagonal
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= top:
+        what = "the area's diagonal" if area is not None else "the coordinate limit"
+        raise ConfigError(where, field, f"must be a number > 0 m and at most {what} {top:g} m, "
+                                        f"got {value!r}")
+    return float(value)
+
+
+def _holder(p: np.ndarray, world: World) -> int | None:
+    """Index of the first obstacle of ``world`` that contains NED point ``p``, or None."""
+    inside = np.flatnonzero(_surface_distances(p, world) < 0.0)
+    return int(inside[0]) if inside.size else None
+
+
+def _obstacle(world: World, i: int) -> str:
+    c, r = world.obstacle_centres[i], world.obstacle_radii[i]
+    return f"obstacles[{i}] (center {c.tolist()}, radius {r:g} m)"
+
+
+def empty_world_warning(world: World, expected_targets: int) -> str | None:
+    """A one-line warning when ``world`` has no target (listed or drawn) but the mission
+    expects ``expected_targets`` > 0: such a search cannot end before ``max_steps``."""
+    if expected_targets > 0 and world.random is None and len(world.targets) == 0:
+        return (f"warning: {world.source}: no targets ([[targets]] or [random_targets]) but the "
+                f"mission expects {expected_targets}; the search runs to max_steps")
+    return None
+
+
 def load_world(path: str | Path, area: AreaParams | None = None) -> World:
-    """Read and validate a world file; with ``area`` also check the targets lie inside it."""
+    """Read and validate a world file; with ``area`` also check the targets lie inside it,
+    the obstacles are no wider than its diagonal and none contains the start or a target."""
     where = str(path)
     data = dict(read_toml(path))
     name = data.pop("name", Path(where).name.split(".")[0])
@@ -285,16 +334,18 @@ def load_world(path: str | Path, area: AreaParams | None = None) -> World:
     known = {"targets", "obstacles", "random_targets", *TRUTH_TABLES}
     for key in sorted(set(data) - known):
         raise ConfigError(where, key, f"unknown key (known: name, {', '.join(sorted(known))})")
-    obstacles = _blocks(data, "obstacles", where, {"center", "radius"})
-    centres, radii = [], []
-    for i, b in enumerate(obstacles):
-        centres.append(_vector(b["center"], where, f"obstacles[{i}].center"))
-        r = b["radius"]
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0 or math.isinf(r):
-            raise ConfigError(where, f"obstacles[{i}].radius", f"must be a number > 0 m, got {r!r}")
-        radii.append(float(r))
+    obstacles = _blocks(data, "obstacles", where, {"center", "radius"}, MAX_OBSTACLES)
+    centres = [_vector(b["center"], where, f"obstacles[{i}].center") for i, b in enumerate(obstacles)]
+    radii = [_radius(b["radius"], where, f"obstacles[{i}].radius", area)
+             for i, b in enumerate(obstacles)]
     world = World(np.zeros((0, 3)), np.array(centres).reshape(-1, 3), np.array(radii), name, where)
-    blocks = _blocks(data, "targets", where, {"position"})
+    if area is not None:
+        start = np.asarray(area.start, dtype=float)
+        j = _holder(start, world)
+        if j is not None:
+            raise ConfigError(where, f"obstacles[{j}]", f"contains the vehicle's start "
+                                                        f"{start.tolist()} ([area] start)")
+    blocks = _blocks(data, "targets", where, {"position"}, MAX_TARGETS)
     if blocks and "random_targets" in data:
         raise ConfigError(where, "random_targets", "give [[targets]] or [random_targets], not both")
     targets = []
@@ -303,8 +354,10 @@ def load_world(path: str | Path, area: AreaParams | None = None) -> World:
         p = _vector(b["position"], where, field)
         if area is not None and not _inside(p, area):
             raise ConfigError(where, field, f"{p.tolist()} lies outside the area")
-        if collision(p, world):
-            raise ConfigError(where, field, f"{p.tolist()} lies inside an obstacle")
+        j = _holder(p, world)
+        if j is not None:
+            raise ConfigError(where, field, f"{p.tolist()} lies inside an obstacle: "
+                                            f"{_obstacle(world, j)} contains it")
         targets.append(p)
     spec = _random_spec(data["random_targets"], where, area) if "random_targets" in data else None
     return dataclasses.replace(world, targets=np.array(targets).reshape(-1, 3), random=spec,
