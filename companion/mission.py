@@ -24,15 +24,28 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["read_toml", "load_mission", "mission_from_dict"]
+__all__ = ["read_toml", "load_mission", "mission_from_dict", "MAX_FILE_BYTES"]
+
+#: A mission or world file is at most this long (a world of 1,000 targets and 1,000
+#: obstacles takes about 100 kB); a longer one, or a device that never ends, is refused
+#: after reading this much.
+MAX_FILE_BYTES = 10_000_000
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file, turning I/O and syntax problems into a ConfigError."""
+    """Parse a TOML file, turning I/O, encoding and syntax problems into a ConfigError.
+
+    A syntax error names its line (the parser's "at end of document" becomes the line the
+    document's last text is on, where an unclosed array or string began or ran on).
+    """
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            data = fh.read(MAX_FILE_BYTES + 1)
+        if len(data) > MAX_FILE_BYTES:
+            raise ConfigError(str(p), "", f"longer than {MAX_FILE_BYTES:,} bytes: not a mission "
+                                          "or world file")
+        text = data.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(str(p), "", "no such file") from None
     except OSError as exc:
@@ -40,8 +53,14 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except UnicodeDecodeError as exc:
         raise ConfigError(str(p), "", f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
                                       f"offset {exc.start}): a TOML file is text") from None
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        raise ConfigError(str(p), "", "not valid TOML: arrays or tables nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(p), "", f"not valid TOML: {exc}") from None
+        msg = str(exc).replace("(at end of document)",
+                               f"(at end of document, after line {len(text.rstrip().splitlines())})")
+        raise ConfigError(str(p), "", f"not valid TOML: {msg}") from None
 
 
 def mission_from_dict(data: dict[str, Any], source: str = "mission") -> MissionConfig:
