@@ -89,8 +89,9 @@ MAX_BALL_CELLS = 50_000
 #: Sample points one scan can see: each scan evaluates all of them (the paper's grid: ~800).
 MAX_SCAN_POINTS = 1_000_000
 #: Entries of the lattice's scan tables: one table of the scan's candidate points for each
-#: position of the vehicle within a cell, up to (points per cell) tables (paper: 64 x ~800).
-MAX_SCAN_TABLE = 20_000_000
+#: position of the vehicle within a cell, up to (points per cell) tables of ~70 bytes an entry
+#: (paper: 64 x ~800; 8 x 8 x 8 points a cell: 2.0M entries, 165 MiB).
+MAX_SCAN_TABLE = 5_000_000
 #: Steps to fly one cell length: a goal cell is given up after GOAL_CELL_CROSSINGS of them
 #: (the paper: 50 steps of 2 m across a 100 m cell).
 MAX_STEPS_PER_CELL = 10_000

@@ -87,7 +87,7 @@ MISSION_CASES = [
     ({"sonar": {"sample_spacing": 1.5}}, "[sonar] sample_spacing",
      "in one scan, more than the limit 1,000,000"),
     ({"sonar": {"sample_spacing": 5.0}}, "[sonar] sample_spacing",
-     ("scan tables of 8,000 x", "more than the limit 20,000,000")),
+     ("scan tables of 8,000 x", "more than the limit 5,000,000")),
     ({"attraction": {"influence": 1e4}}, "[attraction] influence", "more than the limit 50,000"),
     ({"mission": {"max_steps": 10**12}}, "max_steps", "must be <= 10000000"),
     ({"mission": {"expected_targets": 10**6}}, "expected_targets", "must be <= 1000"),
@@ -245,7 +245,10 @@ def test_a_mission_at_the_end_of_its_ranges_is_accepted_by_the_vehicle(tmp_path,
     f = {f.name: f for f in dataclasses.fields(TABLES[section])}[name]
     lo, hi = f.metadata["lo"], f.metadata["hi"]
     for value in (lo + 1e-9 if f.metadata.get("lo_open") else lo, hi):
-        cfg = load_mission(_mission(tmp_path, {section: {name: value}}))
+        # one sample point a cell, so that the longest sonar range stays within the lattice limits
+        changes = {"sonar": {"sample_spacing": 100.0}}
+        changes.setdefault(section, {})[name] = value
+        cfg = load_mission(_mission(tmp_path, changes))
         store = ParamStore(Truth.of(cfg))  # raises ValueError when a SIM_* range refuses it
         assert store.truth == Truth.of(cfg)
 
