@@ -84,7 +84,8 @@ MAX_CELLS = 4_000_000
 MAX_SAMPLE_POINTS = 16_000_000
 #: Cells within one radius a map works over (a scan's range, an attraction source's
 #: influence): a scan yields at most one false contact per cell in view and announces its
-#: contact count in a 16-bit field (the fine 10 m mission: about 6,800).
+#: contact count in a 16-bit field (50,000 + MAX_TARGETS + 1,000 obstacles < 65,535; the fine
+#: 10 m mission: about 6,800).
 MAX_BALL_CELLS = 50_000
 #: Sample points one scan can see: each scan evaluates all of them (the paper's grid: ~800).
 MAX_SCAN_POINTS = 1_000_000
