@@ -66,7 +66,7 @@ def test_outlier_gated_then_reset_after_a_persistent_jump():
     before = f.accepted
     assert not f.update(t + 0.25, np.array([2.0 * (t + 0.25) + 20.0, 5.0, 0.0]))
     assert f.rejected == 1 and f.accepted == before
-    assert f.position == pytest.approx([2.0 * (t + 0.25), 0.0, 0.0], abs=1e-4)  # the prediction
+    assert f.position == pytest.approx([2.0 * (t + 0.25), 0.0, 0.0], abs=1e-3)  # the prediction
     # the jump persists: after reset_after rejections in a row the filter believes it
     for k in range(2, f.params.reset_after + 1):
         tk = t + 0.25 * k
@@ -78,7 +78,7 @@ def test_dropouts_predict_and_stale_reports_are_ignored():
     f = PoseFilter()
     t = _moving(f, 20)
     assert f.update(t + 2.0, np.array([2.0 * (t + 2.0), 0.0, 0.0]))  # 2 s of dropouts: still in gate
-    assert f.position == pytest.approx([2.0 * (t + 2.0), 0.0, 0.0], abs=1e-3)
+    assert f.position == pytest.approx([2.0 * (t + 2.0), 0.0, 0.0], abs=1e-2)
     assert not f.update(t, np.zeros(3))  # older than the state
     with pytest.raises(RuntimeError):
         PoseFilter().position_at(0.0)

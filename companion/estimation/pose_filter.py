@@ -1,8 +1,11 @@
 """Constant-velocity Kalman filter fusing the vehicle's position reports (filterpy).
 
-The autopilot's ``LOCAL_POSITION_NED`` reports are noisy, now and then wildly
-wrong (an acoustic-positioning multipath jump) and sometimes missing. This
-filter keeps an estimate of the vehicle's NED position and velocity from them:
+The autopilot's ``LOCAL_POSITION_NED`` reports are noisy (by an amount the
+message does not say), now and then wildly wrong (an acoustic-positioning
+multipath jump), sometimes missing, and their timestamps are not to be
+trusted blindly (a reboot restarts the clock, a corrupt field says 49 days).
+This filter keeps an estimate of the vehicle's NED position and velocity from
+them:
 
 * it **predicts** with a constant-velocity model over the time between the
   reports' own vehicle timestamps (``time_boot_ms``), never the companion's
@@ -10,12 +13,24 @@ filter keeps an estimate of the vehicle's NED position and velocity from them:
 * it **updates** with each report whose Mahalanobis distance to the
   prediction is inside a chi-square gate, and **rejects** the others as
   outliers (the state is then just the prediction);
+* it **learns the reports' noise** from the accepted reports themselves
+  (below), unless a report carries its own variance;
 * a dropout (no report) is nothing to do: the next report predicts over the
   longer interval;
-* after ``reset_after`` consecutive rejections the filter believes the
-  reports again and restarts from the latest one (a real jump of the
-  vehicle's position source, e.g. a USBL fix after a long outage, must not
-  lock the filter out for ever).
+* after ``reset_after`` consecutive outliers the filter believes the reports
+  again and restarts from the latest one (a real jump of the vehicle's
+  position source, e.g. a USBL fix after a long outage, must not lock the
+  filter out for ever);
+* a report it cannot use is **dropped, counted by reason**
+  (:attr:`PoseFilter.rejections`) and changes no state: a non-finite time or
+  position (``nonfinite``), a reported variance that is not > 0
+  (``variance``), the time the state is already at (``repeat``, a duplicated
+  message), a time before it (``backward``) or more than ``max_dt`` after it
+  (``future``). A single bad timestamp thus neither moves the filter's clock
+  nor shuts out the reports after it; ``clock_reset_after`` backward/future
+  reports in a row are a real clock jump (the vehicle rebooted, or its
+  position source was silent for longer than ``max_dt``) and the filter
+  restarts from the latest one.
 
 State (filterpy layout, column vectors)::
 
@@ -29,17 +44,52 @@ Bayesian Filters in Python*, ch. 6-8)::
     F(dt) = [[I, dt I], [0, I]]                      (6x6)
     Q(dt) = q [[dt^4/4 I, dt^3/2 I], [dt^3/2 I, dt^2 I]]
     H     = [I 0]                                    (3x6)
-    R     = sigma^2 I                                (3x3)
+    R     = diag(r_n, r_e, r_d)                      (3x3, per-axis report variance)
 
     predict:  x = F x              P = F P F' + Q
     innovate: y = z - H x          S = H P H' + R
-    gate:     d^2 = y' S^-1 y  <=  gate     (chi-square, 3 degrees of freedom)
+    gate:     d^2 = y' S^-1 y  <=  gate     (chi-square, 3 degrees of freedom;
+                                              a NaN d^2 is outside the gate)
     update:   K = P H' S^-1        x = x + K y
               P = (I - K H) P (I - K H)' + K R K'       (Joseph form)
 
-The pure functions :func:`cv_model` and :func:`gated_update` are the math;
-:class:`PoseFilter` is the stateful object over a
-``filterpy.kalman.KalmanFilter``. Neither has sockets, clocks or globals.
+Report noise and process noise, learnt online (covariance matching: Mehra,
+*Approaches to adaptive filtering*, IEEE Trans. Automatic Control 17, 1972,
+here as a stochastic approximation with fading memory). The model's axes are
+independent (``F``, ``Q``, ``R`` and so ``P`` and ``S`` are per axis), so
+each axis ``i`` has its report variance ``r_i`` and acceleration variance
+``q_i``; ``Q(dt)`` above is per axis with ``q = q_i``. After each accepted
+update without a reported variance, with the innovation ``y`` and its
+covariance ``S`` of that update::
+
+    l_i = y_i^2 / S_ii - 1                      (0 on average when S is right)
+    r_i <- r_i (1 + a l_i)                      a = 1 / min(n, memory)
+    q_i <- q_i (1 + a l_i (1 - r_i / S_ii))
+    r_i <- clip(r_i, sigma_min^2, sigma_max^2)   q_i <- clip(q_i, q_min, q_max)
+
+``n`` counts the samples, the priors ``sigma^2`` and ``q`` being the first,
+so the estimate is first the running mean of its samples, then an
+exponentially fading one. Both settle where ``E[y_i^2 / S_ii] = 1``, i.e.
+where the mean ``d^2`` is 3: the filter's own consistency. ``q_i`` moves by
+the prediction's share of ``S`` (long gaps, turns) and hardly when the report
+noise dominates; the multiplicative form keeps both positive (``l_i >= -1``
+and ``a <= 1/2``), where the additive innovation form
+``r <- r + a (y y' - H P H' - r)`` goes negative from a too large start and
+then gates good reports out. Outliers do not enter (only gated reports do);
+the estimates are kept across restarts (a position jump is no news about the
+noise). A report's own variance (scalar or per axis, e.g. the diagonal of
+ODOMETRY's ``pose_covariance``), clipped to the same bounds, is used as
+``R`` for that report instead and changes no estimate; a NaN variance means
+"unknown" (the MAVLink convention) and the estimate is used.
+
+Restarts are tentative: until a restarted (or first) state has fused a
+second report, a single outlier restarts it again from that report, so a
+start on an outlier costs one report, not ``reset_after``.
+
+The pure functions :func:`cv_model`, :func:`gated_update`,
+:func:`matched_noise` and :func:`report_noise` are the math; :class:`PoseFilter` is the stateful
+object over a ``filterpy.kalman.KalmanFilter``. Neither has sockets, clocks or
+globals.
 
 Note for filterpy 2.x: measurement vectors are not reshaped for you; ``z``
 must be a ``(3, 1)`` column or the state is silently broadcast to ``(6, 3)``.
@@ -50,6 +100,8 @@ Everything here reshapes ``z`` before calling filterpy.
 
 from __future__ import annotations
 
+import math
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,8 +109,10 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
+from numpy.typing import ArrayLike
 
-__all__ = ["PoseFilterParams", "PoseFilter", "cv_model", "gated_update", "H", "CHI2_3DOF_999"]
+__all__ = ["PoseFilterParams", "PoseFilter", "cv_model", "gated_update", "matched_noise",
+           "report_noise", "H", "CHI2_3DOF_999", "REJECTION_REASONS"]
 
 #: chi-square 99.9 % quantile, 3 degrees of freedom: a 3-D innovation beyond it is an outlier
 CHI2_3DOF_999 = 16.266
@@ -66,45 +120,73 @@ CHI2_3DOF_999 = 16.266
 #: measurement matrix: the reports measure position only
 H = np.hstack([np.eye(3), np.zeros((3, 3))])
 
+#: why a report was not fused (keys of :attr:`PoseFilter.rejections`)
+REJECTION_REASONS = ("outlier", "nonfinite", "variance", "repeat", "backward", "future")
+
 
 @dataclass(frozen=True)
 class PoseFilterParams:
     """Filter tuning.
 
-    ``sigma``: 1-sigma error of one position report per axis (m);
-    ``q``: variance of the (piecewise constant) acceleration between two
-    reports (m^2/s^4) — the software vehicle changes velocity by up to ~1 m/s
-    at a step start (a 30 deg turn at 2 m/s), which ``q`` must keep inside
-    the gate (on the 7.1 path at 4 Hz with 0.5 m noise: ``q = 0.5`` gates 14
-    good reports out of 6,000 and restarts once, ``q = 2`` gates 1, never
-    restarts, RMS error 0.54 m against 0.87 m raw);
+    ``sigma``: prior 1-sigma error of one position report per axis (m), where
+    the online estimate starts; it starts high on purpose (an estimate too
+    large lets every good report in and shrinks within tens of reports, one
+    too small gates good reports out);
+    ``sigma_min``, ``sigma_max``: bounds of the estimated (or reported)
+    1-sigma (m); equal bounds fix the report noise at that value;
+    ``q``: prior variance of the (piecewise constant) acceleration between
+    two reports (m^2/s^4), per axis; ``q_min``, ``q_max`` its bounds (equal:
+    fixed) — the software vehicle changes velocity by up to ~1 m/s at a step
+    start (a 30 deg turn at 2 m/s) and not at all on a straight leg;
+    ``memory``: reports the noise estimates average over (fading memory);
     ``gate``: Mahalanobis d^2 above which a report is an outlier;
-    ``reset_after``: consecutive rejections after which the filter restarts
+    ``reset_after``: consecutive outliers after which the filter restarts
     from the latest report;
+    ``max_dt``: a report more than this after the state's time (s) is a bad
+    timestamp, not a dropout;
+    ``clock_reset_after``: consecutive backward or future reports after which
+    the filter restarts from the latest one;
     ``sigma_v0``: initial 1-sigma velocity uncertainty (m/s).
     """
 
-    sigma: float = 0.5
-    q: float = 2.0
+    sigma: float = 2.0
+    sigma_min: float = 0.05
+    sigma_max: float = 10.0
+    q: float = 1.0
+    q_min: float = 0.01
+    q_max: float = 20.0
+    memory: int = 100
     gate: float = CHI2_3DOF_999
     reset_after: int = 8
+    max_dt: float = 10.0
+    clock_reset_after: int = 4
     sigma_v0: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("sigma", "q", "gate", "sigma_v0"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"pose filter: {name} must be > 0, got {getattr(self, name)}")
-        if self.reset_after < 1:
-            raise ValueError(f"pose filter: reset_after must be >= 1, got {self.reset_after}")
+        for name in ("sigma", "sigma_min", "sigma_max", "q", "q_min", "q_max", "gate", "max_dt",
+                     "sigma_v0"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"pose filter: {name} must be finite and > 0, got {value}")
+        for lo, mid, hi in (("sigma_min", "sigma", "sigma_max"), ("q_min", "q", "q_max")):
+            if not getattr(self, lo) <= getattr(self, mid) <= getattr(self, hi):
+                raise ValueError(f"pose filter: need {lo} <= {mid} <= {hi}, got "
+                                 f"{getattr(self, lo)}, {getattr(self, mid)}, {getattr(self, hi)}")
+        for name in ("memory", "reset_after", "clock_reset_after"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"pose filter: {name} must be >= 1, got {getattr(self, name)}")
 
 
-def cv_model(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    """(F, Q) of the constant-velocity model over ``dt`` s, acceleration variance ``q`` (m^2/s^4)."""
+def cv_model(dt: float, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) of the constant-velocity model over ``dt`` s, acceleration variance ``q``
+    (m^2/s^4, one for all axes or one per axis)."""
     F = np.eye(6)
     F[:3, 3:] = dt * np.eye(3)
-    # filterpy's block form with the state ordered by derivative: [n e d vn ve vd]
-    Q = Q_discrete_white_noise(dim=2, dt=dt, var=q, block_size=3, order_by_dim=False)
-    return F, Q
+    # filterpy's block form with the state ordered by derivative: [n e d vn ve vd]; Q only
+    # couples an axis' position with its own velocity, so per-axis variances scale its blocks
+    Q = Q_discrete_white_noise(dim=2, dt=dt, var=1.0, block_size=3, order_by_dim=False)
+    s = np.sqrt(np.tile(np.broadcast_to(np.asarray(q, dtype=float), (3,)), 2))
+    return F, Q * np.outer(s, s)
 
 
 def gated_update(
@@ -114,17 +196,43 @@ def gated_update(
 
     ``x`` (6, 1) and ``P`` (6, 6) are the prior; ``z`` is a position (3,) or
     (3, 1); when the squared Mahalanobis distance ``d2`` of the innovation
-    exceeds ``gate`` the prior is returned unchanged.
+    exceeds ``gate``, or is NaN, the prior is returned unchanged.
     """
     z = np.asarray(z, dtype=float).reshape(3, 1)
     # y = z - H x ;  S = H P H' + R ;  d^2 = y' S^-1 y
     y = z - H @ x
     S = H @ P @ H.T + R
     d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
-    if d2 > gate:
+    if not d2 <= gate:  # so that a NaN is an outlier too
         return x, P, d2, False
     x, P = kf_update(x, P, z, R, H)
     return x, P, d2, True
+
+
+def matched_noise(
+    r: np.ndarray, q: np.ndarray, y: np.ndarray, s: np.ndarray, a: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis report and acceleration variances ``(r, q)`` after one accepted report whose
+    innovation was ``y`` (3,) with variances ``s = diag(S)`` (3,), sample weight ``a`` in
+    (0, 1/2]; not yet clipped (see the module docstring)."""
+    lam = y**2 / s - 1.0
+    return r * (1.0 + a * lam), q * (1.0 + a * lam * (1.0 - r / s))
+
+
+def report_noise(var: ArrayLike | None, p: PoseFilterParams) -> np.ndarray | None:
+    """``R`` (3, 3) from a report's own variance (m^2, a scalar or one per axis), clipped to
+    ``p``'s bounds; None when it is None or NaN (unknown); ValueError when it is not finite
+    and > 0."""
+    if var is None:
+        return None
+    v = np.asarray(var, dtype=float).reshape(-1)
+    if v.size not in (1, 3):
+        raise ValueError(f"pose filter: a variance is a scalar or one per axis, got {v.size} values")
+    if np.isnan(v).any():
+        return None
+    if not (np.isfinite(v) & (v > 0)).all():
+        raise ValueError(f"pose filter: a variance must be finite and > 0, got {v}")
+    return np.diag(np.clip(np.broadcast_to(v, (3,)), p.sigma_min**2, p.sigma_max**2))
 
 
 class PoseFilter:
@@ -132,27 +240,43 @@ class PoseFilter:
 
     Attributes (read-only for callers):
 
-    ``kf``        the filterpy filter (``kf.x`` (6, 1), ``kf.P`` (6, 6), ``kf.R``, ...)
-    ``time``      vehicle time (s) the state refers to; None before the first report
-    ``last_fix``  vehicle time (s) of the last accepted (or reset) report; None before
-    ``accepted``, ``rejected``, ``resets``   counters of reports fused, gated out, restarts
-    ``last_d2``   Mahalanobis d^2 of the latest report
+    ``kf``          the filterpy filter (``kf.x`` (6, 1), ``kf.P`` (6, 6), ``kf.R`` the
+                    report noise estimate as a (3, 3) matrix, ...)
+    ``noise``       the per-axis report variance estimate (m^2), shape (3,)
+    ``accel``       the per-axis acceleration variance estimate (m^2/s^4), shape (3,)
+    ``time``        vehicle time (s) the state refers to; None before the first report
+    ``last_fix``    vehicle time (s) of the last accepted (or reset) report; None before
+    ``accepted``    reports fused (the first, initialising one included)
+    ``rejections``  reports not fused, by reason (:data:`REJECTION_REASONS`)
+    ``rejected``    the outliers among them (``rejections["outlier"]``)
+    ``resets``, ``clock_resets``   restarts after a position jump, after a clock jump
+    ``last_d2``     Mahalanobis d^2 of the latest gated report
     """
 
     def __init__(self, params: PoseFilterParams | None = None) -> None:
-        self.params = params or PoseFilterParams()
+        p = self.params = params or PoseFilterParams()
         self.kf = KalmanFilter(dim_x=6, dim_z=3)
         self.kf.H = H.copy()
-        self.kf.R = np.eye(3) * self.params.sigma**2
+        self.noise = np.full(3, p.sigma**2)
+        self.accel = np.full(3, p.q)
+        self.kf.R = np.diag(self.noise)
+        self._samples = 1  # the priors count as one sample of the estimates
         self.time: float | None = None
         self.last_fix: float | None = None
-        self.accepted = self.rejected = self.resets = 0
+        self.accepted = self.resets = self.clock_resets = 0
+        self.rejections: Counter[str] = Counter()
         self.last_d2 = 0.0
-        self._streak = 0
+        self._streak = self._clock_streak = 0
+        self._fused = 0  # reports fused since the last (re)start
 
     @property
     def initialised(self) -> bool:
         return self.time is not None
+
+    @property
+    def rejected(self) -> int:
+        """Reports gated out as outliers."""
+        return self.rejections["outlier"]
 
     @property
     def position(self) -> np.ndarray:
@@ -168,50 +292,92 @@ class PoseFilter:
         """Predicted NED position (m) at vehicle time ``t`` (s), state unchanged."""
         if self.time is None:
             raise RuntimeError("pose filter has no report yet")
-        F, Q = cv_model(max(t - self.time, 0.0), self.params.q)
+        if not math.isfinite(t):
+            raise ValueError(f"pose filter: time must be finite, got {t}")
+        F, Q = cv_model(max(t - self.time, 0.0), self.accel)
         x, _ = kf_predict(self.kf.x, self.kf.P, F, Q)
         return x[:3, 0].copy()
 
-    def reset(self, t: float, z: np.ndarray) -> None:
-        """Start over at position ``z`` (m) at vehicle time ``t`` (s), velocity unknown (zero)."""
-        p = self.params
+    def reset(self, t: float, z: ArrayLike, R: np.ndarray | None = None) -> None:
+        """Start over at position ``z`` (m) at vehicle time ``t`` (s), velocity unknown (zero).
+
+        ``R`` (3, 3) is that report's variance (default: the noise estimate).
+        """
+        R = self.kf.R if R is None else R
         self.kf.x = np.vstack([np.asarray(z, dtype=float).reshape(3, 1), np.zeros((3, 1))])
-        self.kf.P = np.diag([p.sigma**2] * 3 + [p.sigma_v0**2] * 3)
+        self.kf.P = np.diag([*np.diag(R), *[self.params.sigma_v0**2] * 3])
         self.time = self.last_fix = t
-        self._streak = 0
+        self._streak = self._clock_streak = 0
+        self._fused = 1
 
     def predict(self, t: float) -> None:
-        """Advance the state to vehicle time ``t`` (s); earlier times are ignored."""
-        if self.time is None or t <= self.time:
+        """Advance the state to vehicle time ``t`` (s); a time not in (time, time + max_dt] is ignored."""
+        if self.time is None or not self.time < t <= self.time + self.params.max_dt:
             return
-        F, Q = cv_model(t - self.time, self.params.q)
+        F, Q = cv_model(t - self.time, self.accel)
         self.kf.predict(F=F, Q=Q)
         self.time = t
 
-    def update(self, t: float, z: np.ndarray) -> bool:
+    def update(self, t: float, z: ArrayLike, var: ArrayLike | None = None) -> bool:
         """Fuse the report ``z`` (NED m) stamped ``t`` (vehicle s); True when accepted.
 
-        The first report initialises the filter; a report older than the state
-        is ignored (False); an outlier leaves the prediction (False).
+        ``var`` (m^2, optional): the report's own variance, a scalar or one per
+        axis; None or NaN: use the online estimate. The first report
+        initialises the filter; a report the filter cannot use is counted in
+        :attr:`rejections` and changes no state (False); an outlier leaves the
+        prediction (False). See the module docstring for the restarts.
         """
+        z = np.asarray(z, dtype=float).reshape(3)
+        if not (math.isfinite(t) and np.isfinite(z).all()):
+            return self._reject("nonfinite")
+        try:
+            R = report_noise(var, self.params)
+        except ValueError:
+            return self._reject("variance")
         if self.time is None:
-            self.reset(t, z)
+            self.reset(t, z, R)
             self.accepted += 1
             return True
-        if t < self.time:
+        if t == self.time:
+            return self._reject("repeat")
+        if not self.time < t <= self.time + self.params.max_dt:
+            self._reject("backward" if t < self.time else "future")
+            self._clock_streak += 1
+            if self._clock_streak >= self.params.clock_reset_after:
+                self.clock_resets += 1
+                self.reset(t, z, R)
             return False
+        self._clock_streak = 0
         self.predict(t)
         kf = self.kf
-        x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R, self.params.gate)
+        x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R if R is None else R, self.params.gate)
         if ok:
+            if R is None:
+                self._learn(z)
             kf.x, kf.P = x, P
             self.accepted += 1
             self.last_fix = t
             self._streak = 0
+            self._fused += 1
             return True
-        self.rejected += 1
+        self._reject("outlier")
         self._streak += 1
-        if self._streak >= self.params.reset_after:
+        if self._streak >= (self.params.reset_after if self._fused > 1 else 1):
             self.resets += 1
-            self.reset(t, z)
+            self.reset(t, z, R)
         return False
+
+    def _reject(self, reason: str) -> bool:
+        self.rejections[reason] += 1
+        return False
+
+    def _learn(self, z: np.ndarray) -> None:
+        """One sample of the noise estimates from the prior in ``kf`` (see the module docstring)."""
+        p, kf = self.params, self.kf
+        y = z - (H @ kf.x)[:, 0]
+        s = np.diag(H @ kf.P @ H.T) + self.noise
+        self._samples = min(self._samples + 1, p.memory)
+        r, q = matched_noise(self.noise, self.accel, y, s, 1.0 / self._samples)
+        self.noise = np.clip(r, p.sigma_min**2, p.sigma_max**2)
+        self.accel = np.clip(q, p.q_min, p.q_max)
+        kf.R = np.diag(self.noise)
