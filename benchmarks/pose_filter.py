@@ -17,8 +17,8 @@ Per cell (one seed each, the same path):
 * NIS: the mean Mahalanobis d^2 of the accepted updates and the 95 % band of the mean of that
   many chi2(3) draws, ``[chi2.ppf(0.025, 3N), chi2.ppf(0.975, 3N)] / N``;
 * the filter's rejections by reason and its restarts; and, for contrast, the fused RMSE of the
-  same filter with the noise fixed at 0.5 m (``sigma_min = sigma_max = 0.5``, the former
-  behaviour).
+  same filter with the noise fixed as it was before it was learnt online: report sigma 0.5 m,
+  acceleration variance 2 m^2/s^4 (:data:`FIXED`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import chi2  # type: ignore[import-untyped]  # (filterpy depends on scipy)
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -163,7 +163,8 @@ def section(duration: float = DURATION) -> tuple[str, dict]:
         f"{OUTLIER_M:.0f} m in a random direction, dropouts; one seed per cell "
         f"(`python benchmarks/pose_filter.py`). RMSE (3-D, m) of the raw good reports and of the "
         f"fused estimate at the same instants (outliers excluded from both); *fixed 0.5 m* is the "
-        f"same filter with the report noise fixed at 0.5 m. NIS: mean d^2 of the accepted "
+        f"same filter with the noise fixed (report sigma 0.5 m, q = 2 m^2/s^4, the former "
+        f"defaults). NIS: mean d^2 of the accepted "
         f"updates and the 95 % band of the mean of that many chi2(3) values.",
         "",
         "| noise (m) | outliers | dropouts | raw RMSE | fused RMSE | fixed 0.5 m | NIS mean | "

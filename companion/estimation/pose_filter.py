@@ -112,7 +112,7 @@ from filterpy.kalman import update as kf_update
 from numpy.typing import ArrayLike
 
 __all__ = ["PoseFilterParams", "PoseFilter", "cv_model", "gated_update", "matched_noise",
-           "report_noise", "H", "CHI2_3DOF_999", "REJECTION_REASONS"]
+           "report_noise", "H", "CHI2_3DOF_999"]
 
 #: chi-square 99.9 % quantile, 3 degrees of freedom: a 3-D innovation beyond it is an outlier
 CHI2_3DOF_999 = 16.266
@@ -120,24 +120,23 @@ CHI2_3DOF_999 = 16.266
 #: measurement matrix: the reports measure position only
 H = np.hstack([np.eye(3), np.zeros((3, 3))])
 
-#: why a report was not fused (keys of :attr:`PoseFilter.rejections`)
-REJECTION_REASONS = ("outlier", "nonfinite", "variance", "repeat", "backward", "future")
-
 
 @dataclass(frozen=True)
 class PoseFilterParams:
     """Filter tuning.
 
     ``sigma``: prior 1-sigma error of one position report per axis (m), where
-    the online estimate starts; it starts high on purpose (an estimate too
-    large lets every good report in and shrinks within tens of reports, one
-    too small gates good reports out);
+    the online estimate starts (it halves at most per report at first, and
+    grows as fast as the reports pass the gate: a start in the middle of the
+    expected range converges within tens of reports either way);
     ``sigma_min``, ``sigma_max``: bounds of the estimated (or reported)
     1-sigma (m); equal bounds fix the report noise at that value;
     ``q``: prior variance of the (piecewise constant) acceleration between
     two reports (m^2/s^4), per axis; ``q_min``, ``q_max`` its bounds (equal:
     fixed) — the software vehicle changes velocity by up to ~1 m/s at a step
-    start (a 30 deg turn at 2 m/s) and not at all on a straight leg;
+    start (a 30 deg turn at 2 m/s) and not at all on a straight leg; below
+    ``q_min = 1`` with exact reports (``sigma_min = 0.1``) such a turn falls
+    outside the gate;
     ``memory``: reports the noise estimates average over (fading memory);
     ``gate``: Mahalanobis d^2 above which a report is an outlier;
     ``reset_after``: consecutive outliers after which the filter restarts
@@ -149,11 +148,11 @@ class PoseFilterParams:
     ``sigma_v0``: initial 1-sigma velocity uncertainty (m/s).
     """
 
-    sigma: float = 2.0
-    sigma_min: float = 0.05
+    sigma: float = 1.0
+    sigma_min: float = 0.1
     sigma_max: float = 10.0
     q: float = 1.0
-    q_min: float = 0.01
+    q_min: float = 1.0
     q_max: float = 20.0
     memory: int = 100
     gate: float = CHI2_3DOF_999
@@ -247,7 +246,8 @@ class PoseFilter:
     ``time``        vehicle time (s) the state refers to; None before the first report
     ``last_fix``    vehicle time (s) of the last accepted (or reset) report; None before
     ``accepted``    reports fused (the first, initialising one included)
-    ``rejections``  reports not fused, by reason (:data:`REJECTION_REASONS`)
+    ``rejections``  reports not fused, by reason: ``outlier``, ``nonfinite``, ``variance``,
+                    ``repeat``, ``backward``, ``future`` (see the module docstring)
     ``rejected``    the outliers among them (``rejections["outlier"]``)
     ``resets``, ``clock_resets``   restarts after a position jump, after a clock jump
     ``last_d2``     Mahalanobis d^2 of the latest gated report
@@ -268,6 +268,8 @@ class PoseFilter:
         self.last_d2 = 0.0
         self._streak = self._clock_streak = 0
         self._fused = 0  # reports fused since the last (re)start
+        #: the latest report if it was gated out: (t, z, R)
+        self._outlier: tuple[float, np.ndarray, np.ndarray | None] | None = None
 
     @property
     def initialised(self) -> bool:
@@ -309,6 +311,7 @@ class PoseFilter:
         self.time = self.last_fix = t
         self._streak = self._clock_streak = 0
         self._fused = 1
+        self._outlier = None
 
     def predict(self, t: float) -> None:
         """Advance the state to vehicle time ``t`` (s); a time not in (time, time + max_dt] is ignored."""
@@ -351,21 +354,39 @@ class PoseFilter:
         self.predict(t)
         kf = self.kf
         x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R if R is None else R, self.params.gate)
+        if not ok and self._outlier is not None and self._agree(*self._outlier, t, z, R):
+            self.resets += 1  # two reports in a row agree with each other, not with us: follow them
+            self.reset(*self._outlier)
+            self.predict(t)
+            x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R if R is None else R,
+                                                  self.params.gate)
         if ok:
-            if R is None:
+            if R is None and self._fused > 1:
                 self._learn(z)
             kf.x, kf.P = x, P
             self.accepted += 1
             self.last_fix = t
             self._streak = 0
             self._fused += 1
+            self._outlier = None
             return True
         self._reject("outlier")
         self._streak += 1
+        self._outlier = (t, z, R)
         if self._streak >= (self.params.reset_after if self._fused > 1 else 1):
             self.resets += 1
             self.reset(t, z, R)
         return False
+
+    def _agree(self, t0: float, z0: np.ndarray, R0: np.ndarray | None, t: float, z: np.ndarray,
+               R: np.ndarray | None) -> bool:
+        """Whether a fresh start at the report ``(t0, z0)`` would pass ``(t, z)`` through the gate."""
+        R0 = self.kf.R if R0 is None else R0
+        x = np.vstack([z0.reshape(3, 1), np.zeros((3, 1))])
+        P = np.diag([*np.diag(R0), *[self.params.sigma_v0**2] * 3])
+        F, Q = cv_model(t - t0, self.accel)
+        x, P = kf_predict(x, P, F, Q)
+        return gated_update(x, P, z, self.kf.R if R is None else R, self.params.gate)[3]
 
     def _reject(self, reason: str) -> bool:
         self.rejections[reason] += 1
