@@ -70,10 +70,16 @@ def test_outlier_gated_then_a_persistent_jump_followed():
     assert not f.update(t + 0.25, np.array([2.0 * (t + 0.25) + 20.0, 5.0, 0.0]))
     assert f.rejected == 1 and f.accepted == before
     assert f.position == pytest.approx([2.0 * (t + 0.25), 0.0, 0.0], abs=1e-3)  # the prediction
-    # the jump persists: the second report agrees with the first, not with the filter: follow them
-    assert f.update(t + 0.5, np.array([2.0 * (t + 0.5) + 20.0, 5.0, 0.0]))
-    assert f.resets == 1 and f.rejected == 1
-    assert f.position == pytest.approx([2.0 * (t + 0.5) + 20.0, 5.0, 0.0], abs=0.1)
+    # the jump persists: follow_after reports in a row agree with each other, not with the
+    # filter, and the last of them is fused into a fresh start from the first
+    n = f.params.follow_after
+    for k in range(2, n):
+        assert not f.update(t + 0.25 * k, np.array([2.0 * (t + 0.25 * k) + 20.0, 5.0, 0.0]))
+    tk = t + 0.25 * n
+    assert f.update(tk, np.array([2.0 * tk + 20.0, 5.0, 0.0]))
+    assert f.resets == 1 and f.rejected == n - 1 and f.time == tk
+    assert f.position == pytest.approx([2.0 * tk + 20.0, 5.0, 0.0], abs=0.1)
+    assert f.update(tk + 0.25, np.array([2.0 * (tk + 0.25) + 20.0, 5.0, 0.0]))
 
 
 def test_reset_after_consecutive_outliers_that_agree_with_nothing():

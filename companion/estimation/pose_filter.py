@@ -17,10 +17,12 @@ them:
   (below), unless a report carries its own variance;
 * a dropout (no report) is nothing to do: the next report predicts over the
   longer interval;
-* after ``reset_after`` consecutive outliers the filter believes the reports
-  again and restarts from the latest one (a real jump of the vehicle's
-  position source, e.g. a USBL fix after a long outage, must not lock the
-  filter out for ever);
+* when the last ``follow_after`` outliers agree with each other (a fresh
+  start from the first fuses the others through the gate) the filter follows
+  them at once (a real jump of the vehicle's position source, e.g. a USBL fix
+  after a long outage, or a turn the model missed); random outliers do not
+  agree; after ``reset_after`` consecutive outliers it restarts from the
+  latest one whatever they are (it must not lock itself out for ever);
 * a report it cannot use is **dropped, counted by reason**
   (:attr:`PoseFilter.rejections`) and changes no state: a non-finite time or
   position (``nonfinite``), a reported variance that is not > 0
@@ -82,9 +84,9 @@ ODOMETRY's ``pose_covariance``), clipped to the same bounds, is used as
 ``R`` for that report instead and changes no estimate; a NaN variance means
 "unknown" (the MAVLink convention) and the estimate is used.
 
-Restarts are tentative: until a restarted (or first) state has fused a
-second report, a single outlier restarts it again from that report, so a
-start on an outlier costs one report, not ``reset_after``.
+Restarts from one report are tentative: until such a state (the first one
+included) has fused a second report, a single outlier restarts it again from
+that report, so a start on an outlier costs one report, not ``reset_after``.
 
 The pure functions :func:`cv_model`, :func:`gated_update`,
 :func:`matched_noise` and :func:`report_noise` are the math; :class:`PoseFilter` is the stateful
@@ -141,6 +143,9 @@ class PoseFilterParams:
     ``gate``: Mahalanobis d^2 above which a report is an outlier;
     ``reset_after``: consecutive outliers after which the filter restarts
     from the latest report;
+    ``follow_after``: consecutive outliers that agree with each other (a
+    fresh start from the first fuses the others) after which the filter
+    follows them at once (a real jump, or a turn the model missed);
     ``max_dt``: a report more than this after the state's time (s) is a bad
     timestamp, not a dropout;
     ``clock_reset_after``: consecutive backward or future reports after which
@@ -157,6 +162,7 @@ class PoseFilterParams:
     memory: int = 100
     gate: float = CHI2_3DOF_999
     reset_after: int = 8
+    follow_after: int = 3
     max_dt: float = 10.0
     clock_reset_after: int = 4
     sigma_v0: float = 2.0
@@ -171,9 +177,10 @@ class PoseFilterParams:
             if not getattr(self, lo) <= getattr(self, mid) <= getattr(self, hi):
                 raise ValueError(f"pose filter: need {lo} <= {mid} <= {hi}, got "
                                  f"{getattr(self, lo)}, {getattr(self, mid)}, {getattr(self, hi)}")
-        for name in ("memory", "reset_after", "clock_reset_after"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"pose filter: {name} must be >= 1, got {getattr(self, name)}")
+        for name, least in (("memory", 1), ("reset_after", 1), ("follow_after", 2),
+                            ("clock_reset_after", 1)):
+            if getattr(self, name) < least:
+                raise ValueError(f"pose filter: {name} must be >= {least}, got {getattr(self, name)}")
 
 
 def cv_model(dt: float, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -216,6 +223,13 @@ def matched_noise(
     (0, 1/2]; not yet clipped (see the module docstring)."""
     lam = y**2 / s - 1.0
     return r * (1.0 + a * lam), q * (1.0 + a * lam * (1.0 - r / s))
+
+
+def start_state(z: ArrayLike, R: np.ndarray, sigma_v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, P)`` of a start at the report ``z`` (m) of variance ``R`` (3, 3), velocity unknown
+    (zero, 1-sigma ``sigma_v0`` m/s)."""
+    x = np.vstack([np.asarray(z, dtype=float).reshape(3, 1), np.zeros((3, 1))])
+    return x, np.diag([*np.diag(R), *[sigma_v0**2] * 3])
 
 
 def report_noise(var: ArrayLike | None, p: PoseFilterParams) -> np.ndarray | None:
@@ -268,8 +282,8 @@ class PoseFilter:
         self.last_d2 = 0.0
         self._streak = self._clock_streak = 0
         self._fused = 0  # reports fused since the last (re)start
-        #: the latest report if it was gated out: (t, z, R)
-        self._outlier: tuple[float, np.ndarray, np.ndarray | None] | None = None
+        #: the latest reports gated out in a row (t, z, R), at most follow_after of them
+        self._gated: list[tuple[float, np.ndarray, np.ndarray | None]] = []
 
     @property
     def initialised(self) -> bool:
@@ -305,13 +319,11 @@ class PoseFilter:
 
         ``R`` (3, 3) is that report's variance (default: the noise estimate).
         """
-        R = self.kf.R if R is None else R
-        self.kf.x = np.vstack([np.asarray(z, dtype=float).reshape(3, 1), np.zeros((3, 1))])
-        self.kf.P = np.diag([*np.diag(R), *[self.params.sigma_v0**2] * 3])
+        self.kf.x, self.kf.P = start_state(z, self.kf.R if R is None else R, self.params.sigma_v0)
         self.time = self.last_fix = t
         self._streak = self._clock_streak = 0
         self._fused = 1
-        self._outlier = None
+        self._gated = []
 
     def predict(self, t: float) -> None:
         """Advance the state to vehicle time ``t`` (s); a time not in (time, time + max_dt] is ignored."""
@@ -354,39 +366,49 @@ class PoseFilter:
         self.predict(t)
         kf = self.kf
         x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R if R is None else R, self.params.gate)
-        if not ok and self._outlier is not None and self._agree(*self._outlier, t, z, R):
-            self.resets += 1  # two reports in a row agree with each other, not with us: follow them
-            self.reset(*self._outlier)
-            self.predict(t)
-            x, P, self.last_d2, ok = gated_update(kf.x, kf.P, z, kf.R if R is None else R,
-                                                  self.params.gate)
+        track = None
+        if not ok:
+            n = self.params.follow_after
+            self._gated = [*self._gated[1 - n:], (t, z, R)]
+            track = self._track(self._gated) if len(self._gated) == n else None
+            if track is not None:  # they agree with each other, not with the state: follow them
+                self.resets += 1
+                self.reset(*self._gated[0])
+                x, P, self.last_d2 = track
+                self.time, self._fused, ok = t, n - 1, True
         if ok:
-            if R is None and self._fused > 1:
+            if R is None and self._fused > 1 and track is None:  # not from a fresh start
                 self._learn(z)
             kf.x, kf.P = x, P
             self.accepted += 1
             self.last_fix = t
             self._streak = 0
             self._fused += 1
-            self._outlier = None
+            self._gated = []
             return True
         self._reject("outlier")
         self._streak += 1
-        self._outlier = (t, z, R)
         if self._streak >= (self.params.reset_after if self._fused > 1 else 1):
             self.resets += 1
             self.reset(t, z, R)
         return False
 
-    def _agree(self, t0: float, z0: np.ndarray, R0: np.ndarray | None, t: float, z: np.ndarray,
-               R: np.ndarray | None) -> bool:
-        """Whether a fresh start at the report ``(t0, z0)`` would pass ``(t, z)`` through the gate."""
-        R0 = self.kf.R if R0 is None else R0
-        x = np.vstack([z0.reshape(3, 1), np.zeros((3, 1))])
-        P = np.diag([*np.diag(R0), *[self.params.sigma_v0**2] * 3])
-        F, Q = cv_model(t - t0, self.accel)
-        x, P = kf_predict(x, P, F, Q)
-        return gated_update(x, P, z, self.kf.R if R is None else R, self.params.gate)[3]
+    def _track(self, reports: list[tuple[float, np.ndarray, np.ndarray | None]]
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """``(x, P, d2)`` of a fresh start at the first of ``reports`` (t, z, R) that fuses all the
+        others through the gate, or None when one of them is gated out."""
+        p = self.params
+        t0, z0, R0 = reports[0]
+        x, P = start_state(z0, self.kf.R if R0 is None else R0, p.sigma_v0)
+        d2 = 0.0
+        for t, z, R in reports[1:]:
+            F, Q = cv_model(t - t0, self.accel)
+            x, P = kf_predict(x, P, F, Q)
+            x, P, d2, ok = gated_update(x, P, z, self.kf.R if R is None else R, p.gate)
+            if not ok:
+                return None
+            t0 = t
+        return x, P, d2
 
     def _reject(self, reason: str) -> bool:
         self.rejections[reason] += 1
