@@ -77,7 +77,9 @@ the prediction's share of ``S`` (long gaps, turns) and hardly when the report
 noise dominates; the multiplicative form keeps both positive (``l_i >= -1``
 and ``a <= 1/2``), where the additive innovation form
 ``r <- r + a (y y' - H P H' - r)`` goes negative from a too large start and
-then gates good reports out. Outliers do not enter (only gated reports do);
+then gates good reports out. Outliers do not enter (only gated reports do),
+nor does the first update after a start (its ``S`` is the start's velocity
+guess ``sigma_v0``, not ``q``);
 the estimates are kept across restarts (a position jump is no news about the
 noise). A report's own variance (scalar or per axis, e.g. the diagonal of
 ODOMETRY's ``pose_covariance``), clipped to the same bounds, is used as
@@ -88,9 +90,9 @@ Restarts from one report are tentative: until such a state (the first one
 included) has fused a second report, a single outlier restarts it again from
 that report, so a start on an outlier costs one report, not ``reset_after``.
 
-The pure functions :func:`cv_model`, :func:`gated_update`,
-:func:`matched_noise` and :func:`report_noise` are the math; :class:`PoseFilter` is the stateful
-object over a ``filterpy.kalman.KalmanFilter``. Neither has sockets, clocks or
+The pure functions :func:`cv_model`, :func:`gated_update`, :func:`start_state`,
+:func:`matched_noise` and :func:`report_noise` are the math; :class:`PoseFilter`
+is the stateful object over a ``filterpy.kalman.KalmanFilter``. Neither has sockets, clocks or
 globals.
 
 Note for filterpy 2.x: measurement vectors are not reshaped for you; ``z``
@@ -113,8 +115,8 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from numpy.typing import ArrayLike
 
-__all__ = ["PoseFilterParams", "PoseFilter", "cv_model", "gated_update", "matched_noise",
-           "report_noise", "H", "CHI2_3DOF_999"]
+__all__ = ["PoseFilterParams", "PoseFilter", "cv_model", "gated_update", "start_state",
+           "matched_noise", "report_noise", "H", "CHI2_3DOF_999"]
 
 #: chi-square 99.9 % quantile, 3 degrees of freedom: a 3-D innovation beyond it is an outlier
 CHI2_3DOF_999 = 16.266
