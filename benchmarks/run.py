@@ -297,27 +297,35 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
                          f"({100 * m.get('speed_ratio', 0):.0f} %) | "
                          f"{m.get('scans_lost_or_incomplete_pct', '-')} % |")
     hostile = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
-    for label, imp in (("clean link", None), ("20 % loss, 5 % duplicates, 0-300 ms jitter", hostile)):
-        with tempfile.TemporaryDirectory() as tmp:
-            try:
-                r = lockstep_mission(MISSIONS / "small.mission.toml", MISSIONS / "small.world.toml",
-                                     Path(tmp), seed=1, impairment=imp, wall_timeout=1200.0)
-            except TimeoutError as exc:
-                lines.append(f"| software vehicle, lockstep, {label} | stalled: {exc} | | | | | |")
-                continue
-        raw[f"small {label}"] = r
-        c, t = r["companion"], r["truth"] or {}
-        lost = 100.0 * (c["lost_scans"] + c["incomplete_scans"]) / max(c["steps"], 1)
-        lines.append(f"| software vehicle, lockstep, {label} | {r['found']}/3 | {c['end']} | "
-                     f"{c['steps']} | - | collisions {t.get('collisions', '-')} | {lost:.1f} % |")
+    for name, n in (("small", 3), ("paper_7_1", 15)):
+        for label, imp in (("clean link", None),
+                           ("20 % loss, 5 % duplicates, 0-300 ms jitter", hostile)):
+            with tempfile.TemporaryDirectory() as tmp:
+                try:
+                    r = lockstep_mission(MISSIONS / f"{name}.mission.toml",
+                                         MISSIONS / f"{name}.world.toml", Path(tmp), seed=1,
+                                         impairment=imp, wall_timeout=3600.0)
+                except TimeoutError as exc:
+                    lines.append(f"| `{name}`, lockstep, {label} | stalled: {exc} | | | | | |")
+                    continue
+            raw[f"{name} {label}"] = r
+            c, t = r["companion"], r["truth"] or {}
+            lost = 100.0 * (c["lost_scans"] + c["incomplete_scans"]) / max(c["steps"], 1)
+            clean = raw.get(f"{name} clean link")
+            ratio = "" if imp is None or clean is None else \
+                f" ({c['steps'] / clean['companion']['steps']:.2f}x clean)"
+            lines.append(f"| `{name}`, software vehicle, lockstep, {label} | {r['found']}/{n} | "
+                         f"{c['end']} | {c['steps']}{ratio} | - | collisions "
+                         f"{t.get('collisions', '-')}, wall {r['wall_s']:.0f} s | {lost:.1f} % |")
     text = "\n".join([
         "The companion as deployed: `python -m companion run` with the MAVLink backend. ArduSub "
         "SITL (`python -m harness.sitl`, `missions/sitl_small`: a 200 m x 200 m slab 40 m deep, 3 "
         "targets; ArduSub's own autopilot at `--speedup 10`, the sonar as the sensors-only "
         "component on its own link, the companion started before ArduSub has a position; the "
         "planned speed is ArduSub's WPNAV_SPEED, 1 m/s). The software vehicle in lockstep on "
-        "`missions/small` (300 m cube, 3 targets, 1 obstacle), seed 1, clean and through the "
-        "hostile-link proxy (both directions impaired).",
+        "`missions/small` (300 m cube, 3 targets, 1 obstacle) and the section 7.1 mission (15 "
+        "targets), seed 1, clean and through the hostile-link proxy (both directions impaired; "
+        "every lockstep exchange waits for the delayed frames, hence the wall time).",
         "",
         "| run | targets | end | steps | GUIDED at (sim s) | mean speed / planned (m/s) | "
         "scans lost or incomplete |",
@@ -400,8 +408,8 @@ def main() -> int:
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
     n3 = args.trials or n3
-    # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link run
-    # can stall (harness.links)
+    # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
+    # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
     todo = args.only or ["speed", "table6", "table5", "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}

@@ -18,7 +18,7 @@ the search starts afresh; a checkpoint of another mission is an error
 ``every`` search steps and once more when the mission ends or is stopped.
 
 The file is a pickle read back through an unpickler that builds only the
-project's own classes (no functions), numpy arrays, ``collections.deque`` and filterpy's
+project's own classes (no functions), numpy arrays, ``collections.deque`` and ``Counter`` and filterpy's
 Kalman filter (anything else — a crafted file naming ``os.system``, say — is
 refused with :class:`CheckpointError`), behind a magic line and a format
 version.
@@ -46,9 +46,10 @@ __all__ = ["MAGIC", "CheckpointError", "Checkpoint", "CheckpointPolicy", "finger
 MAGIC = b"AUVCKPT1\n"
 
 #: what a checkpoint may be built from: the project's modules, numpy's array machinery,
-#: collections.deque, filterpy's Kalman filter (and numpy.linalg.inv, which it keeps)
+#: collections.deque and Counter, filterpy's Kalman filter (and numpy.linalg.inv, which it keeps)
 _ALLOWED = ("companion.", "numpy.", "filterpy.kalman.")
-_ALLOWED_NAMES = {("collections", "deque"), ("numpy", "ndarray"), ("numpy", "dtype")}
+_ALLOWED_NAMES = {("collections", "deque"), ("collections", "Counter"), ("numpy", "ndarray"),
+                  ("numpy", "dtype")}
 
 
 class CheckpointError(ValueError):

@@ -21,7 +21,7 @@ from companion.mission import load_mission
 from companion.process import Companion, CompanionOptions, CompanionResult
 from harness.proxy import Impairment, LossyProxy
 
-__all__ = ["lockstep_mission", "free_udp_port"]
+__all__ = ["lockstep_mission", "interrupted_mission", "free_udp_port"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,9 +39,8 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
     """Fly one lockstep mission; its figures: the companion's summary, the vehicle's ground truth
     (collisions, area exits), wall time and, through the proxy, its counters.
 
-    TimeoutError when the mission has not ended after ``wall_timeout`` s: through the hostile
-    proxy a lockstep exchange has been seen to stall for good (the vehicle sends its step's scan
-    again, the companion hears it and does not answer; not understood yet)."""
+    TimeoutError when the mission has not ended after ``wall_timeout`` s (a lockstep exchange
+    that stalled for good: the vehicle and the companion both resend, so it should not)."""
     out.mkdir(parents=True, exist_ok=True)
     port, report = free_udp_port(), out / "vehicle.json"
     companion = Companion(load_mission(mission),
@@ -79,3 +78,59 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
         result["proxy"] = {"to_companion": proxy.forward.stats.as_dict(),
                            "to_vehicle": proxy.back.stats.as_dict()}
     return result
+
+
+def _companion_process(mission: Path, port: int, out: Path, extra: tuple[str, ...]) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "companion", "run", "--mission", str(mission), "--connect",
+         f"udpin:127.0.0.1:{port}", "--quiet", "--json", str(out / "result.json"),
+         "--timeout", "15", *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
+        stderr=(out / "companion.err").open("a"))
+
+
+def _checkpoint_steps(path: Path) -> int:
+    from companion.checkpoint import load
+
+    return load(path).record.steps if path.exists() else -1  # written atomically: whole or none
+
+
+def interrupted_mission(mission: Path, world: Path, out: Path, *, kill_at: int | None,
+                        seed: int = 1, lockstep: bool = True, speedup: float = 25.0,
+                        companion_args: tuple[str, ...] = (), wall_timeout: float = 300.0) -> dict:
+    """One mission of ``python -m companion run`` (checkpointing every step) against the software
+    vehicle, both as processes over UDP; with ``kill_at``, the companion is SIGKILLed once its
+    checkpoint holds that many steps and started again with the same command.
+
+    The companion's summary (``companion``, of the last one), the vehicle's ground truth
+    (``truth``: steps flown, collisions, ...) and the companions' exit statuses (``exits``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    port, report, ckpt = free_udp_port(), out / "vehicle.json", out / "search.ckpt"
+    args = ("--checkpoint", str(ckpt), "--checkpoint-every", "1", *companion_args,
+            *(("--lockstep",) if lockstep else ()))
+    companion = _companion_process(mission, port, out, args)
+    vehicle = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle", "--mission", str(mission), "--world", str(world),
+         "--seed", str(seed), "--connect", f"udpout:127.0.0.1:{port}", "--report", str(report),
+         *(("--lockstep",) if lockstep else ("--speedup", str(speedup)))],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(out / "vehicle.err").open("w"))
+    exits = []
+    deadline = time.monotonic() + wall_timeout
+    try:
+        if kill_at is not None:
+            while _checkpoint_steps(ckpt) < kill_at and companion.poll() is None:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no checkpoint of step {kill_at} within {wall_timeout:g} s")
+                time.sleep(0.05)
+            companion.kill()
+            exits.append(companion.wait())
+            companion = _companion_process(mission, port, out, args)
+        exits.append(companion.wait(max(deadline - time.monotonic(), 1.0)))
+    finally:
+        for p in (companion, vehicle):
+            if p.poll() is None:
+                p.terminate()  # the vehicle writes its ground-truth report
+                p.wait(10)
+    result = out / "result.json"
+    return {"companion": json.loads(result.read_text()) if result.exists() else None,
+            "truth": json.loads(report.read_text()) if report.exists() else None,
+            "exits": exits}

@@ -9,18 +9,8 @@ no collision, in at most 1.5x the steps of the same mission (same seed) on a cle
 
 from __future__ import annotations
 
-import os
-
-import pytest
-
 from harness.links import lockstep_mission
 from harness.proxy import Impairment
-
-# Opt-in: at the end of the session that wrote it, a longer mission through the proxy stalled
-# for good once (the vehicle sent its step's scan again and again, the companion heard it and
-# did not answer); until that is understood this test could hang or flake in CI.
-pytestmark = pytest.mark.skipif(os.environ.get("AUV_HOSTILE_LINK_TESTS") != "1",
-                                reason="opt-in (AUV_HOSTILE_LINK_TESTS=1): known lockstep stall")
 
 HOSTILE = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
 #: a slab of 3 x 3 cells of 40 m with two targets: ~100 steps, so that the suite stays short

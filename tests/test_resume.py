@@ -26,10 +26,11 @@ import numpy as np
 import pytest
 
 from companion.checkpoint import MAGIC, Checkpoint, CheckpointError, CheckpointPolicy, fingerprint, load, save
+from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
 from companion.executive import MissionExecutive
 from companion.mission import load_mission
 from companion.strategies import STRATEGIES
-from harness.links import free_udp_port
+from harness.links import free_udp_port, interrupted_mission
 from harness.runner import SimBackend
 from sim_vehicle.world import load_world
 
@@ -52,15 +53,21 @@ def test_a_search_restored_from_its_checkpoint_takes_the_same_decisions(tmp_path
     copies: list[SimBackend] = []
     ex = MissionExecutive(searcher, backend, max_steps=CUT + 150)
 
+    pose = PoseFilter(PoseFilterParams())
+    for k in range(20):  # a filter that has learnt something (its noise estimates, counters)
+        pose.update(0.25 * k, np.array([0.5 * k, 0.0, 10.0]) + 0.3 * np.sin(k))
+
     def on_step(step: int, s) -> None:
         if step == CUT - 1:  # the state after step CUT-1, as the companion saves it
-            save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", s, ex.record))
+            save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", s, ex.record, pose))
             copies.append(copy.deepcopy(backend))
 
     ex.on_step = on_step
     whole = ex.run()
     ckpt = load(path)
     assert ckpt.record.steps == CUT and not ckpt.finished
+    assert ckpt.pose_filter is not None and ckpt.pose_filter.accepted == pose.accepted
+    np.testing.assert_array_equal(ckpt.pose_filter.position, pose.position)
     # the vehicle copied at the checkpoint still waits for step CUT-1's answer: give it
     (vehicle,) = copies
     last = ckpt.record.records[-1]
@@ -150,72 +157,32 @@ def _vehicle(port: int, report: Path, *extra: str) -> subprocess.Popen:
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _companion(port: int, out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "companion", "run", "--mission", str(MISSION), "--connect",
-         f"udpin:127.0.0.1:{port}", "--quiet", "--json", str(out / "result.json"),
-         "--timeout", "15", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True)
-
-
 def _steps_in(path: Path) -> int:
-    try:
-        return load(path).record.steps
-    except CheckpointError:  # not written yet
-        return -1
-
-
-def _mission(tmp_path: Path, name: str, kill_at: int | None, *extra: str,
-             vehicle_extra: tuple[str, ...] = ()) -> tuple[dict, dict, list[str]]:
-    """One mission; with ``kill_at``, the companion is SIGKILLed once its checkpoint has that
-    many steps and started again with the same command. Its summary, the vehicle's report and
-    the companions' stderr."""
-    out = tmp_path / name
-    out.mkdir()
-    port, report, ckpt = free_udp_port(), out / "vehicle.json", out / "search.ckpt"
-    args = ("--checkpoint", str(ckpt), "--checkpoint-every", "1", *extra)
-    companion = _companion(port, out, *args)
-    vehicle = _vehicle(port, report, *vehicle_extra)
-    errors = []
-    try:
-        if kill_at is not None:
-            deadline = time.monotonic() + 120
-            while _steps_in(ckpt) < kill_at and companion.poll() is None:
-                assert time.monotonic() < deadline, "no checkpoint of that step"
-                time.sleep(0.05)
-            assert companion.poll() is None, companion.communicate()
-            companion.send_signal(signal.SIGKILL)
-            errors.append(companion.communicate()[1])
-            companion = _companion(port, out, *args)
-        companion.wait(150)
-        errors.append(companion.communicate()[1])
-    finally:
-        for p in (companion, vehicle):
-            if p.poll() is None:
-                p.terminate()
-                p.wait(10)
-    assert companion.returncode == 0, errors
-    return json.loads((out / "result.json").read_text()), json.loads(report.read_text()), errors
+    return load(path).record.steps if path.exists() else -1  # written atomically: whole or none
 
 
 def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_percent(tmp_path):
-    whole, whole_truth, _ = _mission(tmp_path, "whole", None, "--lockstep",
-                                     vehicle_extra=("--lockstep",))
-    assert whole["end"] == "done" and whole["targets_confirmed"] == 3
-    half = whole["steps"] // 2
-    cut, truth, errors = _mission(tmp_path, "cut", half, "--lockstep",
-                                  vehicle_extra=("--lockstep",))
-    assert cut["resumed_at_step"] is not None and cut["resumed_at_step"] >= half
-    assert cut["end"] == "done" and cut["targets_confirmed"] == 3
+    whole = interrupted_mission(MISSION, WORLD, tmp_path / "whole", kill_at=None)
+    assert whole["exits"] == [0] and whole["companion"]["end"] == "done"
+    assert whole["companion"]["targets_confirmed"] == 3
+    half = whole["companion"]["steps"] // 2
+    cut = interrupted_mission(MISSION, WORLD, tmp_path / "cut", kill_at=half)
+    c, truth = cut["companion"], cut["truth"]
+    assert cut["exits"] == [-signal.SIGKILL, 0]
+    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= half
+    assert c["end"] == "done" and c["targets_confirmed"] == 3
     assert truth["collisions"] == 0 and truth["area_exits"] == 0
     # the steps the vehicle flew, the lost ones included
-    assert truth["steps"] <= 1.05 * whole_truth["steps"], (truth["steps"], whole_truth["steps"])
+    steps, before = truth["steps"], whole["truth"]["steps"]
+    assert steps <= 1.05 * before, (steps, before)
 
 
-def test_killed_halfway_in_real_time_the_companion_resumes_and_finds_every_target(tmp_path):
-    cut, truth, _ = _mission(tmp_path, "rt", 150, vehicle_extra=("--speedup", "25"))
-    assert cut["resumed_at_step"] is not None and cut["resumed_at_step"] >= 150
-    assert cut["end"] == "done" and cut["targets_confirmed"] == 3
+def test_killed_in_real_time_the_companion_resumes_and_finds_every_target(tmp_path):
+    cut = interrupted_mission(MISSION, WORLD, tmp_path / "rt", kill_at=150, lockstep=False)
+    c, truth = cut["companion"], cut["truth"]
+    assert cut["exits"] == [-signal.SIGKILL, 0]
+    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= 150
+    assert c["end"] == "done" and c["targets_confirmed"] == 3
     assert truth["collisions"] == 0 and truth["area_exits"] == 0
 
 
@@ -225,7 +192,11 @@ def test_sigterm_writes_the_summary_the_json_and_the_checkpoint_and_applies_on_e
     out = tmp_path / "term"
     out.mkdir()
     port, report, ckpt = free_udp_port(), out / "vehicle.json", out / "search.ckpt"
-    companion = _companion(port, out, "--lockstep", "--checkpoint", str(ckpt), "--on-exit", action)
+    companion = subprocess.Popen(
+        [sys.executable, "-m", "companion", "run", "--mission", str(MISSION), "--connect",
+         f"udpin:127.0.0.1:{port}", "--quiet", "--json", str(out / "result.json"), "--lockstep",
+         "--checkpoint", str(ckpt), "--on-exit", action], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
     vehicle = _vehicle(port, report, "--lockstep")
     try:
         deadline = time.monotonic() + 60
