@@ -17,6 +17,10 @@ Every trial is the companion's mission executive over the simulator's models
 
 3. Speed: steps per second of the in-process runner, and the per-step latency
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
+4. Robustness: the pose filter over noise, outliers and dropouts
+   (``benchmarks/pose_filter.py``), a companion killed mid-mission and resumed
+   (``benchmarks/resume.py``), and, on request (``--only realworld``), ArduSub
+   SITL and the hostile-link missions.
 
 Every figure on the page comes from this script; nothing is typed in by hand
 except the paper's own numbers and a few independent estimates under the same
@@ -41,6 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks import pose_filter, resume  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
 from harness.cli import summarise  # noqa: E402
@@ -375,7 +380,9 @@ TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "realworld": "Real autopilot and lossy link",
           "table5": "Table 5: attraction sources on and off, per target",
           "table6": "Table 6: total uncertainty every 600 steps",
-          "speed": "Speed"}
+          "speed": "Speed",
+          "pose_filter": "Pose filter: fused against raw over noise, outliers and dropouts",
+          "resume": "Crash and resume"}
 
 
 def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
@@ -386,7 +393,8 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "mismatch", "realworld", "table5", "table6", "speed"):
+    for name in ("table3", "mismatch", "realworld", "resume", "pose_filter", "table5", "table6",
+                 "speed"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -410,7 +418,7 @@ def main() -> int:
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
-    todo = args.only or ["speed", "table6", "table5", "mismatch", "table3"]
+    todo = args.only or ["speed", "pose_filter", "resume", "table6", "table5", "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -421,7 +429,8 @@ def main() -> int:
         fn = {"table3": lambda: table3(n3, args.workers), "table5": lambda: table5(n5, args.workers),
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
-              "realworld": lambda: realworld(args.ardusub)}[name]
+              "realworld": lambda: realworld(args.ardusub),
+              "pose_filter": pose_filter.section, "resume": resume.section}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}
