@@ -417,8 +417,10 @@ class MissionConfig:
         The grid and lattice limits (:func:`lattice_problem`); the step (:func:`step_problem`,
         at most ``MAX_STEPS_PER_CELL`` steps a cell, no step longer than the area's smallest
         side); the attraction influence (at most ``MAX_BALL_CELLS`` cells); every length
-        outside ``[area]`` at most the area's diagonal (the sonar's range and lattice spacing
-        have their own bounds); ``p_min < p0 <`` Eq. 14's ``p_max``.
+        outside ``[area]`` at most ``MAX_COORDINATE`` (longer than the area is harmless — the
+        default attraction influence is longer than a small area — but a length near the float
+        limit overflows; the sonar's range and lattice spacing have their own bounds);
+        ``p_min < p0 <`` Eq. 14's ``p_max``.
         """
         a, p = self.area, self.planner
         found = lattice_problem(a.size, a.cell, self.sonar.sample_spacing, self.sonar.range) \
@@ -446,9 +448,9 @@ class MissionConfig:
             for f in dataclasses.fields(cls):
                 value = getattr(table, f.name)
                 if f.metadata.get("units") == "m" and (section, f.name) not in _OWN_BOUNDS \
-                        and value > a.diagonal:
+                        and value > MAX_COORDINATE:
                     return f"[{section}] {f.name}", (
-                        f"{value:g} m is longer than the area's diagonal {a.diagonal:g} m")
+                        f"{value:g} m is longer than the limit {MAX_COORDINATE:g} m")
         pr = self.probability
         p_max = pr.p_max(self.sonar.pd, self.sonar.pf)
         if not pr.p_min < pr.p0 < p_max:
@@ -457,7 +459,7 @@ class MissionConfig:
         return None
 
 
-#: Lengths (m) exempt from the area's diagonal: the sonar may reach beyond a small area (its
-#: range has its own bounds) and a spacing of a cell or more means one point a cell.
+#: Lengths (m) with bounds of their own: the sonar's range, and its lattice spacing (a spacing of
+#: a cell or more means one point a cell).
 _OWN_BOUNDS = {("sonar", "range"), ("sonar", "sample_spacing")}
 

@@ -100,8 +100,8 @@ MISSION_CASES = [
      "flies 1000 m a step, longer than the area's smallest side 300 m"),
     # lengths, coordinates, ranges
     ({"suspect": {"cluster_radius": 1e300}}, "[suspect] cluster_radius",
-     "longer than the area's diagonal 519.615 m"),
-    ({"planner": {"safety_margin": 1e4}}, "[planner] safety_margin", "longer than the area's diagonal"),
+     "longer than the limit 1e+07 m"),
+    ({"planner": {"safety_margin": 1e8}}, "[planner] safety_margin", "longer than the limit"),
     ({"area": {"origin": [1e300, 0.0, 0.0]}}, "origin", "must be <= 10000000.0"),
     ({"area": {"cell": 400.0}}, "[area]", "cell 400 is larger than the size"),
     ({"sonar": {"range": 1e300}}, "range", "must be <= 1000.0"),
