@@ -33,6 +33,7 @@ from companion.strategies import STRATEGIES
 from harness.links import free_udp_port, interrupted_mission
 from harness.runner import SimBackend
 from sim_vehicle.world import load_world
+from tests.test_lossy_link import TINY_MISSION, TINY_WORLD
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "small.mission.toml"
@@ -161,16 +162,25 @@ def _steps_in(path: Path) -> int:
     return load(path).record.steps if path.exists() else -1  # written atomically: whole or none
 
 
+def _tiny(tmp_path: Path) -> tuple[Path, Path]:
+    """The two-target 3 x 3-cell slab of the lossy-link test (~100 steps: the suite stays short)."""
+    mission, world = tmp_path / "tiny.mission.toml", tmp_path / "tiny.world.toml"
+    mission.write_text(TINY_MISSION)
+    world.write_text(TINY_WORLD)
+    return mission, world
+
+
 def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_percent(tmp_path):
-    whole = interrupted_mission(MISSION, WORLD, tmp_path / "whole", kill_at=None)
+    mission, world = _tiny(tmp_path)
+    whole = interrupted_mission(mission, world, tmp_path / "whole", kill_at=None)
     assert whole["exits"] == [0] and whole["companion"]["end"] == "done"
-    assert whole["companion"]["targets_confirmed"] == 3
+    assert whole["companion"]["targets_confirmed"] == 2
     half = whole["companion"]["steps"] // 2
-    cut = interrupted_mission(MISSION, WORLD, tmp_path / "cut", kill_at=half)
+    cut = interrupted_mission(mission, world, tmp_path / "cut", kill_at=half)
     c, truth = cut["companion"], cut["truth"]
     assert cut["exits"] == [-signal.SIGKILL, 0]
     assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= half
-    assert c["end"] == "done" and c["targets_confirmed"] == 3
+    assert c["end"] == "done" and c["targets_confirmed"] == 2
     assert truth["collisions"] == 0 and truth["area_exits"] == 0
     # the steps the vehicle flew, the lost ones included
     steps, before = truth["steps"], whole["truth"]["steps"]
@@ -178,11 +188,12 @@ def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_pe
 
 
 def test_killed_in_real_time_the_companion_resumes_and_finds_every_target(tmp_path):
-    cut = interrupted_mission(MISSION, WORLD, tmp_path / "rt", kill_at=150, lockstep=False)
+    mission, world = _tiny(tmp_path)
+    cut = interrupted_mission(mission, world, tmp_path / "rt", kill_at=40, lockstep=False)
     c, truth = cut["companion"], cut["truth"]
     assert cut["exits"] == [-signal.SIGKILL, 0]
-    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= 150
-    assert c["end"] == "done" and c["targets_confirmed"] == 3
+    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= 40
+    assert c["end"] == "done" and c["targets_confirmed"] == 2
     assert truth["collisions"] == 0 and truth["area_exits"] == 0
 
 
