@@ -1,46 +1,101 @@
-"""Command line of the companion: ``python -m companion {run,review,params} ...``.
+"""Command line of the companion: ``python -m companion {run,review,params,init} ...``
+(installed: ``auv-companion``).
 
 * ``run`` is the companion process over MAVLink (:mod:`companion.run_command`).
 * ``review`` turns a mission's ``.tlog`` into a report (:mod:`companion.review.command`).
 * ``params`` prints every mission parameter table (the mission-file reference).
+* ``init DIR`` copies the example mission and world files shipped with the package into DIR,
+  a start for an installed user (in a source checkout they are ``missions/``).
 
 Errors in files or arguments are one line on stderr and exit status 2.
 In-process missions with the simulator (``batch``) are the harness's:
 ``python -m harness batch`` (the companion never imports the simulator).
+
+Start-up stays small: a subcommand's module (and with it the MAVLink dialect, the maps, the
+pose filter's scipy) is imported only when that subcommand is on the command line, so
+``--help``, ``--version`` and ``run --help`` load none of the run machinery. ``--version`` is on
+the main command; a closed stdout (``params | head``) ends quietly with status 141
+(:func:`companion.cli_args.quiet_broken_pipe`).
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
-from companion.config import TABLES
-from companion.params import ConfigError, describe
-from companion.review.command import add_review_arguments, review_command
-from companion.run_command import add_run_arguments, run_command
+from companion.cli_args import add_version, prog_name, quiet_broken_pipe
 
-__all__ = ["main", "build_parser", "params_markdown"]
+__all__ = ["main", "build_parser", "params_markdown", "init_command", "examples_dir", "COMMANDS"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+@dataclass(frozen=True)
+class Subcommand:
+    """A subcommand: its help, and where its arguments are declared and what runs it
+    (``module``'s functions ``declare(parser)`` and ``execute(args) -> exit status``)."""
+
+    help: str
+    description: str
+    module: str
+    declare: str
+    execute: str
+
+    def load(self, name: str) -> Any:
+        # __import__ (what an import statement runs) rather than importlib.import_module, so
+        # the module shows in ``python -X importtime`` traces
+        return getattr(__import__(self.module, fromlist=[name]), name)
+
+
+COMMANDS: dict[str, Subcommand] = {
+    "run": Subcommand("the companion process over MAVLink (against a vehicle or SITL)",
+                      "Search over MAVLink: GUIDED position setpoints from sonar scans.",
+                      "companion.run_command", "add_run_arguments", "run_command"),
+    "review": Subcommand("turn a mission log (.tlog) into a report with plots",
+                         "Review a mission from its .tlog: figures, events, an HTML page with plots.",
+                         "companion.review.command", "add_review_arguments", "review_command"),
+    "params": Subcommand("print every mission parameter table (markdown)",
+                         "Print the mission-file reference generated from the parameter tables.",
+                         __name__, "_add_params_arguments", "_params_command"),
+    "init": Subcommand("copy the example mission and world files into a directory",
+                       "Copy the example missions shipped with the package (mission and world "
+                       "files, TOML) into DIR, to edit and fly. Existing files are never overwritten.",
+                       __name__, "_add_init_arguments", "init_command"),
+}
+
+
+def build_parser(commands: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; the arguments of ``commands`` only (default: all) are declared, the others'
+    modules are not imported (their names and help are listed all the same)."""
     p = argparse.ArgumentParser(
-        prog="python -m companion",
+        prog=prog_name("companion"),
         description="AUV target search on real-time perception maps (Li et al., Machines 2021).",
     )
+    add_version(p)
     sub = p.add_subparsers(dest="command", required=True)
-    add_run_arguments(sub.add_parser(
-        "run", help="the companion process over MAVLink (against a vehicle or SITL)",
-        description="Search over MAVLink: GUIDED position setpoints from sonar scans."))
-    add_review_arguments(sub.add_parser(
-        "review", help="turn a mission log (.tlog) into a report with plots",
-        description="Review a mission from its .tlog: figures, events, an HTML page with plots."))
-    sub.add_parser("params", help="print every mission parameter table (markdown)",
-                   description="Print the mission-file reference generated from the parameter tables.")
+    for name, cmd in COMMANDS.items():
+        sp = sub.add_parser(name, help=cmd.help, description=cmd.description)
+        if commands is None or name in commands:
+            cmd.load(cmd.declare)(sp)
     return p
+
+
+def _add_params_arguments(p: argparse.ArgumentParser) -> None:
+    """``params`` takes no options."""
+
+
+def _params_command(args: argparse.Namespace) -> int:
+    print(params_markdown())
+    return 0
 
 
 def params_markdown() -> str:
     """The mission-file reference: one table per section."""
+    from companion.config import TABLES
+    from companion.params import describe
+
     out = ["# Mission-file reference", "",
            "Generated by `python -m companion params` from `companion/config.py`.", ""]
     for section, cls in TABLES.items():
@@ -52,15 +107,54 @@ def params_markdown() -> str:
     return "\n".join(out)
 
 
+def examples_dir() -> Path:
+    """Where the example missions are: ``companion/examples`` when installed (the wheel maps the
+    repository's ``missions/`` there), else the source checkout's ``missions/``."""
+    here = Path(__file__).resolve().parent
+    packaged = here / "examples"
+    return packaged if packaged.is_dir() else here.parent / "missions"
+
+
+def _add_init_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", type=Path, metavar="DIR", help="directory to copy into (made if missing)")
+
+
+def init_command(args: argparse.Namespace) -> int:
+    """Copy the example TOML files into ``args.dir``; none is copied if any would overwrite a
+    file there (a ``ValueError`` naming them)."""
+    sources = sorted(examples_dir().glob("*.toml"))
+    if not sources:
+        raise ValueError(f"no example missions found in {examples_dir()} (a broken install?)")
+    if args.dir.exists() and not args.dir.is_dir():
+        raise ValueError(f"{args.dir} exists and is not a directory")
+    clash = [s.name for s in sources if (args.dir / s.name).exists()]
+    if clash:
+        raise ValueError(f"{args.dir} already has {', '.join(clash)}; nothing copied")
+    args.dir.mkdir(parents=True, exist_ok=True)
+    for s in sources:
+        shutil.copyfile(s, args.dir / s.name)
+    print(f"copied {len(sources)} files into {args.dir}: {', '.join(s.name for s in sources)}")
+    mission, world = args.dir / "small.mission.toml", args.dir / "small.world.toml"
+    if mission.exists() and world.exists():
+        print(f"try: auv-harness batch --mission {mission} --world {world}")
+    return 0
+
+
+def _chosen(argv: list[str]) -> list[str]:
+    """The subcommand named on the command line (the first word that is not an option; the main
+    command's own options take no value), as a list for :func:`build_parser`."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    return [first] if first in COMMANDS else []
+
+
+@quiet_broken_pipe
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(_chosen(argv)).parse_args(argv)
+    from companion.params import ConfigError
+
     try:
-        if args.command == "run":
-            return run_command(args)
-        if args.command == "review":
-            return review_command(args)
-        print(params_markdown())
-        return 0
+        return int(COMMANDS[args.command].load(COMMANDS[args.command].execute)(args))
     except (ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

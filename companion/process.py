@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.checkpoint import Checkpoint, CheckpointPolicy, fingerprint, save
+from companion.cli_args import ON_EXIT
 from companion.config import MissionConfig
 from companion.estimation.pose_filter import PoseFilter
 from companion.executive import CompanionOptions, MavlinkBackend, MissionExecutive, MissionRecord
@@ -40,9 +41,6 @@ from companion.strategies import STRATEGIES, Searcher
 
 __all__ = ["CompanionOptions", "CompanionResult", "Companion", "run_companion", "matched_speed",
            "ON_EXIT"]
-
-#: what the vehicle is told when the companion is stopped mid-search (the first is the default)
-ON_EXIT = ("hold", "surface", "disarm")
 
 
 @dataclass

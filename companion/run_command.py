@@ -22,12 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
-from companion.checkpoint import CheckpointPolicy
-from companion.cli_args import positive_int
-from companion.link import LinkError
-from companion.link.signing import load_key
-from companion.mission import load_mission
-from companion.process import ON_EXIT, CompanionOptions, run_companion
+from companion.cli_args import ON_EXIT, positive_int
 from companion.progress import Progress
 from companion.strategies import STRATEGIES
 
@@ -90,6 +85,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """Run the companion as the parsed ``args`` say; print the summary; exit status."""
+    # the run machinery (dialect, pose filter, scipy) is imported here, not for ``run --help``
+    from companion.checkpoint import CheckpointPolicy
+    from companion.link import LinkError
+    from companion.link.signing import load_key
+    from companion.mission import load_mission
+    from companion.process import CompanionOptions, run_companion
+
     cfg = load_mission(args.mission)
     if args.max_steps is not None:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,

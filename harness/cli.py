@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.cli_args import positive_int
+from companion.cli_args import add_version, positive_int, prog_name, quiet_broken_pipe
 from companion.config import MissionConfig
 from companion.mission import load_mission
 from companion.params import ConfigError, from_mapping
@@ -34,9 +34,10 @@ __all__ = ["main", "build_parser", "configure", "summarise"]
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m harness",
+        prog=prog_name("harness"),
         description="The companion's search and the software vehicle's models, joined in-process.",
     )
+    add_version(p)
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser(
         "batch",
@@ -162,6 +163,7 @@ def _batch(args: argparse.Namespace) -> int:
     return 0
 
 
+@quiet_broken_pipe
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:

@@ -19,6 +19,7 @@ import signal
 import sys
 from pathlib import Path
 
+from companion.cli_args import add_version, prog_name, quiet_broken_pipe
 from companion.mission import load_mission
 from companion.params import ConfigError
 from sim_vehicle.world import empty_world_warning, load_world
@@ -61,8 +62,9 @@ def _param(text: str) -> tuple[str, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m sim_vehicle", description=(
+    p = argparse.ArgumentParser(prog=prog_name("sim_vehicle"), description=(
         "ArduSub-like software vehicle with simulated sonar and camera, over MAVLink 2."))
+    add_version(p)
     p.add_argument("--mission", required=True, type=Path, help="mission file (TOML)")
     p.add_argument("--world", required=True, type=Path, help="world file (TOML, ground truth)")
     p.add_argument("--connect", help="pymavlink connection string to the companion/GCS, e.g. "
@@ -92,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@quiet_broken_pipe
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

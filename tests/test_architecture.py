@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("companion", "sim_vehicle", "harness")
 #: what the software vehicle may import of the companion: the protocol both sides speak
 SHARED = ("companion.config", "companion.params", "companion.mission", "companion.geometry",
-          "companion.observations", "companion.dialect", "companion.link.signing",
+          "companion.cli_args", "companion.observations", "companion.dialect", "companion.link.signing",
           "companion.link.statustext", "companion.link.transport")
 
 
@@ -112,5 +112,5 @@ def test_companion_run_help_loads_no_simulator_module():
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode == 0 and "usage" in p.stdout
     loaded = [ln.rsplit("|", 1)[-1].strip() for ln in p.stderr.splitlines() if "|" in ln]
-    assert any(m.startswith("companion.process") for m in loaded)  # the trace is real
+    assert "companion.run_command" in loaded  # the trace is real
     assert not [m for m in loaded if m.split(".")[0] in ("sim_vehicle", "harness")]
