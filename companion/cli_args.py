@@ -9,7 +9,8 @@ one clear error each, the program name and ``--version``, and a quiet end on a c
   (``python -m companion params | head``) the command stops writing, prints no traceback and
   exits with :data:`BROKEN_PIPE_STATUS` (141 = 128 + SIGPIPE, what a shell reports for a
   program ended by a closed pipe, so ``set -o pipefail`` still sees it). A ``BrokenPipeError``
-  from anything else (a TCP link) is not swallowed.
+  from anything else (a TCP link) is not swallowed. (argparse's own ``--help`` and usage output
+  ignores a failed write itself: those end quietly with their usual status.)
 """
 
 from __future__ import annotations
