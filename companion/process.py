@@ -37,6 +37,7 @@ class CompanionResult(MissionRecord):
     reboots: int = 0
     planned_speed: float = 0.0
     statustexts: list[tuple[int, int, str]] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
     sent: int = 0
     received: int = 0
 
@@ -60,7 +61,7 @@ class CompanionResult(MissionRecord):
             "pose_rejected": self.pose_rejected, "pose_resets": self.pose_resets,
             "watchdog_trips": self.watchdog_trips, "vehicle_reboots": self.reboots,
             "paused_steps": self.paused_steps, "messages_sent": self.sent,
-            "messages_received": self.received,
+            "messages_received": self.received, "rejected": self.rejected,
         }
 
 
@@ -117,7 +118,8 @@ class Companion:
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
             reboots=b.reboots, planned_speed=self.cfg.planner.speed,
-            statustexts=b.statustexts, sent=b.link.sent, received=b.link.received)
+            statustexts=b.statustexts, rejected=b.rejections.as_dict(), sent=b.link.sent,
+            received=b.link.received)
 
 
 def run_companion(cfg: MissionConfig, opts: CompanionOptions,

@@ -19,15 +19,29 @@ goes on). A request left unanswered is retried the same way, but
 :class:`~companion.link.LinkTimeout`: a vehicle that hears us answers, even
 to say no.
 The same happens after the vehicle **rebooted** — its ``time_boot_ms`` went
-back by more than :data:`REBOOT_BACKSTEP_MS`, to within
-:data:`REBOOT_NEAR_BOOT_MS` of boot, in two timed messages in a row (a late
-or duplicated message is not a reboot), or its heartbeats stopped for
+back to near boot in two timed messages in a row (a late or duplicated
+message is not a reboot; :class:`~companion.link.MessageCache`), or its heartbeats stopped for
 :data:`HEARTBEAT_LOSS` wall seconds — : the link state (clock, pose filter,
 scan assembly) starts again, the vehicle is taken back to GUIDED and armed,
 and the *same* search carries on. A vehicle switched out of GUIDED or
 disarmed *without* a reboot is a pilot taking over: the search pauses and
 the companion does not fight the pilot; it resumes when the pilot gives
 GUIDED and arming back.
+
+**Nothing is acted on unchecked.** Every message from the vehicle's system
+is checked before it reaches the clock, the pose filter, the scan assembler
+or the engage state: the component it must come from (:data:`SOURCES`: the
+autopilot's telemetry from 1, the sonar's and camera's from 158), its fields
+(:func:`~companion.link.codec.check_fields`: finite, within the area and the
+sonar's reach, a sane range, radius and contact count; a heartbeat of
+another vehicle type than the one adopted), its stamp
+(:meth:`~companion.link.MessageCache.admit`: not far in the vehicle clock's
+future, not behind its stream's last stamp), and for a camera verdict that
+it answers the request outstanding. A message that fails is dropped and
+counted per reason in ``rejections`` (``"KIND:reason"``), told to the
+vehicle (STATUSTEXT) and the log at most once per reason every
+:data:`~companion.link.statustext.REPORT_INTERVAL` s; it changes nothing
+else. Messages of other systems are routed, never acted on.
 
 **Observations.** Each sonar scan (``AUV_SONAR_SCAN`` + its contacts,
 assembled by :class:`~companion.link.ScanAssembler`: contacts matched to their
@@ -88,6 +102,8 @@ with :meth:`skip_step` (``AUV_STEP_DONE`` in lockstep).
 
 from __future__ import annotations
 
+import logging
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -112,24 +128,31 @@ from companion.link import (
     Transport,
     verdict_from_msg,
 )
-from companion.link.codec import ned
+from companion.link.cache import REBOOT
+from companion.link.codec import FieldLimits, check_fields, ned
 from companion.link.commands import GUIDED
-from companion.link.statustext import StatusTextAssembler
+from companion.link.statustext import Rejections, StatusTextAssembler
 from companion.observations import Verdict
 from companion.strategies import STRATEGIES
 
-__all__ = ["CompanionOptions", "MavlinkBackend", "COMPANION_COMPONENT", "TRACKING_TOLERANCE"]
+__all__ = ["CompanionOptions", "MavlinkBackend", "COMPANION_COMPONENT", "TRACKING_TOLERANCE",
+           "field_limits"]
+
+log = logging.getLogger(__name__)
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 SENSORS = mavlink.MAV_COMP_ID_PERIPHERAL  # 158
 #: m: off the setpoint before last by at most this, the vehicle is taken to be tracking the setpoints
 TRACKING_TOLERANCE = 1.0
-#: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
-REBOOT_BACKSTEP_MS = 1000
-#: ms: ... and stamped this soon after boot (a rebooted vehicle's clock starts near 0; a late
-#: message in mid-mission is stamped long after boot)
-REBOOT_NEAR_BOOT_MS = 60_000
+#: ms: how far behind the last one a sensor frame's stamp may be (frames reordered by jitter);
+#: the autopilot's own streams may not go back at all
+SENSOR_LATE_MS = 10_000
+#: contacts a scan may hold beyond one (false) contact per cell: the real targets and obstacles
+CONTACT_SLACK = 256
+#: the component each message the companion acts on must come from
+SOURCES = {"LOCAL_POSITION_NED": AUTOPILOT, "ATTITUDE": AUTOPILOT, "AUV_SONAR_SCAN": SENSORS,
+           "AUV_SONAR_CONTACT": SENSORS, "AUV_CAMERA_VERDICT": SENSORS}
 #: wall s without an autopilot heartbeat after which the vehicle is taken to be lost (it may reboot)
 HEARTBEAT_LOSS = 3.0
 #: s between attempts to engage (vehicle or wall time, whichever passes first): doubling
@@ -194,6 +217,14 @@ class CompanionOptions:
             raise ValueError(f"watchdog must be > 0 s, got {self.watchdog}")
 
 
+def field_limits(cfg: MissionConfig) -> FieldLimits:
+    """What the vehicle's messages may carry on this mission: poses within the sonar's range of
+    the area, at most one contact per cell of the area and :data:`CONTACT_SLACK` more."""
+    a = cfg.area
+    cells = math.prod(round(s / a.cell) for s in a.size)
+    return FieldLimits.of(a.origin, a.size, cfg.sonar.range, min(cells + CONTACT_SLACK, 0xFFFF))
+
+
 def _ms(t: float) -> int:
     """Vehicle seconds as time_boot_ms."""
     return int(round(t * 1000.0))
@@ -212,18 +243,22 @@ class MavlinkBackend:
     def __init__(self, cfg: MissionConfig, opts: CompanionOptions) -> None:
         self.cfg, self.opts = cfg, opts
         self.filter = PoseFilter(opts.pose_filter)
-        self.assembler = ScanAssembler()
+        self.rejections = Rejections("companion", self._tell)
+        self.assembler = ScanAssembler(rejections=self.rejections)
+        self.limits = field_limits(cfg)
         self.texts = StatusTextAssembler()
         self.cache = MessageCache()
+        self.cmd: Commands | None = None
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
                               tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud)
-        self.link.listeners += [self._watch_boot, self.cache.update, self._on_message]
-        self.cmd: Commands | None = None
+        self.link.listeners.append(self._on_message)
         self.sysid = 0
+        self._kind: tuple[int, int] | None = None  # (type, autopilot) of the adopted heartbeat
         self.statustexts: list[tuple[int, int, str]] = []
         self.scans: deque[AssembledScan] = deque()
         self.sent_setpoints: deque[np.ndarray] = deque(maxlen=2)
         self.verdict: Verdict | None = None
+        self._looking = False  # a camera request is waiting for its verdict
         self.request_id = 0
         self.guided = False
         self.want_engaged = True
@@ -234,8 +269,6 @@ class MavlinkBackend:
         self._engage_at = self._engage_wall = self._position_deadline = 0.0
         self._unanswered = 0
         self._backoff = ENGAGE_BACKOFF[0]
-        self._boot_ms: int | None = None
-        self._backsteps = 0
         self._last_beat_wall: float | None = None
         self._last_answer: Callable[[], None] | None = None
         self._answered_ms = -1
@@ -250,41 +283,98 @@ class MavlinkBackend:
 
     # --- incoming --------------------------------------------------------------------------
 
-    def _watch_boot(self, msg: Any) -> None:
-        """Listener (first): notice a vehicle reboot from its clock or its heartbeats."""
-        if not self.sysid or msg.get_srcSystem() != self.sysid or \
-                msg.get_srcComponent() != AUTOPILOT:
+    def _reject(self, kind: str, reason: str, detail: str = "") -> None:
+        self.rejections.drop(f"{kind}:{reason}", detail)
+
+    def _tell(self, text: str) -> None:
+        """A rejection report: a log line, and a STATUSTEXT to the vehicle once we know it."""
+        log.warning("%s", text)
+        if self.cmd is not None:
+            self.cmd.statustext(text=text, severity=int(Severity.WARNING))
+
+    def _on_message(self, msg: Any) -> None:
+        """Listener: check each vehicle message (see the module docstring), then fold it into
+        the clock, the filter, the assembler and the state."""
+        if not self.sysid:
+            self._adopt(msg)
+        if not self.sysid or msg.get_srcSystem() != self.sysid:
+            return  # another system's: routed, never acted on
+        comp, kind = msg.get_srcComponent(), msg.get_type()
+        if kind == "STATUSTEXT":
+            if (text := self.texts.add(msg)) is not None:
+                self.statustexts.append((self.cache.now_ms or 0, msg.severity, text))
             return
-        if msg.get_type() == "HEARTBEAT":
+        expected = SOURCES.get(kind)
+        if expected is not None and comp != expected:
+            self._reject(kind, "wrong_source", f"from component {comp}")
+            return
+        if comp not in (AUTOPILOT, SENSORS):
+            return  # another component of the vehicle: nothing of it is used
+        reason = check_fields(msg, self.limits) if kind != "HEARTBEAT" else self._heartbeat_fault(msg)
+        if reason is not None:
+            self._reject(kind, reason)
+            return
+        if not self._admit_time(msg, comp, kind):
+            return
+        self.cache.update(msg)
+        if kind == "LOCAL_POSITION_NED":
+            self.position_ready = True
+            self.filter.update(msg.time_boot_ms / 1000.0, ned(msg))
+        elif kind == "HEARTBEAT" and comp == AUTOPILOT:
             wall = time.monotonic()
             if self._last_beat_wall is not None and wall - self._last_beat_wall > HEARTBEAT_LOSS:
                 self.lost_vehicle = True
             self._last_beat_wall = wall
+            self.guided = (msg.custom_mode == GUIDED
+                           and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
+        elif kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
+            self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
+            if self.opts.lockstep and kind == "AUV_SONAR_SCAN" and \
+                    msg.time_boot_ms == self._answered_ms:
+                self._answer_again()  # the vehicle asks again: our answer was lost
+            self.scans.extend(self.assembler.add(msg))
+        elif kind == "AUV_CAMERA_VERDICT":
+            if not self._looking or msg.request_id != self.request_id:
+                self._reject(kind, "not_requested", f"request {msg.request_id}")
+                return
+            self._looking = False
+            self.verdict = verdict_from_msg(msg)
+
+    def _heartbeat_fault(self, msg: Any) -> str | None:
+        """What is wrong with a heartbeat of the vehicle: not the kind of vehicle adopted."""
+        if msg.get_srcComponent() == AUTOPILOT and (msg.type, msg.autopilot) != self._kind:
+            return "not_this_vehicle"
+        return None
+
+    def _admit_time(self, msg: Any, comp: int, kind: str) -> bool:
+        """Whether the vehicle clock believes ``msg``'s stamp (:meth:`MessageCache.admit`): a
+        reboot restarts the link state and takes the message as the new clock's first."""
         t = getattr(msg, "time_boot_ms", None)
         if t is None:
-            return
-        if self._boot_ms is not None and t < min(self._boot_ms - REBOOT_BACKSTEP_MS,
-                                                  REBOOT_NEAR_BOOT_MS):
-            # a single old message is a late duplicate (a lossy link delays by wall time, and in
-            # lockstep the vehicle's clock runs far faster); the second in a row is a reboot
-            self._backsteps += 1
-            if self._backsteps >= 2:
-                self._restart()
-            return
-        self._backsteps = 0
-        self._boot_ms = t if self._boot_ms is None else max(self._boot_ms, t)
+            return True
+        stream, t = f"{comp}:{kind}", int(t)
+        late = SENSOR_LATE_MS if comp == SENSORS else 0
+        reason = self.cache.admit(stream, t, late_ms=late, boot_clock=comp == AUTOPILOT)
+        if reason == REBOOT:
+            self._restart()
+            reason = self.cache.admit(stream, t, late_ms=late, boot_clock=True)
+        if reason is not None:
+            now = self.cache.now_ms
+            self._reject(kind, reason, f"t {t} ms, clock {now} ms")
+            return False
+        return True
 
     def _restart(self) -> None:
         """The vehicle rebooted: its clock and our view of it start again; the search goes on."""
         self.reboots += 1
         self.lost_vehicle = True
-        self._boot_ms, self._backsteps = None, 0
         self.cache.restart()
         self.filter = PoseFilter(self.opts.pose_filter)
-        self.assembler = ScanAssembler()
+        self.assembler = ScanAssembler(rejections=self.rejections)
         self.scans.clear()
         self.sent_setpoints.clear()
         self.verdict = None
+        self._looking = False
         self.position_ready = False
         self.guided = False
         self.last_scan_ms = None
@@ -293,36 +383,13 @@ class MavlinkBackend:
         self._engage_at = self._engage_wall = 0.0
         self._backoff = ENGAGE_BACKOFF[0]
 
-    def _on_message(self, msg: Any) -> None:
-        """Listener: fold each vehicle message into the filter, the assembler, the state."""
-        if not self.sysid:
-            self._adopt(msg)
-        if not self.sysid or msg.get_srcSystem() != self.sysid:
-            return
-        comp, kind = msg.get_srcComponent(), msg.get_type()
-        if comp == AUTOPILOT and kind == "LOCAL_POSITION_NED":
-            self.position_ready = True
-            self.filter.update(msg.time_boot_ms / 1000.0, ned(msg))
-        elif comp == AUTOPILOT and kind == "HEARTBEAT":
-            self.guided = (msg.custom_mode == GUIDED
-                           and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
-        elif comp == SENSORS and kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
-            self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
-            if self.opts.lockstep and kind == "AUV_SONAR_SCAN" and \
-                    msg.time_boot_ms == self._answered_ms:
-                self._answer_again()  # the vehicle asks again: our answer was lost
-            self.scans.extend(self.assembler.add(msg))
-        elif comp == SENSORS and kind == "AUV_CAMERA_VERDICT" and msg.request_id == self.request_id:
-            self.verdict = verdict_from_msg(msg)
-        elif kind == "STATUSTEXT" and (text := self.texts.add(msg)) is not None:
-            self.statustexts.append((self.cache.now_ms or 0, msg.severity, text))
-
     def _adopt(self, msg: Any) -> None:
         """Take the system id of the first autopilot HEARTBEAT (of ``opts.sysid`` if given)."""
         if (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT
                 and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
                 and self.opts.sysid in (None, msg.get_srcSystem())):
             self.sysid = msg.get_srcSystem()
+            self._kind = (msg.type, msg.autopilot)
             self.link.set_system(self.sysid)
             self.cache.system = self.sysid
             self.cmd = Commands(self.link, target_system=self.sysid, resend=self.opts.resend)
@@ -405,6 +472,7 @@ class MavlinkBackend:
             if self.scans:
                 return self._observation(self.scans.popleft())
             msgs = self.link.pump(0.05)
+            self.rejections.flush()
             if msgs:
                 self._last_rx = time.monotonic()
             elif time.monotonic() - self._last_rx > self.opts.link_timeout:
@@ -438,6 +506,7 @@ class MavlinkBackend:
 
     def request_camera(self, position: np.ndarray, time: float) -> None:
         self.request_id = (self.request_id + 1) & 0xFFFF
+        self._looking = True
         self._commands().camera_request(request_id=self.request_id, position=position,
                                         time_ms=_ms(time))
 

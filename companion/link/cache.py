@@ -5,6 +5,21 @@ Messages that carry ``time_boot_ms`` are stamped with it; the others
 the link so far, which is when they arrived in vehicle terms. :attr:`now` is
 that latest vehicle time: the companion's clock (see :mod:`companion.process`).
 Only messages from ``system`` are kept (None: from anyone).
+
+**Which vehicle times are believed** (:meth:`MessageCache.admit`, asked
+before a timed message is acted on). A ``time_boot_ms`` more than
+:data:`FUTURE_MS` ahead of the clock is from no clock of this vehicle (a
+stamp of 2**32 - 1 would otherwise stop the clock being believed for ever:
+everything after it looks stale) and is refused, unless :data:`RESYNC`
+such messages come in a row, each within :data:`FUTURE_MS` of the one
+before: then the vehicle's clock really jumped (a link that was down while
+the vehicle's clock ran on) and the clock follows it. A stamp older than its
+stream's last accepted one (more than the stream's ``late_ms``) is refused as
+going backwards. On the autopilot's own clock, a stamp more than
+:data:`REBOOT_BACKSTEP_MS` back and within :data:`REBOOT_NEAR_BOOT_MS` of
+boot is a backstep; two backsteps in a row are a reboot (one is a late
+duplicate: a lossy link delays by wall time, and in lockstep the vehicle's
+clock runs far faster).
 """
 
 from __future__ import annotations
@@ -12,7 +27,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Stamped", "MessageCache"]
+__all__ = ["FUTURE_MS", "REBOOT", "REBOOT_BACKSTEP_MS", "REBOOT_NEAR_BOOT_MS", "RESYNC", "Stamped",
+           "MessageCache"]
+
+#: ms: a stamp further ahead of the vehicle's clock than this is refused (see the module docstring)
+FUTURE_MS = 10_000
+#: messages in a row past :data:`FUTURE_MS`, each close to the one before, that move the clock
+RESYNC = 3
+#: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
+REBOOT_BACKSTEP_MS = 1000
+#: ms: ... and stamped this soon after boot (a rebooted vehicle's clock starts near 0; a late
+#: message in mid-mission is stamped long after boot)
+REBOOT_NEAR_BOOT_MS = 60_000
+#: what :meth:`MessageCache.admit` answers for the message that shows the vehicle rebooted
+REBOOT = "reboot"
 
 
 @dataclass(frozen=True)
@@ -30,11 +58,45 @@ class MessageCache:
         self.system = system
         self.now_ms: int | None = None
         self._latest: dict[str, Stamped] = {}
+        self._stream_ms: dict[str, int] = {}
+        self._ahead: list[int] = []
+        self._backsteps = 0
 
     @property
     def now(self) -> float | None:
         """Latest vehicle time seen (s), None before any timestamped message."""
         return None if self.now_ms is None else self.now_ms / 1000.0
+
+    def admit(self, stream: str, t: int, *, late_ms: int = 0, boot_clock: bool = False) -> str | None:
+        """Judge the stamp ``t`` (ms) of a message of ``stream`` (see the module docstring).
+
+        None: believe it (the clock and the stream's last stamp move on);
+        else the reason it is refused: ``"time_future"``, ``"time_backwards"``,
+        or :data:`REBOOT` (then :meth:`restart`, and admit the message again).
+        ``late_ms``: how far behind its stream's last stamp a message may be
+        (a sensor's frames reordered by jitter); ``boot_clock``: the stamp is
+        the autopilot's own, which shows a reboot.
+        """
+        now = self.now_ms
+        if now is not None and t > now + FUTURE_MS:
+            ahead = self._ahead
+            if not (ahead and 0 <= t - ahead[-1] <= FUTURE_MS):
+                ahead.clear()
+            ahead.append(t)
+            if len(ahead) < RESYNC:
+                return "time_future"
+            self._stream_ms.clear()  # the clock jumped: every stream starts from here
+        elif now is not None and boot_clock and t < min(now - REBOOT_BACKSTEP_MS, REBOOT_NEAR_BOOT_MS):
+            self._backsteps += 1
+            return REBOOT if self._backsteps >= 2 else "time_backwards"
+        elif now is not None and boot_clock:
+            self._backsteps = 0
+        last = self._stream_ms.get(stream)
+        if last is not None and t < last - late_ms:
+            return "time_backwards"
+        self._ahead.clear()
+        self._stream_ms[stream] = t if last is None else max(last, t)
+        return None
 
     def update(self, msg: Any) -> None:
         """Keep ``msg`` as the latest of its type (when it is from :attr:`system`)."""
@@ -50,6 +112,9 @@ class MessageCache:
         """Forget the clock and every message: the vehicle rebooted and its time starts again."""
         self.now_ms = None
         self._latest.clear()
+        self._stream_ms.clear()
+        self._ahead.clear()
+        self._backsteps = 0
 
     def latest(self, kind: str) -> Stamped | None:
         """The latest message of type ``kind`` (e.g. ``"ATTITUDE"``) with its stamp, or None."""

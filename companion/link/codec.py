@@ -30,10 +30,23 @@ search then steps without a scan, as if the sonar had not pinged).
 
 Positions are float32 on the wire and float64 here; times are ``time_boot_ms``
 on the wire and seconds here.
+
+**Validation.** :func:`check_fields` says what is wrong with the fields of a
+received message, before anything acts on it: a non-finite number, a
+position far outside the area (:class:`FieldLimits`: the area widened by the
+sonar's range for poses, by the longest plausible range again for contacts
+and verdicts), a range, radius or sigma that no sonar reports, a
+probability outside [0, 1], an unknown enum value, more contacts than a
+scan can hold. The assembler itself refuses contacts that cannot belong to
+any scan it may still see: an ``index`` at or past the summary's
+``contact_count``, a ``time_boot_ms`` other than their pending summary's, or
+a ``scan_id`` further ahead of the newest than :data:`MAX_PENDING`; these go
+to its ``rejections`` (and, as before, to ``orphans``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -41,11 +54,13 @@ from typing import Any
 import numpy as np
 
 from companion.dialect import mavlink
+from companion.link.statustext import Rejections
 from companion.observations import Contact, ContactKind, Scan, Verdict
 
 __all__ = [
-    "AssembledScan", "DEFAULT_TIMEOUT_MS", "ID_WINDOW", "MAX_EARLY_CONTACTS", "MAX_PENDING",
-    "SCAN_ID_MODULUS", "ScanAssembler", "contact_from_msg", "verdict_from_msg", "ned",
+    "AssembledScan", "DEFAULT_TIMEOUT_MS", "FieldLimits", "ID_WINDOW", "MAX_EARLY_CONTACTS",
+    "MAX_PENDING", "MAX_SONAR_RANGE", "SCAN_ID_MODULUS", "ScanAssembler", "check_fields",
+    "contact_from_msg", "verdict_from_msg", "ned",
 ]
 
 SCAN_ID_MODULUS = 1 << 32
@@ -62,6 +77,99 @@ MAX_EARLY_CONTACTS = 256
 
 DEFAULT_TIMEOUT_MS = 1000
 """Vehicle ms a scan waits for its missing contacts (the software vehicle scans at 1 Hz)."""
+
+
+MAX_SONAR_RANGE = 1000.0
+"""m: the longest range, obstacle radius or contact sigma a scan may report (the software
+vehicle's ``SIM_SONAR_RNG`` goes up to this)."""
+
+MAX_SPEED = 100.0
+"""m/s: a reported velocity component beyond this is no vehicle's."""
+
+_CAMERA_RESULTS = (mavlink.AUV_CAMERA_RESULT_NOTHING, mavlink.AUV_CAMERA_RESULT_CONFIRMED,
+                   mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE)
+
+
+@dataclass(frozen=True)
+class FieldLimits:
+    """What positions and counts a received message may carry (see the module docstring).
+
+    ``lo``/``hi``: the box (NED m) a reported pose must lie in; contacts and
+    verdicts may lie :data:`MAX_SONAR_RANGE` further out; ``max_contacts``:
+    the most contacts a scan may announce.
+    """
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    max_contacts: int
+
+    @classmethod
+    def of(cls, origin: Iterable[float], size: Iterable[float], margin: float,
+           max_contacts: int) -> FieldLimits:
+        """The area at ``origin`` of ``size`` widened by ``margin`` (m) on every side."""
+        lo = tuple(float(o) - margin for o in origin)
+        hi = tuple(float(o) + float(s) + margin for o, s in zip(origin, size, strict=True))
+        return cls(lo, hi, max_contacts)  # type: ignore[arg-type]
+
+    def inside(self, msg: Any, margin: float = 0.0) -> bool:
+        """``msg.x, y, z`` within the box widened by ``margin`` (m)."""
+        return all(lo - margin <= v <= hi + margin
+                   for lo, v, hi in zip(self.lo, (msg.x, msg.y, msg.z), self.hi, strict=True))
+
+
+def _finite(msg: Any, *names: str) -> bool:
+    return all(math.isfinite(getattr(msg, n)) for n in names)
+
+
+def check_fields(msg: Any, limits: FieldLimits) -> str | None:
+    """What is wrong with the fields of a received ``msg`` (a short reason), None if nothing.
+
+    Checks the dialect's sonar and camera messages, ``LOCAL_POSITION_NED`` and
+    ``ATTITUDE``; other types have nothing checked here.
+    """
+    kind = msg.get_type()
+    if kind == "AUV_SONAR_SCAN":
+        if not _finite(msg, "x", "y", "z", "range", "pd", "pf"):
+            return "not_finite"
+        if not limits.inside(msg):
+            return "out_of_area"
+        if not 0.0 < msg.range <= MAX_SONAR_RANGE:
+            return "bad_range"
+        if not (0.0 <= msg.pd <= 1.0 and 0.0 <= msg.pf <= 1.0):
+            return "bad_probability"
+        if msg.contact_count > limits.max_contacts:
+            return "too_many_contacts"
+    elif kind == "AUV_SONAR_CONTACT":
+        if not _finite(msg, "x", "y", "z", "sigma", "radius"):
+            return "not_finite"
+        if not limits.inside(msg, MAX_SONAR_RANGE):
+            return "out_of_area"
+        if not (0.0 <= msg.sigma <= MAX_SONAR_RANGE and 0.0 <= msg.radius <= MAX_SONAR_RANGE):
+            return "bad_size"
+        if msg.index >= limits.max_contacts:
+            return "bad_index"
+    elif kind == "AUV_CAMERA_VERDICT":
+        if not _finite(msg, "x", "y", "z") or math.isnan(msg.distance):
+            return "not_finite"
+        if msg.result not in _CAMERA_RESULTS:
+            return "bad_result"
+        if not limits.inside(msg, MAX_SONAR_RANGE):
+            return "out_of_area"
+        if msg.distance < 0.0:
+            return "bad_distance"
+    elif kind == "LOCAL_POSITION_NED":
+        if not _finite(msg, "x", "y", "z", "vx", "vy", "vz"):
+            return "not_finite"
+        if not limits.inside(msg):
+            return "out_of_area"
+        if max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > MAX_SPEED:
+            return "bad_velocity"
+    elif kind == "ATTITUDE":
+        if not _finite(msg, "roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"):
+            return "not_finite"
+        if max(abs(msg.roll), abs(msg.pitch), abs(msg.yaw)) > 2.0 * math.pi:
+            return "bad_angle"
+    return None
 
 
 def ned(msg: Any) -> np.ndarray:
@@ -175,18 +283,26 @@ class ScanAssembler:
     * ``late_contacts`` — contacts, never received before, of a scan already
       finished (incomplete): dropped, the scan has gone.
 
+    Contacts that cannot belong to a scan it may see (an ``index`` at or past
+    the ``contact_count``, a ``time_boot_ms`` other than their pending scan's,
+    a ``scan_id`` more than :data:`MAX_PENDING` ids ahead of the newest) are
+    also dropped into ``rejections`` (a :class:`Rejections`, when given) under
+    ``AUV_SONAR_CONTACT:bad_index``, ``:time_mismatch`` and ``:unknown_scan``.
+
     Every contact frame received is therefore applied, waiting for its
     summary, or counted once in ``orphans``, ``duplicates`` or
     ``late_contacts``; every summary received is delivered once (when it
     finishes) or counted in ``duplicates``.
     """
 
-    def __init__(self, timeout_ms: int = DEFAULT_TIMEOUT_MS) -> None:
+    def __init__(self, timeout_ms: int = DEFAULT_TIMEOUT_MS,
+                 rejections: Rejections | None = None) -> None:
         if isinstance(timeout_ms, bool) or not isinstance(timeout_ms, int):
             raise TypeError(f"timeout_ms must be an int (vehicle ms), got {timeout_ms!r}")
         if timeout_ms <= 0:
             raise ValueError(f"timeout_ms must be > 0, got {timeout_ms}")
         self.timeout_ms = timeout_ms
+        self.rejections = rejections
         self._pending: dict[int, _Pending] = {}
         self._early: dict[int, _Early] = {}
         self._early_count = 0
@@ -265,7 +381,12 @@ class ScanAssembler:
         if early is not None:
             self._early_count -= len(early.contacts)
             for i, c in early.contacts.items():
-                self._apply(p, i, c)
+                if early.time_ms != t:
+                    self._reject("time_mismatch", sid, i, early.time_ms)
+                elif i < msg.contact_count:
+                    p.contacts[i] = c
+                else:
+                    self._reject("bad_index", sid, i, t)
         out += self._finish_if_complete(sid)
         if len(self._pending) > MAX_PENDING:
             out += self._finish_all(self._pending, limit=len(self._pending) - MAX_PENDING)
@@ -315,39 +436,50 @@ class ScanAssembler:
 
     # --- contacts --------------------------------------------------------------------------
 
+    def _reject(self, reason: str, sid: int, index: int, time_ms: int) -> None:
+        """A contact that belongs to no scan it can see: an orphan, and a rejection."""
+        self.orphans += 1
+        if self.rejections is not None:
+            self.rejections.drop(f"AUV_SONAR_CONTACT:{reason}",
+                                 f"scan {sid} index {index} t {time_ms} ms")
+
     def _add_contact(self, msg: Any) -> list[AssembledScan]:
         sid, i = int(msg.scan_id), int(msg.index)
         p = self._pending.get(sid)
         if p is not None:
-            if i in p.contacts:
+            if msg.time_boot_ms != p.summary.time_boot_ms:
+                self._reject("time_mismatch", sid, i, msg.time_boot_ms)
+            elif i >= p.summary.contact_count:
+                self._reject("bad_index", sid, i, msg.time_boot_ms)
+            elif i in p.contacts:
                 self.duplicates += 1
                 return []
-            self._apply(p, i, contact_from_msg(msg))
-            return self._finish_if_complete(sid)
+            else:
+                p.contacts[i] = contact_from_msg(msg)
+                return self._finish_if_complete(sid)
+            return []
         f = self._finished.get(sid)
         if f is not None:
             if i >= f.expected:
-                self.orphans += 1
+                self._reject("bad_index", sid, i, msg.time_boot_ms)
             elif f.received >> i & 1:
                 self.duplicates += 1
             else:
                 self.late_contacts += 1
         elif self._newest is not None and _delta(sid, self._newest[0]) <= -ID_WINDOW:
             self.orphans += 1
+        elif self._newest is not None and _delta(sid, self._newest[0]) > MAX_PENDING:
+            self._reject("unknown_scan", sid, i, msg.time_boot_ms)
         else:
             self._keep_early(sid, i, msg)
         return []
 
-    def _apply(self, p: _Pending, index: int, contact: Contact) -> None:
-        """Put ``contact`` into pending scan ``p`` at ``index`` (an orphan if out of range)."""
-        if index < p.summary.contact_count:
-            p.contacts[index] = contact
-        else:
-            self.orphans += 1
-
     def _keep_early(self, sid: int, index: int, msg: Any) -> None:
         """Keep a contact until its summary comes (bounded: the oldest waiting is dropped)."""
         e = self._early.setdefault(sid, _Early(int(msg.time_boot_ms), {}))
+        if e.time_ms != msg.time_boot_ms:
+            self._reject("time_mismatch", sid, index, msg.time_boot_ms)
+            return
         if index in e.contacts:
             self.duplicates += 1
             return

@@ -18,6 +18,7 @@ with vehicle time.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -118,13 +119,15 @@ class Commands:
                           timeout=timeout, what=f"set interval of message {message_id}")
 
     def _param_answer(self, name: str, send: Callable[[], None], timeout: float) -> Any:
-        """Send (again every ``resend`` s) until the target's PARAM_VALUE for ``name`` comes."""
+        """Send (again every ``resend`` s) until the target's PARAM_VALUE for ``name`` comes
+        (one with a value that is not a finite number is no answer)."""
         end = time.monotonic() + timeout
         while (left := end - time.monotonic()) > 0:
             send()
             try:
                 return self.t.wait_for(lambda m: m.get_type() == "PARAM_VALUE"
-                                       and m.param_id == name and self._from_target(m),
+                                       and m.param_id == name and self._from_target(m)
+                                       and math.isfinite(m.param_value),
                                        min(left, self.resend), f"PARAM_VALUE {name}")
             except LinkTimeout:
                 continue
