@@ -21,7 +21,7 @@ PACKAGES = ("companion", "sim_vehicle", "harness")
 #: what the software vehicle may import of the companion: the protocol both sides speak
 SHARED = ("companion.config", "companion.params", "companion.mission", "companion.geometry",
           "companion.observations", "companion.dialect", "companion.link.signing",
-          "companion.link.statustext", "companion.link.transport")
+          "companion.link.cache", "companion.link.statustext", "companion.link.transport")
 
 
 def _module_name(path: Path) -> str:

@@ -1,8 +1,17 @@
 """The MAVLink components: the simulated autopilot (component 1) and the sensors (component 158).
 
-Thin shells: each decodes what concerns it, calls its plain core
-(:class:`~.simulation.Simulation` / :class:`~.sensors.SensorSuite`) and
-encodes the answer. Every timestamp is vehicle time (``now``, seconds).
+Thin shells: each decodes what concerns it, checks it (:mod:`.guard`), calls
+its plain core (:class:`~.simulation.Simulation` / :class:`~.sensors.SensorSuite`)
+and encodes the answer. Every timestamp is vehicle time (``now``, seconds).
+
+Nothing is acted on unchecked: a message of a kind a node handles but
+addressed to someone else, with a field that fails :mod:`.guard`'s checks, a
+stamp the vehicle's clock does not believe, or (setpoints, lockstep answers)
+from a sender that did not engage the vehicle, is dropped and counted in the
+shared :class:`~companion.link.statustext.Rejections` (``"KIND:reason"``),
+which tells each reason once per interval; a command is still answered, with
+``MAV_RESULT_DENIED``. It changes no state: no setpoint, no parameter, no
+stream, no step.
 """
 
 from __future__ import annotations
@@ -15,8 +24,17 @@ from typing import Any
 import numpy as np
 
 from companion.dialect import mavlink as M
-from companion.link.statustext import send_statustext
+from companion.link.statustext import Rejections, send_statustext
 from companion.observations import ContactKind, Scan
+from sim_vehicle.mavlink.guard import (
+    LockstepGate,
+    Source,
+    StampGuard,
+    command_fault,
+    command_params,
+    setpoint_fault,
+)
+from sim_vehicle.mavlink.modes import SubMode
 from sim_vehicle.mavlink.params import ParamRejected
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation
@@ -28,6 +46,13 @@ __all__ = ["AUTOPILOT_COMPONENT", "SENSOR_COMPONENT", "TICK", "VehicleNode", "Se
 AUTOPILOT_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1  # 1
 SENSOR_COMPONENT = M.MAV_COMP_ID_PERIPHERAL  # 158
 TICK = 0.05  #: s of vehicle time between telemetry and safety checks (20 Hz at most)
+#: ms: how far ahead of the vehicle's clock a camera request may be stamped (the sensors-only
+#: component's clock is the autopilot's, known a step at a time)
+REQUEST_FUTURE_MS = 1000
+#: what the autopilot node acts on (anything else it ignores)
+HANDLED = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED",
+                     "REQUEST_DATA_STREAM", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
+                     "AUV_STEP_DONE"})
 EARTH_RADIUS = 6378137.0  #: m (WGS-84 equatorial), flat-earth conversion about the origin
 
 
@@ -50,18 +75,31 @@ def _ms(now: float) -> int:
     return int(round(now * 1000.0)) & 0xFFFFFFFF
 
 
+def _source(msg: Any) -> Source:
+    return msg.get_srcSystem(), msg.get_srcComponent()
+
+
+def _target(msg: Any) -> str:
+    return f"for {getattr(msg, 'target_system', 0)}/{getattr(msg, 'target_component', 0)}"
+
+
 class VehicleNode:
     """ArduSub-like autopilot over MAVLink for one :class:`Simulation`."""
 
     def __init__(
         self, sim: Simulation, enc: M.MAVLink, origin: tuple[float, float, float],
-        on_params: Callable[[], None] = lambda: None,
+        on_params: Callable[[], None] = lambda: None, *, lockstep: bool = False,
+        rejections: Rejections | None = None,
     ) -> None:
         self.sim = sim
         self.enc = enc
         self.sysid = enc.srcSystem
         self.origin = origin
         self.on_params = on_params
+        self.lockstep = lockstep
+        self.rejections = rejections if rejections is not None else Rejections("sim_vehicle")
+        self.stamps = StampGuard()
+        self.gate = LockstepGate((self.sysid, AUTOPILOT_COMPONENT))
         self.streams = StreamSchedule(TICK)
         self.unix_start = time.time()
 
@@ -136,22 +174,26 @@ class VehicleNode:
     # --- incoming ----------------------------------------------------------------------------
 
     def handle(self, msg: Any, now: float) -> None:
-        """Act on one received message addressed to the autopilot (others are ignored)."""
-        if not for_me(msg, self.sysid, AUTOPILOT_COMPONENT):
-            return
+        """Act on one received message addressed to the autopilot, once checked (see the module
+        docstring); kinds it does not handle are ignored."""
         kind = msg.get_type()
+        if kind not in HANDLED:
+            return
+        if not for_me(msg, self.sysid, AUTOPILOT_COMPONENT):
+            self._reject(kind, "wrong_target", _target(msg))
+            return
         ap, pos = self.sim.autopilot, self.sim.true_position(now)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg, now)
         elif kind == "SET_MODE":
             out = ap.set_mode(msg.custom_mode, now, pos)
+            self._engaged(msg, out.accepted)
             self._ack(msg, M.MAV_CMD_DO_SET_MODE, out.result, out.text)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            text = ap.set_position_target(msg.coordinate_frame, msg.type_mask,
-                                          np.array([msg.x, msg.y, msg.z]),
-                                          np.array([msg.vx, msg.vy, msg.vz]), now)
-            if text:
-                self.text(text, M.MAV_SEVERITY_WARNING)
+            self._setpoint(msg, now)
+        elif kind == "AUV_STEP_DONE":
+            if self.lockstep:
+                self._answer(msg)
         elif kind == "REQUEST_DATA_STREAM":
             self.streams.request_stream(msg.req_stream_id, msg.req_message_rate,
                                         bool(msg.start_stop), now)
@@ -163,6 +205,47 @@ class VehicleNode:
         elif kind == "PARAM_SET":
             self._param_set(msg)
 
+    def _reject(self, kind: str, reason: str, detail: str = "") -> None:
+        self.rejections.drop(f"{kind}:{reason}", detail)
+
+    @staticmethod
+    def stamp(now: float) -> int:
+        """Vehicle time ``now`` (s) as the ``time_boot_ms`` it is sent with."""
+        return _ms(now)
+
+    def _engaged(self, msg: Any, accepted: bool) -> None:
+        """A mode command was answered: one that took the vehicle to GUIDED engaged it."""
+        if accepted and self.sim.autopilot.mode == SubMode.GUIDED:
+            self.gate.engaged_by(_source(msg))
+
+    def _answer(self, msg: Any) -> None:
+        """Offer ``msg`` as the answer to the lockstep step the vehicle waits for."""
+        target = (msg.target_system, msg.target_component)
+        reason = self.gate.offer(msg.time_boot_ms, _source(msg), target)
+        if reason is not None:
+            self._reject(msg.get_type(), reason, f"t {msg.time_boot_ms} ms, step {self.gate.expected}")
+
+    def _setpoint(self, msg: Any, now: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: checked, then to the autopilot (which may refuse it,
+        saying why); in lockstep it may also answer the step."""
+        source = _source(msg)
+        reason = setpoint_fault(msg)
+        if reason is None and not self.gate.trusts(source):
+            reason = "wrong_source"
+        if reason is None:
+            reason = self.stamps.judge(f"{source}:setpoint", msg.time_boot_ms, _ms(now),
+                                       unstamped=not self.lockstep)
+        if reason is not None:
+            self._reject(msg.get_type(), reason, f"t {msg.time_boot_ms} ms from {source}")
+            return
+        text = self.sim.autopilot.set_position_target(
+            msg.coordinate_frame, msg.type_mask, np.array([msg.x, msg.y, msg.z]),
+            np.array([msg.vx, msg.vy, msg.vz]), now)
+        if text:
+            self.text(text, M.MAV_SEVERITY_WARNING)
+        if self.lockstep:
+            self._answer(msg)
+
     def _ack(self, msg: Any, command: int, result: int, text: str = "") -> None:
         self.enc.command_ack_send(command, result, 0, 0, msg.get_srcSystem(),
                                   msg.get_srcComponent())
@@ -171,7 +254,11 @@ class VehicleNode:
             self.text(text, M.MAV_SEVERITY_INFO if ok else M.MAV_SEVERITY_WARNING)
 
     def _command(self, msg: Any, now: float) -> None:
-        cmd, p = msg.command, (msg.param1, msg.param2, msg.param3, msg.param4)
+        cmd, p = msg.command, command_params(msg)
+        if (reason := command_fault(cmd, p)) is not None:
+            self._reject(msg.get_type(), reason, f"command {cmd}")
+            self._ack(msg, cmd, M.MAV_RESULT_DENIED)
+            return
         ap, pos = self.sim.autopilot, self.sim.true_position(now)
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] in (0.0, 1.0):
             out = ap.arm(p[0] == 1.0, now, pos)
@@ -183,6 +270,7 @@ class VehicleNode:
                 self._ack(msg, cmd, M.MAV_RESULT_DENIED, "set mode: needs a custom mode")
                 return
             out = ap.set_mode(p[1], now, pos)
+            self._engaged(msg, out.accepted)
             self._ack(msg, cmd, out.result, out.text)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             ok = self.streams.set_interval(int(p[0]), p[1], now)
@@ -201,12 +289,16 @@ class VehicleNode:
         if name in names:
             self.send_param(name)
         else:
-            self.text(f"unknown parameter {msg.param_id!r}", M.MAV_SEVERITY_WARNING)
+            self._reject(msg.get_type(), "unknown_param", f"unknown parameter {msg.param_id!r}")
 
     def _param_set(self, msg: Any) -> None:
         name = msg.param_id
         if name not in self.sim.params.names():
-            self.text(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING)
+            self._reject(msg.get_type(), "unknown_param", f"unknown parameter {name!r}")
+            return
+        if not math.isfinite(msg.param_value):
+            self._reject(msg.get_type(), "not_finite", f"{name} = {msg.param_value}")
+            self.send_param(name)  # the answer the sender waits for: the value is unchanged
             return
         try:
             self.sim.set_param(name, float(msg.param_value))
@@ -220,11 +312,14 @@ class SensorNode:
     """The sonar and camera component: scans out, camera requests in."""
 
     def __init__(self, suite: SensorSuite, enc: M.MAVLink,
-                 position: Callable[[float], np.ndarray | None]) -> None:
+                 position: Callable[[float], np.ndarray | None],
+                 rejections: Rejections | None = None) -> None:
         self.suite = suite
         self.enc = enc
         self.sysid = enc.srcSystem
         self.position = position
+        self.rejections = rejections if rejections is not None else Rejections("sim_vehicle")
+        self.stamps = StampGuard()
         self.last: tuple[int, Scan, int] | None = None  # the latest scan: id, scan, time_boot_ms
         self.resent = 0
 
@@ -259,10 +354,21 @@ class SensorNode:
                                             c.sigma, c.radius)
 
     def handle(self, msg: Any, now: float) -> None:
-        """Answer an AUV_CAMERA_REQUEST addressed to this component."""
-        if msg.get_type() != "AUV_CAMERA_REQUEST" or not for_me(msg, self.sysid, SENSOR_COMPONENT):
+        """Answer an AUV_CAMERA_REQUEST addressed to this component, once checked: a finite
+        position, a stamp not ahead of the vehicle's clock nor behind its sender's last."""
+        kind = msg.get_type()
+        if kind != "AUV_CAMERA_REQUEST":
             return
+        reason = None if for_me(msg, self.sysid, SENSOR_COMPONENT) else "wrong_target"
         q = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if reason is None and not np.isfinite(q).all():
+            reason = "not_finite"
+        if reason is None:
+            reason = self.stamps.judge(f"{_source(msg)}:request", msg.time_boot_ms, _ms(now),
+                                       future_ms=REQUEST_FUTURE_MS, unstamped=True)
+        if reason is not None:
+            self.rejections.drop(f"{kind}:{reason}", f"request {msg.request_id} {_target(msg)}")
+            return
         p = self.position(now)
         verdict = None if p is None else self.suite.verdict(p, q, now)
         distance = math.inf if p is None else float(np.linalg.norm(q - p))

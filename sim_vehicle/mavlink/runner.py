@@ -21,6 +21,8 @@ the delayed scan is needed for, on plain wall seconds.
 from __future__ import annotations
 
 import json
+import logging
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -31,6 +33,8 @@ import numpy as np
 
 from companion.config import MissionConfig
 from companion.dialect import mavlink as M
+from companion.link.cache import REBOOT, MessageCache
+from companion.link.statustext import Rejections, send_statustext
 from sim_vehicle.mavlink.delay import DelayLine
 from sim_vehicle.mavlink.link import DelayedWriter, Link, poll_links
 from sim_vehicle.mavlink.nodes import (
@@ -48,6 +52,8 @@ from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
 __all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
+
+log = logging.getLogger(__name__)
 
 _HEARTBEAT_WALL = 1.0  # s: heartbeats keep coming while lockstep waits
 #: wall s: the sensors-only component stops when its autopilot has been silent this long (its
@@ -126,12 +132,17 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         suite.configure(sim.truth)
         line.configure(sim.params.vehicle.sensor_latency, sim.params.vehicle.sensor_jitter)
 
+    def tell(text: str) -> None:
+        log.warning("%s", text)
+        vehicle.text(text, M.MAV_SEVERITY_WARNING)
+
+    rejections = Rejections("sim_vehicle", tell)
     vehicle = VehicleNode(sim, link.encoder(AUTOPILOT_COMPONENT), opts.origin,
-                          on_params=params_changed)
-    sensors = SensorNode(suite, sensor_link.encoder(SENSOR_COMPONENT, writer), sim.true_position)
+                          on_params=params_changed, lockstep=opts.lockstep, rejections=rejections)
+    sensors = SensorNode(suite, sensor_link.encoder(SENSOR_COMPONENT, writer), sim.true_position,
+                         rejections)
     clock = _Clock(opts.speedup, opts.lockstep)
     step_ms = int(round(sim.step_length * 1000))
-    answered = [-1]  # latest time_boot_ms the companion has answered (lockstep)
 
     def receive(i: int, msg: Any) -> None:
         if msg.get_srcSystem() == opts.sysid and msg.get_srcComponent() in (
@@ -140,9 +151,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         frame = bytes(msg.get_msgbuf())
         for j in router.forward(msg, i):
             links[j].write(frame)
-        if i == 0:
-            if msg.get_type() in ("AUV_STEP_DONE", "SET_POSITION_TARGET_LOCAL_NED"):
-                answered[0] = max(answered[0], msg.time_boot_ms)
+        if i == 0:  # with a sensor link, the step's answer counts only on the autopilot's
             vehicle.handle(msg, clock.now)
         if links[i] is sensor_link:
             sensors.handle(msg, clock.now)
@@ -162,6 +171,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
             if got or time.monotonic() >= deadline:
                 break
         writer.flush()
+        rejections.flush()
 
     def heartbeats() -> None:
         vehicle.send(M.MAVLINK_MSG_ID_HEARTBEAT, clock.now)
@@ -178,10 +188,11 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                 sensors.send_scan(now)
                 if now % 1.0 == 0.0:
                     sensors.heartbeat()
+                vehicle.gate.expect(vehicle.stamp(now))
                 if opts.lockstep:
                     dispatch(0.0)
                 asked = time.monotonic()
-                while opts.lockstep and answered[0] < clock.t_ms:
+                while opts.lockstep and not vehicle.gate.answered:
                     dispatch(0.05)
                     wall = time.monotonic()
                     if wall - last_beat >= _HEARTBEAT_WALL:
@@ -205,7 +216,8 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     finally:
         for each in links:
             each.close()
-    return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed}, opts)
+    return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed,
+                                    "rejected": rejections.as_dict()}, opts)
 
 
 def _report(summary: dict, opts: RunOptions) -> dict:
@@ -229,11 +241,35 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
     truth = Truth.of(mission, world.truth, world.source)
     suite = SensorSuite(truth, mission.area, world, rng_sonar)
     pose: dict[str, np.ndarray] = {}
-    sensors = SensorNode(suite, out.encoder(SENSOR_COMPONENT), lambda _t: pose.get("p"))
+    enc = out.encoder(SENSOR_COMPONENT)
+
+    def tell(text: str) -> None:
+        log.warning("%s", text)
+        send_statustext(enc, M.MAV_SEVERITY_WARNING, text)
+
+    rejections = Rejections("sim_vehicle", tell)
+    sensors = SensorNode(suite, enc, lambda _t: pose.get("p"), rejections)
+    clock = MessageCache()  # the autopilot's clock, as its position reports stamp it
     step_ms = int(round(truth.motion.step * 1000))
     last_step, last_beat, asked = -1, 0.0, 0.0
     links = (auto,) if out is auto else (auto, out)
     heard = time.monotonic()
+
+    def position(msg: Any) -> bool:
+        """A position report of the autopilot, once believed (finite, its clock's stamp)."""
+        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z)):
+            rejections.drop("LOCAL_POSITION_NED:not_finite")
+            return False
+        reason = clock.admit("position", msg.time_boot_ms, boot_clock=True)
+        if reason == REBOOT:
+            clock.restart()
+            reason = clock.admit("position", msg.time_boot_ms, boot_clock=True)
+        if reason is not None:
+            rejections.drop(f"LOCAL_POSITION_NED:{reason}", f"t {msg.time_boot_ms} ms")
+            return False
+        clock.update(msg)
+        return True
+
     try:
         while True:
             if time.monotonic() - heard > AUTOPILOT_SILENCE:
@@ -247,7 +283,7 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
                 for msg in msgs:
                     if msg.get_type() == "LOCAL_POSITION_NED" and \
                             msg.get_srcSystem() == opts.sysid and \
-                            msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+                            msg.get_srcComponent() == AUTOPILOT_COMPONENT and position(msg):
                         pose["p"] = np.array([msg.x, msg.y, msg.z], dtype=float)
                         step = msg.time_boot_ms // step_ms
                         if step != last_step:
@@ -257,6 +293,7 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
                                     msg.time_boot_ms / 1000.0 >= opts.duration:
                                 raise KeyboardInterrupt
                     sensors.handle(msg, last_step * truth.motion.step)
+            rejections.flush()
             wall = time.monotonic()
             if wall - last_beat >= _HEARTBEAT_WALL:
                 sensors.heartbeat()
@@ -272,4 +309,5 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
         auto.close()
         if out is not auto:
             out.close()
-    return _report({"scans": suite.scan_id, "seed": opts.seed}, opts)
+    return _report({"scans": suite.scan_id, "seed": opts.seed, "rejected": rejections.as_dict()},
+                   opts)
