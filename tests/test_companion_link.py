@@ -178,7 +178,7 @@ def test_the_planned_speed_follows_what_the_vehicle_can_fly():
     assert matched_speed(cfg, 3.0).planner.speed == cfg.planner.speed  # the mission's is the cap
 
 
-def test_a_late_duplicate_is_not_a_reboot_two_old_messages_in_a_row_are():
+def test_a_late_duplicate_is_not_a_reboot_three_old_messages_in_a_row_are():
     """Over a lossy link a message can come seconds of vehicle time late (in lockstep the
     vehicle's clock runs far faster than the wall clock that delays it)."""
     from companion.executive import MavlinkBackend
@@ -200,7 +200,7 @@ def test_a_late_duplicate_is_not_a_reboot_two_old_messages_in_a_row_are():
         for t in (70000, 70250, 64000, 63000, 70500):  # two messages 6-7 s late (reordered)
             send(t)
         assert backend.reboots == 0
-        for t in (0, 250):  # the clock starts again
+        for t in (0, 250, 500):  # the clock starts again
             send(t)
         assert backend.reboots == 1
     finally:

@@ -19,7 +19,7 @@ goes on). A request left unanswered is retried the same way, but
 :class:`~companion.link.LinkTimeout`: a vehicle that hears us answers, even
 to say no.
 The same happens after the vehicle **rebooted** — its ``time_boot_ms`` went
-back to near boot in two timed messages in a row (a late or duplicated
+back to near boot in several timed messages in a row (a late or duplicated
 message is not a reboot; :class:`~companion.link.MessageCache`), or its heartbeats stopped for
 :data:`HEARTBEAT_LOSS` wall seconds — : the link state (clock, pose filter,
 scan assembly) starts again, the vehicle is taken back to GUIDED and armed,
@@ -384,8 +384,10 @@ class MavlinkBackend:
         self._backoff = ENGAGE_BACKOFF[0]
 
     def _adopt(self, msg: Any) -> None:
-        """Take the system id of the first autopilot HEARTBEAT (of ``opts.sysid`` if given)."""
+        """Take the system id of the first autopilot HEARTBEAT of a submarine (the companion flies
+        ArduSub's modes), of ``opts.sysid`` if given."""
         if (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT
+                and msg.type == mavlink.MAV_TYPE_SUBMARINE
                 and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
                 and self.opts.sysid in (None, msg.get_srcSystem())):
             self.sysid = msg.get_srcSystem()

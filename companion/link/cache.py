@@ -10,16 +10,24 @@ Only messages from ``system`` are kept (None: from anyone).
 before a timed message is acted on). A ``time_boot_ms`` more than
 :data:`FUTURE_MS` ahead of the clock is from no clock of this vehicle (a
 stamp of 2**32 - 1 would otherwise stop the clock being believed for ever:
-everything after it looks stale) and is refused, unless :data:`RESYNC`
-such messages come in a row, each within :data:`FUTURE_MS` of the one
-before: then the vehicle's clock really jumped (a link that was down while
-the vehicle's clock ran on) and the clock follows it. A stamp older than its
+everything after it looks stale) and is refused. A stamp older than its
 stream's last accepted one (more than the stream's ``late_ms``) is refused as
 going backwards. On the autopilot's own clock, a stamp more than
 :data:`REBOOT_BACKSTEP_MS` back and within :data:`REBOOT_NEAR_BOOT_MS` of
-boot is a backstep; two backsteps in a row are a reboot (one is a late
-duplicate: a lossy link delays by wall time, and in lockstep the vehicle's
-clock runs far faster).
+boot is a backstep, and one more than :data:`FUTURE_MS` back is far behind;
+both are refused too. Each jump is believed only when :data:`RESYNC` such
+messages come in a row, each at or after the one before and within
+:data:`FUTURE_MS` of it — a clock of its own: a vehicle that rebooted (in
+lockstep its clock stands at 0 until the step is answered: :data:`REBOOT`),
+a clock believed wrongly (the first stamp heard was another sender's: the
+vehicle's own, far behind — or near boot before :data:`RESYNC` of the first
+clock's stamps were believed — takes over), or, ahead, a vehicle whose clock
+ran on while the link was down, and then only once the stamps of the run
+advance (the same stamp again and again is a message replayed, not a
+clock). One or two are a late duplicate (a lossy
+link delays by wall time, and in lockstep the vehicle's clock runs far
+faster) or a sender with a clock that is not the vehicle's; any believed
+message between them starts the count again.
 """
 
 from __future__ import annotations
@@ -31,8 +39,8 @@ __all__ = ["FUTURE_MS", "REBOOT", "REBOOT_BACKSTEP_MS", "REBOOT_NEAR_BOOT_MS", "
            "MessageCache"]
 
 #: ms: a stamp further ahead of the vehicle's clock than this is refused (see the module docstring)
-FUTURE_MS = 10_000
-#: messages in a row past :data:`FUTURE_MS`, each close to the one before, that move the clock
+FUTURE_MS = 5_000
+#: messages in a row that make a jump of the clock believed (ahead, or back to boot: a reboot)
 RESYNC = 3
 #: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
 REBOOT_BACKSTEP_MS = 1000
@@ -59,8 +67,9 @@ class MessageCache:
         self.now_ms: int | None = None
         self._latest: dict[str, Stamped] = {}
         self._stream_ms: dict[str, int] = {}
-        self._ahead: list[int] = []
-        self._backsteps = 0
+        self._run: list[int] = []  # stamps in a row that say the clock jumped (one way)
+        self._run_kind = ""
+        self._believed = 0  # the autopilot's stamps believed since the clock started
 
     @property
     def now(self) -> float | None:
@@ -72,29 +81,41 @@ class MessageCache:
 
         None: believe it (the clock and the stream's last stamp move on);
         else the reason it is refused: ``"time_future"``, ``"time_backwards"``,
+        ``"no_clock_yet"`` (only the autopilot's own stamps start the clock),
         or :data:`REBOOT` (then :meth:`restart`, and admit the message again).
         ``late_ms``: how far behind its stream's last stamp a message may be
         (a sensor's frames reordered by jitter); ``boot_clock``: the stamp is
         the autopilot's own, which shows a reboot.
         """
         now = self.now_ms
+        if now is None and not boot_clock:
+            return "no_clock_yet"
+        jump = None
         if now is not None and t > now + FUTURE_MS:
-            ahead = self._ahead
-            if not (ahead and 0 <= t - ahead[-1] <= FUTURE_MS):
-                ahead.clear()
-            ahead.append(t)
-            if len(ahead) < RESYNC:
-                return "time_future"
-            self._stream_ms.clear()  # the clock jumped: every stream starts from here
+            jump = "ahead"
         elif now is not None and boot_clock and t < min(now - REBOOT_BACKSTEP_MS, REBOOT_NEAR_BOOT_MS):
-            self._backsteps += 1
-            return REBOOT if self._backsteps >= 2 else "time_backwards"
-        elif now is not None and boot_clock:
-            self._backsteps = 0
+            jump = REBOOT
+        elif now is not None and boot_clock and t < now - FUTURE_MS:
+            jump = "back"
+        if jump is not None:
+            run = self._run
+            if not (run and self._run_kind == jump and 0 <= t - run[-1] <= FUTURE_MS):
+                run.clear()
+                self._run_kind = jump
+            run.append(t)
+            believed = len(run) >= RESYNC and (jump != "ahead" or run[-1] > run[0])
+            if not believed:
+                return "time_future" if jump == "ahead" else "time_backwards"
+            if jump == REBOOT and self._believed >= RESYNC:
+                return REBOOT
+            self._stream_ms.clear()  # the clock jumped: every stream starts from here
+            self.now_ms = t
+            self._believed = RESYNC
         last = self._stream_ms.get(stream)
         if last is not None and t < last - late_ms:
             return "time_backwards"
-        self._ahead.clear()
+        self._run.clear()
+        self._believed += boot_clock
         self._stream_ms[stream] = t if last is None else max(last, t)
         return None
 
@@ -113,8 +134,8 @@ class MessageCache:
         self.now_ms = None
         self._latest.clear()
         self._stream_ms.clear()
-        self._ahead.clear()
-        self._backsteps = 0
+        self._run.clear()
+        self._believed = 0
 
     def latest(self, kind: str) -> Stamped | None:
         """The latest message of type ``kind`` (e.g. ``"ATTITUDE"``) with its stamp, or None."""

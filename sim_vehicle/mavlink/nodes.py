@@ -6,8 +6,12 @@ and encodes the answer. Every timestamp is vehicle time (``now``, seconds).
 
 Nothing is acted on unchecked: a message of a kind a node handles but
 addressed to someone else, with a field that fails :mod:`.guard`'s checks, a
-stamp the vehicle's clock does not believe, or (setpoints, lockstep answers)
-from a sender that did not engage the vehicle, is dropped and counted in the
+stamp the vehicle's clock does not believe, or from a sender it does not
+take it from — setpoints and lockstep answers only from the sender that
+engaged it (took it to GUIDED), commands, mode changes, stream requests and
+parameter changes, once it is engaged, only from that sender or one heard
+heartbeating as a ground station (``MAV_TYPE_GCS``: a pilot may take over;
+before anyone engaged the vehicle, from anyone) — is dropped and counted in the
 shared :class:`~companion.link.statustext.Rejections` (``"KIND:reason"``),
 which tells each reason once per interval; a command is still answered, with
 ``MAV_RESULT_DENIED``. It changes no state: no setpoint, no parameter, no
@@ -49,6 +53,10 @@ TICK = 0.05  #: s of vehicle time between telemetry and safety checks (20 Hz at 
 #: ms: how far ahead of the vehicle's clock a camera request may be stamped (the sensors-only
 #: component's clock is the autopilot's, known a step at a time)
 REQUEST_FUTURE_MS = 1000
+#: what changes the vehicle's state: once it is engaged, taken only from the engaged companion or
+#: a sender heard heartbeating as a ground station (a pilot may take over)
+COMMANDS = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "REQUEST_DATA_STREAM",
+                      "PARAM_SET"})
 #: what the autopilot node acts on (anything else it ignores)
 HANDLED = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED",
                      "REQUEST_DATA_STREAM", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
@@ -100,6 +108,7 @@ class VehicleNode:
         self.rejections = rejections if rejections is not None else Rejections("sim_vehicle")
         self.stamps = StampGuard()
         self.gate = LockstepGate((self.sysid, AUTOPILOT_COMPONENT))
+        self.ground_stations: set[Source] = set()  # senders heard heartbeating as a GCS
         self.streams = StreamSchedule(TICK)
         self.unix_start = time.time()
 
@@ -177,10 +186,18 @@ class VehicleNode:
         """Act on one received message addressed to the autopilot, once checked (see the module
         docstring); kinds it does not handle are ignored."""
         kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.type == M.MAV_TYPE_GCS:
+            self.ground_stations.add(_source(msg))
         if kind not in HANDLED:
             return
         if not for_me(msg, self.sysid, AUTOPILOT_COMPONENT):
             self._reject(kind, "wrong_target", _target(msg))
+            return
+        source = _source(msg)
+        if kind in COMMANDS and not (self.gate.trusts(source) or source in self.ground_stations):
+            self._reject(kind, "wrong_source", f"from {source}: it did not engage, no GCS")
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self._ack(msg, msg.command, M.MAV_RESULT_DENIED)
             return
         ap, pos = self.sim.autopilot, self.sim.true_position(now)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
