@@ -51,7 +51,7 @@ from sim_vehicle.randomness import link_rng
 from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
 
-__all__ = ["RunOptions", "run_vehicle", "run_sensors_only"]
+__all__ = ["RunOptions", "PositionReports", "run_vehicle", "run_sensors_only"]
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +227,30 @@ def _report(summary: dict, opts: RunOptions) -> dict:
     return summary
 
 
+class PositionReports:
+    """The external autopilot's LOCAL_POSITION_NED, believed only when finite and stamped by its
+    clock (:meth:`~companion.link.MessageCache.admit`: not far ahead, not going back, a reboot
+    followed); the others are dropped into ``rejections``."""
+
+    def __init__(self, rejections: Rejections) -> None:
+        self.rejections = rejections
+        self.clock = MessageCache()
+
+    def believe(self, msg: Any) -> bool:
+        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z)):
+            self.rejections.drop("LOCAL_POSITION_NED:not_finite")
+            return False
+        reason = self.clock.admit("position", msg.time_boot_ms, boot_clock=True)
+        if reason == REBOOT:
+            self.clock.restart()
+            reason = self.clock.admit("position", msg.time_boot_ms, boot_clock=True)
+        if reason is not None:
+            self.rejections.drop(f"LOCAL_POSITION_NED:{reason}", f"t {msg.time_boot_ms} ms")
+            return False
+        self.clock.update(msg)
+        return True
+
+
 def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     """Sonar and camera only, placed where the external autopilot at ``opts.autopilot`` says.
 
@@ -249,27 +273,11 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
 
     rejections = Rejections("sim_vehicle", tell)
     sensors = SensorNode(suite, enc, lambda _t: pose.get("p"), rejections)
-    clock = MessageCache()  # the autopilot's clock, as its position reports stamp it
+    reports = PositionReports(rejections)
     step_ms = int(round(truth.motion.step * 1000))
     last_step, last_beat, asked = -1, 0.0, 0.0
     links = (auto,) if out is auto else (auto, out)
     heard = time.monotonic()
-
-    def position(msg: Any) -> bool:
-        """A position report of the autopilot, once believed (finite, its clock's stamp)."""
-        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z)):
-            rejections.drop("LOCAL_POSITION_NED:not_finite")
-            return False
-        reason = clock.admit("position", msg.time_boot_ms, boot_clock=True)
-        if reason == REBOOT:
-            clock.restart()
-            reason = clock.admit("position", msg.time_boot_ms, boot_clock=True)
-        if reason is not None:
-            rejections.drop(f"LOCAL_POSITION_NED:{reason}", f"t {msg.time_boot_ms} ms")
-            return False
-        clock.update(msg)
-        return True
-
     try:
         while True:
             if time.monotonic() - heard > AUTOPILOT_SILENCE:
@@ -283,7 +291,7 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
                 for msg in msgs:
                     if msg.get_type() == "LOCAL_POSITION_NED" and \
                             msg.get_srcSystem() == opts.sysid and \
-                            msg.get_srcComponent() == AUTOPILOT_COMPONENT and position(msg):
+                            msg.get_srcComponent() == AUTOPILOT_COMPONENT and reports.believe(msg):
                         pose["p"] = np.array([msg.x, msg.y, msg.z], dtype=float)
                         step = msg.time_boot_ms // step_ms
                         if step != last_step:
