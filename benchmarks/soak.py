@@ -37,6 +37,7 @@ import math
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -180,6 +181,7 @@ class _Fuzzer(threading.Thread):
         self.rate, self.sent = rate, [0, 0]
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.stop = threading.Event()
+        self.finished: float | None = None  # monotonic s when the last frame went
 
     def run(self) -> None:
         where: list[tuple[str, int] | None] = [self.companion, None]
@@ -197,6 +199,8 @@ class _Fuzzer(threading.Thread):
             k += 1
             if (ahead := k / self.rate - (time.monotonic() - t0)) > 0:
                 time.sleep(ahead)
+        if not self.stop.is_set():
+            self.finished = time.monotonic()
         self.sock.close()
 
 
@@ -204,7 +208,7 @@ def fuzzed_mission(mission: Path, world: Path, out: Path, *, frames: int, seed: 
                    rate: float = 8000.0, fuzz_seed: int = 1, wall_timeout: float = 300.0) -> dict:
     """Fly one lockstep mission while ``frames`` fuzz datagrams go to each process (at most
     ``rate`` a second to each); its figures, as :func:`harness.links.lockstep_mission`'s plus
-    the frames sent to each process."""
+    the frames sent to each process and whether the last went before the mission ended."""
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(fuzz_seed)
     to_c, to_v = fuzz_frames(rng, frames, TO_COMPANION), fuzz_frames(rng, frames, TO_VEHICLE)
@@ -237,6 +241,7 @@ def fuzzed_mission(mission: Path, world: Path, out: Path, *, frames: int, seed: 
         runner.join(wall_timeout)
         if not done:
             raise TimeoutError(f"the fuzzed mission did not end within {wall_timeout:g} s")
+        ended = time.monotonic()
     finally:
         fuzzer.stop.set()
         vehicle.send_signal(2)  # SIGINT: the vehicle writes its ground-truth report
@@ -248,7 +253,9 @@ def fuzzed_mission(mission: Path, world: Path, out: Path, *, frames: int, seed: 
     return {"companion": res.summary(), "found": len(res.found),
             "truth": json.loads(report.read_text()) if report.exists() else None,
             "wall_s": round(time.monotonic() - t0, 1),
-            "fuzz": {"to_companion": fuzzer.sent[0], "to_vehicle": fuzzer.sent[1]}}
+            "fuzz": {"to_companion": fuzzer.sent[0], "to_vehicle": fuzzer.sent[1],
+                     "all_sent_before_the_end": fuzzer.finished is not None
+                     and fuzzer.finished < ended}}
 
 
 def _outcome(r: dict) -> dict:
@@ -267,7 +274,7 @@ def _reasons(rejected: dict) -> str:
 def section(frames: int = FRAMES, seed: int = 0, out: Path | None = None) -> tuple[str, dict]:
     """The soak: the same lockstep mission (``missions/small.*``, seed ``seed``) without fuzz and
     with ``frames`` fuzz datagrams at each process; markdown and the raw figures."""
-    out = out or ROOT / "benchmarks" / "soak_out"
+    out = out or Path(tempfile.mkdtemp(prefix="soak-"))
     clean = lockstep_mission(MISSION, WORLD, out / "clean", seed=seed)
     fuzzed = fuzzed_mission(MISSION, WORLD, out / "fuzzed", frames=frames, seed=seed)
     raw = {"clean": clean, "fuzzed": fuzzed}
@@ -282,13 +289,14 @@ def section(frames: int = FRAMES, seed: int = 0, out: Path | None = None) -> tup
         "with random, boundary, NaN, infinite and huge field values, the messages that once ended "
         "a mission, and random or corrupted bytes (see `benchmarks/soak.py`).",
         "",
-        "| run | frames to companion | frames to vehicle | end | targets | steps | collisions "
-        "| area exits | wall s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | frames to companion | frames to vehicle | messages the companion decoded "
+        "| end | targets | steps | collisions | area exits | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r, f in rows:
         o = _outcome(r)
-        lines.append(f"| {name} | {f['to_companion']:,} | {f['to_vehicle']:,} | {o['end']} | "
+        lines.append(f"| {name} | {f['to_companion']:,} | {f['to_vehicle']:,} | "
+                     f"{r['companion']['messages_received']:,} | {o['end']} | "
                      f"{o['targets']}/3 | {o['steps']} | {o['collisions']} | {o['area_exits']} | "
                      f"{o['wall_s']} |")
     c_rej, v_rej = fuzzed["companion"]["rejected"], (fuzzed["truth"] or {}).get("rejected", {})
@@ -298,10 +306,14 @@ def section(frames: int = FRAMES, seed: int = 0, out: Path | None = None) -> tup
         "",
         f"Rejected by the vehicle: {sum(v_rej.values()):,} messages ({_reasons(v_rej)}).",
         "",
-        "Most frames never reach a check: a corrupted frame fails its CRC, and a frame of "
-        "another system is routed, not read. Without fuzz the vehicle's only rejections are the "
-        f"companion's reads of `WPNAV_SPEED`, which it does not have "
-        f"({(clean['truth'] or {}).get('rejected', {})}).",
+        "Every fuzz frame was sent while the mission ran: "
+        f"{'yes' if fuzzed['fuzz']['all_sent_before_the_end'] else 'no'}. Most frames never "
+        "reach a check: a corrupted frame fails its CRC, a frame of another system is routed, "
+        "not read (the companion), and the kernel drops datagrams a busy receiver has no room "
+        "for. Without fuzz, rejected by the companion: "
+        f"{clean['companion']['rejected']}; by the vehicle: "
+        f"{(clean['truth'] or {}).get('rejected', {})} (its reads of `WPNAV_SPEED`, a parameter "
+        "ArduSub has and the software vehicle does not).",
         "",
     ]
     return "\n".join(lines), raw
