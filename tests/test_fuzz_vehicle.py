@@ -96,7 +96,7 @@ def test_valid_frames_with_bytes_changed(msg, src, changes):
 def test_a_mission_under_fuzz_at_both_processes_finds_every_target(tmp_path):
     r = fuzzed_mission(MISSION, WORLD, tmp_path, frames=4000, rate=4000.0, wall_timeout=60.0)
     s, truth = r["companion"], r["truth"]
-    assert r["fuzz"] == {"to_companion": 4000, "to_vehicle": 4000}
+    assert r["fuzz"] == {"to_companion": 4000, "to_vehicle": 4000, "all_sent_before_the_end": True}
     assert s["end"] == "done" and r["found"] == 3
     assert truth["collisions"] == 0 and truth["area_exits"] == 0 and truth["mode"] == "GUIDED"
     assert sum(s["rejected"].values()) > 0 and sum(truth["rejected"].values()) > 0

@@ -20,7 +20,7 @@ import pytest
 from companion.dialect import connect, mavlink
 from companion.executive import CompanionOptions, MavlinkBackend
 from companion.link import Commands, LinkTimeout, MessageCache, Transport
-from companion.link.cache import REBOOT
+from companion.link.cache import NO_CLOCK, REBOOT
 from companion.link.statustext import MAX_PARTIAL, Rejections, StatusTextAssembler
 from companion.mission import load_mission
 from harness.links import free_udp_port
@@ -187,10 +187,28 @@ def test_a_wrong_first_clock_is_taken_over_by_the_vehicles_own():
         b.close()
 
 
-def test_the_sonar_is_not_believed_before_the_autopilots_clock():
+def test_before_any_clock_one_sonar_stamp_is_not_believed_the_same_scan_three_times_is():
+    """A companion that starts after a lockstep vehicle hears only the step's scan, again."""
     c = MessageCache()
-    assert c.admit("158:AUV_SONAR_SCAN", 3_000_000_000) == "no_clock_yet"
+    assert c.admit("158:AUV_SONAR_SCAN", 3_000_000_000) == NO_CLOCK  # a forged one first
+    assert [c.admit("158:AUV_SONAR_SCAN", 7000) for _ in range(3)] == [NO_CLOCK, NO_CLOCK, None]
+    c = MessageCache()
     assert c.admit("1:LOCAL_POSITION_NED", 0, boot_clock=True) is None
+
+
+def test_before_any_clock_dropped_scans_are_counted_not_told(backend):
+    b = MavlinkBackend(load_mission(MISSION),
+                       CompanionOptions(connect=f"udpin:127.0.0.1:{free_udp_port()}"))
+    told: list[str] = []
+    b.rejections.tell = told.append
+    try:
+        feed(b, heartbeat(), AP)
+        for _ in range(3):
+            feed(b, scan(0, 0), SONAR)
+        assert len(b.scans) == 1 and b.rejections.counts["AUV_SONAR_SCAN:no_clock_yet"] == 2
+        assert not told
+    finally:
+        b.close()
 
 
 def test_three_stamps_near_boot_in_a_row_are_a_reboot_one_or_two_are_not():

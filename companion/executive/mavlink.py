@@ -128,7 +128,7 @@ from companion.link import (
     Transport,
     verdict_from_msg,
 )
-from companion.link.cache import REBOOT
+from companion.link.cache import NO_CLOCK, REBOOT
 from companion.link.codec import FieldLimits, check_fields, ned
 from companion.link.commands import GUIDED
 from companion.link.statustext import Rejections, StatusTextAssembler
@@ -359,8 +359,8 @@ class MavlinkBackend:
             self._restart()
             reason = self.cache.admit(stream, t, late_ms=late, boot_clock=True)
         if reason is not None:
-            now = self.cache.now_ms
-            self._reject(kind, reason, f"t {t} ms, clock {now} ms")
+            self.rejections.drop(f"{kind}:{reason}", f"t {t} ms, clock {self.cache.now_ms} ms",
+                                 quiet=reason == NO_CLOCK)
             return False
         return True
 

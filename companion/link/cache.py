@@ -14,7 +14,10 @@ everything after it looks stale) and is refused. A stamp older than its
 stream's last accepted one (more than the stream's ``late_ms``) is refused as
 going backwards. On the autopilot's own clock, a stamp more than
 :data:`REBOOT_BACKSTEP_MS` back and within :data:`REBOOT_NEAR_BOOT_MS` of
-boot is a backstep, and one more than :data:`FUTURE_MS` back is far behind;
+boot is a backstep, and one more than :data:`FUTURE_MS` back is far behind.
+The first stamp of the autopilot starts the clock; before it, another
+stream's stamps start it only as such a run (a companion that starts after a
+lockstep vehicle hears only the step's scan, sent again and again).
 both are refused too. Each jump is believed only when :data:`RESYNC` such
 messages come in a row, each at or after the one before and within
 :data:`FUTURE_MS` of it — a clock of its own: a vehicle that rebooted (in
@@ -35,8 +38,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["FUTURE_MS", "REBOOT", "REBOOT_BACKSTEP_MS", "REBOOT_NEAR_BOOT_MS", "RESYNC", "Stamped",
-           "MessageCache"]
+__all__ = ["FUTURE_MS", "NO_CLOCK", "REBOOT", "REBOOT_BACKSTEP_MS", "REBOOT_NEAR_BOOT_MS", "RESYNC",
+           "Stamped", "MessageCache"]
 
 #: ms: a stamp further ahead of the vehicle's clock than this is refused (see the module docstring)
 FUTURE_MS = 5_000
@@ -49,6 +52,8 @@ REBOOT_BACKSTEP_MS = 1000
 REBOOT_NEAR_BOOT_MS = 60_000
 #: what :meth:`MessageCache.admit` answers for the message that shows the vehicle rebooted
 REBOOT = "reboot"
+#: ... for a message that comes before any clock is believed (not bad: not believable yet)
+NO_CLOCK = "no_clock_yet"
 
 
 @dataclass(frozen=True)
@@ -81,17 +86,18 @@ class MessageCache:
 
         None: believe it (the clock and the stream's last stamp move on);
         else the reason it is refused: ``"time_future"``, ``"time_backwards"``,
-        ``"no_clock_yet"`` (only the autopilot's own stamps start the clock),
+        :data:`NO_CLOCK` (the first autopilot stamp starts the clock, other streams'
+        stamps only :data:`RESYNC` in a row),
         or :data:`REBOOT` (then :meth:`restart`, and admit the message again).
         ``late_ms``: how far behind its stream's last stamp a message may be
         (a sensor's frames reordered by jitter); ``boot_clock``: the stamp is
         the autopilot's own, which shows a reboot.
         """
         now = self.now_ms
-        if now is None and not boot_clock:
-            return "no_clock_yet"
         jump = None
-        if now is not None and t > now + FUTURE_MS:
+        if now is None and not boot_clock:
+            jump = "start"
+        elif now is not None and t > now + FUTURE_MS:
             jump = "ahead"
         elif now is not None and boot_clock and t < min(now - REBOOT_BACKSTEP_MS, REBOOT_NEAR_BOOT_MS):
             jump = REBOOT
@@ -105,7 +111,7 @@ class MessageCache:
             run.append(t)
             believed = len(run) >= RESYNC and (jump != "ahead" or run[-1] > run[0])
             if not believed:
-                return "time_future" if jump == "ahead" else "time_backwards"
+                return {"ahead": "time_future", "start": NO_CLOCK}.get(jump, "time_backwards")
             if jump == REBOOT and self._believed >= RESYNC:
                 return REBOOT
             self._stream_ms.clear()  # the clock jumped: every stream starts from here

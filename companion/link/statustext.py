@@ -99,9 +99,12 @@ class Rejections:
     def total(self) -> int:
         return sum(self.counts.values())
 
-    def drop(self, reason: str, detail: str = "") -> None:
-        """Count one message dropped for ``reason`` (``detail``: what was wrong with it)."""
+    def drop(self, reason: str, detail: str = "", *, quiet: bool = False) -> None:
+        """Count one message dropped for ``reason`` (``detail``: what was wrong with it);
+        ``quiet``: only count it (nothing wrong with it, it cannot be used yet)."""
         self.counts[reason] += 1
+        if quiet:
+            return
         self._untold[reason] += 1
         self._detail[reason] = detail
         last = self._told_at.get(reason)
