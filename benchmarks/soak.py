@@ -171,7 +171,8 @@ def fuzz_frames(rng: np.random.Generator, n: int, to: tuple[tuple[str, ...], tup
 
 
 class _Fuzzer(threading.Thread):
-    """Sends its frames to the companion and, once the companion has heard it, to the vehicle."""
+    """Sends its frames to the companion and the vehicle, from when the companion has heard the
+    vehicle (the mission has begun), at most ``rate`` a second to each."""
 
     def __init__(self, companion: tuple[str, int], vehicle: Callable[[], tuple[str, int] | None],
                  to_companion: list[bytes], to_vehicle: list[bytes], rate: float) -> None:
@@ -184,13 +185,15 @@ class _Fuzzer(threading.Thread):
         self.finished: float | None = None  # monotonic s when the last frame went
 
     def run(self) -> None:
-        where: list[tuple[str, int] | None] = [self.companion, None]
+        while (vehicle := self.vehicle()) is None:  # the mission starts when both are up
+            if self.stop.wait(0.01):
+                return
+        where = (self.companion, vehicle)
         t0, k = time.monotonic(), 0
         while not self.stop.is_set() and any(s < len(f) for s, f in zip(self.sent, self.frames,
                                                                           strict=True)):
-            where[1] = where[1] or self.vehicle()
             for i in (0, 1):
-                if where[i] is not None and self.sent[i] < len(self.frames[i]):
+                if self.sent[i] < len(self.frames[i]):
                     try:
                         self.sock.sendto(self.frames[i][self.sent[i]], where[i])
                     except OSError:
