@@ -57,6 +57,7 @@ class CompanionResult(MissionRecord):
     resumed_at: int | None = None
     planned_speed: float = 0.0
     statustexts: list[tuple[int, int, str]] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
     sent: int = 0
     received: int = 0
 
@@ -81,7 +82,7 @@ class CompanionResult(MissionRecord):
             "watchdog_trips": self.watchdog_trips, "vehicle_reboots": self.reboots,
             "paused_steps": self.paused_steps, "resumed_at_step": self.resumed_at,
             "messages_sent": self.sent,
-            "messages_received": self.received,
+            "messages_received": self.received, "rejected": self.rejected,
         }
 
 
@@ -162,8 +163,8 @@ class Companion:
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
             reboots=b.reboots, resumed_at=None if self.resumed is None else self.resumed.record.steps,
-            planned_speed=self.cfg.planner.speed,
-            statustexts=b.statustexts, sent=b.link.sent, received=b.link.received)
+            planned_speed=self.cfg.planner.speed, statustexts=b.statustexts,
+            rejected=b.rejections.as_dict(), sent=b.link.sent, received=b.link.received)
 
     def _on_step(self, step: int, searcher: Searcher) -> None:
         if self.policy is not None and (step + 1) % self.policy.every == 0:
