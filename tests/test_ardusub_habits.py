@@ -7,8 +7,10 @@ Physics on plain objects; everything about links through real processes over loo
 
 from __future__ import annotations
 
+import json
 import select
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 
@@ -17,6 +19,7 @@ import pytest
 
 from companion.dialect import connect, mavlink
 from companion.mission import load_mission
+from harness.links import ROOT
 from sim_vehicle.kinematics import ramp_step
 from sim_vehicle.mavlink.autopilot import Autopilot
 from sim_vehicle.mavlink.delay import DelayLine
@@ -75,6 +78,35 @@ def test_new_parameters_are_range_checked_and_all_but_the_leg_habit_off_by_defau
     assert store.set("SIM_WP_ACCEL", ARDUSUB_WP_ACCEL) == ARDUSUB_WP_ACCEL
     with pytest.raises(ParamRejected):
         store.set("SIM_WP_ACCEL", 11.0)
+
+
+def test_wpnav_speed_is_the_top_speed_in_ardusubs_units():
+    store = ParamStore(Truth.of(load_mission(MISSION)))
+    assert store.get("WPNAV_SPEED") == pytest.approx(100 * store.get("SIM_SPEED"))
+    assert store.set("WPNAV_SPEED", 100.0) == pytest.approx(100.0)
+    assert store.truth.motion.speed == pytest.approx(1.0) and store.get("SIM_SPEED") == 1.0
+    with pytest.raises(ParamRejected):
+        store.set("WPNAV_SPEED", 5.0)  # below 10 cm/s
+    assert store.truth.motion.speed == pytest.approx(1.0)
+
+
+def test_the_companion_plans_at_the_speed_the_vehicle_says(tmp_path):
+    """The companion reads WPNAV_SPEED and plans at the lower of it and the mission's speed."""
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle", "--mission", str(MISSION), "--world", str(WORLD),
+         "--lockstep", "--connect", f"udpout:127.0.0.1:{port}", "--param", "WPNAV_SPEED=150"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "companion", "run", "--mission", str(MISSION), "--connect",
+             f"udpin:127.0.0.1:{port}", "--lockstep", "--max-steps", "5", "--quiet", "--json",
+             str(tmp_path / "r.json")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["planned_speed"] == pytest.approx(1.5)
 
 
 # --- 1. GUIDED only with a position estimate ---------------------------------------------------

@@ -327,6 +327,17 @@ class PoseFilter:
         self._fused = 1
         self._gated = []
 
+    def follows(self, t: float) -> bool:
+        """Whether a report stamped ``t`` (s) is on the filter's clock (within ``max_dt`` of it)."""
+        return self.time is None or abs(t - self.time) <= self.params.max_dt
+
+    def restart_clock(self, t: float, z: ArrayLike) -> None:
+        """The caller knows the vehicle's clock jumped to ``t`` (s; its own clock checks believed
+        it): start over there at ``z`` (counted in ``clock_resets``) instead of waiting for
+        ``clock_reset_after`` reports."""
+        self.clock_resets += 1
+        self.reset(t, np.asarray(z, dtype=float).reshape(3))
+
     def predict(self, t: float) -> None:
         """Advance the state to vehicle time ``t`` (s); a time not in (time, time + max_dt] is ignored."""
         if self.time is None or not self.time < t <= self.time + self.params.max_dt:

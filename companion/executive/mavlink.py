@@ -319,7 +319,11 @@ class MavlinkBackend:
         self.cache.update(msg)
         if kind == "LOCAL_POSITION_NED":
             self.position_ready = True
-            self.filter.update(msg.time_boot_ms / 1000.0, ned(msg))
+            t = msg.time_boot_ms / 1000.0
+            if self.filter.follows(t):
+                self.filter.update(t, ned(msg))
+            else:  # the vehicle clock jumped and the clock checks believed it: the filter follows
+                self.filter.restart_clock(t, ned(msg))
         elif kind == "HEARTBEAT" and comp == AUTOPILOT:
             wall = time.monotonic()
             if self._last_beat_wall is not None and wall - self._last_beat_wall > HEARTBEAT_LOSS:

@@ -69,7 +69,8 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One MAVLink parameter: ``name`` (<= 16 chars) is ``table.field``, with a range and units."""
+    """One MAVLink parameter: ``name`` (<= 16 chars) is ``table.field`` times ``scale`` (an
+    ArduPilot name in its own units, e.g. cm/s), with a range and units (the parameter's)."""
 
     name: str
     table: str
@@ -78,10 +79,14 @@ class ParamSpec:
     hi: float
     units: str
     doc: str
+    scale: float = 1.0
 
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_SPEED", "motion", "speed", 0.1, 10.0, "m/s", "top speed through the water"),
+    ParamSpec("WPNAV_SPEED", "motion", "speed", 10.0, 1000.0, "cm/s",
+              "ArduSub's horizontal speed limit in GUIDED: the top speed, as ArduSub names it "
+              "(a companion reads it to plan at a speed the vehicle flies)", scale=100.0),
     ParamSpec("SIM_TURN_MAX", "motion", "direct_turn", 1.0, 180.0, "deg",
               "largest direct turn per step (Eq. 29); sets the yaw-rate limit"),
     ParamSpec("SIM_CLIMB_MAX", "motion", "max_climb", 0.0, 90.0, "deg", "largest climb angle"),
@@ -149,7 +154,7 @@ class ParamStore:
     def get(self, name: str) -> float:
         """Current value of ``name``."""
         p = self.spec(name)
-        return float(getattr(self._table(p.table), p.field))
+        return float(getattr(self._table(p.table), p.field)) * p.scale
 
     def set(self, name: str, value: float) -> float:
         """Set ``name`` to ``value`` and return the new value; ParamRejected leaves all unchanged."""
@@ -158,7 +163,7 @@ class ParamStore:
             raise ParamRejected(f"{name} {value:g} rejected: must be in [{p.lo:g}, {p.hi:g}] {p.units}")
         table = self._table(p.table)
         try:
-            new = validate(dataclasses.replace(table, **{p.field: float(value)}), name)
+            new = validate(dataclasses.replace(table, **{p.field: float(value) / p.scale}), name)
         except ConfigError as exc:
             raise ParamRejected(f"{name} {value:g} rejected: {exc.message}") from None
         if p.table == "vehicle":
