@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion import kernels
 from companion.config import MissionConfig
 from companion.geometry import View
 from companion.observations import Contact, ContactKind
@@ -126,6 +127,7 @@ class SuspectTracker:
         lattice sample volume)."""
         self.params = cfg.suspect
         self.grid = sonar.grid
+        self._lo, self._shape = self.grid.lo, np.asarray(self.grid.shape, dtype=np.int64)
         self._pd, self._pf, self._h3 = sonar.pd, sonar.pf, sonar.sample_volume
         r = self.params.cluster_radius
         self._v_sphere = 4.0 / 3.0 * math.pi * r**3
@@ -164,6 +166,18 @@ class SuspectTracker:
         """
         pts = [c.position for c in contacts if c.kind == ContactKind.TARGET]
         P = np.asarray(pts, dtype=float).reshape(-1, 3)
+        kern = kernels.compiled()
+        if kern is not None:
+            p = self.params
+            (self.pos, self.hits, self.log_odds, self.last_hit, self.confirmed, self.ids,
+             self._next_id) = kern.tracker_observe(
+                self.pos, self.hits, self.log_odds, self.last_hit, self.confirmed, self.ids,
+                self._next_id, P, np.asarray(view.cells, dtype=np.int64), int(step),
+                np.asarray(position, dtype=float), float(sensor_range), float(p.cluster_radius),
+                float(p.confirm_distance), self._pd, self._pf, self._v_sphere, self._h3,
+                self._prior, self._threshold, int(p.min_hits), int(p.forget_after),
+                self._lo, float(self.grid.cell), self._shape)
+            return
         n = len(self)
         hit = np.zeros(n, dtype=bool)
         fresh = P

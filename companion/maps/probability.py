@@ -59,6 +59,7 @@ import math
 
 import numpy as np
 
+from companion import kernels
 from companion.config import ProbabilityParams
 from companion.geometry import Grid, SampleLattice, View, finite_ned
 from companion.maps.cells import check_cell
@@ -80,6 +81,13 @@ __all__ = [
     "target_cells",
     "ProbabilityMap",
 ]
+
+
+_VIEW_SHAPE = "view cells and samples must be 1-D arrays of equal length"
+
+
+def _index_error(what: str, hi: int) -> ValueError:
+    return ValueError(f"{what} index outside [0, {hi})")
 
 
 def _check_sensor(pd: float, pf: float) -> None:
@@ -218,6 +226,11 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     if not pts:
         return np.empty(0, dtype=np.int64)
     P = finite_ned(pts, "contact positions", many=True)
+    kern = kernels.compiled()
+    if kern is not None:
+        return kern.target_cells(P, grid.lo, grid.hi, float(grid.cell),  # type: ignore[no-any-return]
+                                 np.asarray(grid.shape, dtype=np.int64),
+                                 np.asarray(view.cells, dtype=np.int64))
     # faces belong to the inner cell (Grid.ned_to_index); outside the area: no cell
     inside = grid.inside(P)
     cells = np.unique(grid.ned_to_flat(P[inside])) if inside.any() else np.empty(0, dtype=np.int64)
@@ -288,10 +301,20 @@ class ProbabilityMap:
         det = np.asarray(detected, dtype=np.int64).reshape(-1)
         n, per = self.L.shape
         if cells.shape != samples.shape or cells.ndim != 1:
-            raise ValueError("view cells and samples must be 1-D arrays of equal length")
+            raise ValueError(_VIEW_SHAPE)
+        kern = kernels.compiled()
+        if kern is not None:
+            code, touched, d_mu = kern.probability_update(
+                self.L, self.q, self.p, self.mu, self.confirmed, cells, samples, det,
+                self.l_hit, self.l_miss, self.l_max, self.q0, self.k)
+            if code != kern.OK:
+                raise _index_error("sample" if code == kern.BAD_SAMPLE else "cell",
+                                   per if code == kern.BAD_SAMPLE else n)
+            self.total_uncertainty += float(d_mu)
+            return touched  # type: ignore[no-any-return]
         for arr, hi, what in ((cells, n, "cell"), (samples, per, "sample"), (det, n, "cell")):
             if arr.size and (arr.min() < 0 or arr.max() >= hi):
-                raise ValueError(f"{what} index outside [0, {hi})")
+                raise _index_error(what, hi)
         groups, start, count = view.groups
         live = ~self.confirmed[groups]
         # Eq. 16 at in-view points of cells with a contact, Eq. 17 at the others

@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion import kernels
 from companion.config import StatusParams
 from companion.geometry import SampleLattice, View
 
 __all__ = ["StatusMap"]
+
+_OUTSIDE = "view index outside the grid or the cell's sample lattice"
 
 
 class StatusMap:
@@ -63,9 +66,17 @@ class StatusMap:
         n, per = self.seen.shape
         if cells.shape != samples.shape or cells.ndim != 1:
             raise ValueError("view cells and samples must be 1-D arrays of equal length")
+        kern = kernels.compiled()
+        if kern is not None:
+            code, gained, d_searched = kern.status_update(self.seen, self.counts, self.searched,
+                                                          cells, samples, self.fraction)
+            if code != kern.OK:
+                raise ValueError(_OUTSIDE)
+            self.n_searched += int(d_searched)
+            return gained  # type: ignore[no-any-return]
         if cells.size and (cells.min() < 0 or cells.max() >= n
                            or samples.min() < 0 or samples.max() >= per):
-            raise ValueError("view index outside the grid or the cell's sample lattice")
+            raise ValueError(_OUTSIDE)
         new = ~self.seen[cells, samples]
         cells, samples = cells[new], samples[new]
         self.seen[cells, samples] = True

@@ -1,0 +1,279 @@
+"""The per-scan kernels compiled with numba (see :mod:`companion.kernels`).
+
+Each function here is the compiled twin of one numpy step of the search core
+and is called from there with the same arrays; the numpy code beside the call
+is the reference for what it computes:
+
+* :func:`probability_update` — :meth:`companion.maps.probability.ProbabilityMap.update`
+  (Eq. 16/17 per in-view sample point, the Eq. 14 clip, then Q, p and mu of the
+  cells in view, Eq. 15/18);
+* :func:`status_update` — :meth:`companion.maps.status.StatusMap.update` (Eq. 24);
+* :func:`target_cells` — :func:`companion.maps.probability.target_cells`;
+* :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`.
+
+The map kernels check every index before they write anything and return an
+error code instead (the caller raises the numpy path's ValueError), so bad
+input changes no state on either path. Views are the sorted ``cells`` /
+``samples`` arrays of :class:`companion.geometry.View`: a cell's points are
+consecutive, and how many points a cell has in view is the length of its run.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numba  # type: ignore[import-untyped,import-not-found]
+import numpy as np
+
+__all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED",
+           "probability_update", "status_update", "target_cells", "tracker_observe"]
+
+#: Error codes of the map kernels (nothing was written when one is returned).
+OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
+
+
+_uncached: list[str] = []
+
+
+def _compile(fn: Callable[..., Any]) -> Any:
+    """``numba.njit(cache=True)``; uncached where no cache dir is writable (one warning)."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError as exc:  # numba found no writable cache location for this file
+        if not _uncached:
+            warnings.warn(f"numba kernel cache unavailable ({exc}); the kernels are compiled "
+                          "anew in every process: set NUMBA_CACHE_DIR to a writable directory",
+                          RuntimeWarning, stacklevel=2)
+        _uncached.append(fn.__name__)
+        return numba.njit(cache=False)(fn)
+
+
+@_compile
+def _count_in(sorted_cells: np.ndarray, cell: int) -> int:
+    """How many times ``cell`` occurs in the sorted ``sorted_cells`` (View.seen_count)."""
+    lo = np.searchsorted(sorted_cells, cell, side="left")
+    hi = np.searchsorted(sorted_cells, cell, side="right")
+    return int(hi - lo)
+
+
+@_compile
+def _flat_of(p: np.ndarray, lo: np.ndarray, cell: float, shape: np.ndarray) -> int:
+    """Grid.ned_to_flat of one point: floor per axis, clipped into the grid, C order."""
+    flat = 0
+    for a in range(3):
+        i = math.floor((p[a] - lo[a]) / cell)
+        i = min(max(i, 0), shape[a] - 1)
+        flat = flat * shape[a] + i
+    return flat
+
+
+@_compile
+def _check_view(cells: np.ndarray, samples: np.ndarray, n: int, per: int) -> int:
+    if cells.shape[0] != samples.shape[0]:
+        return BAD_SHAPE
+    for i in range(cells.shape[0]):
+        if cells[i] < 0 or cells[i] >= n:
+            return BAD_CELL
+        if samples[i] < 0 or samples[i] >= per:
+            return BAD_SAMPLE
+    return OK
+
+
+@_compile
+def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarray,
+                       confirmed: np.ndarray, cells: np.ndarray, samples: np.ndarray,
+                       detected: np.ndarray, l_hit: float, l_miss: float, l_max: float,
+                       q0: float, k: float) -> tuple[int, np.ndarray, float]:
+    """One scan on the probability map, in place: ``(code, touched cells, change of sum mu)``.
+
+    For every unconfirmed cell in view: ``L += l_hit`` (a TARGET contact in the
+    cell) or ``l_miss`` at its in-view points, clipped at ``l_max``; then its
+    Q is the log-sum-exp mixture of its row of ``L`` (shifted by the row
+    maximum), ``p = 1 / (1 + e^Q)`` and ``mu = e^(-k |Q|)``.
+    """
+    n, per = L.shape
+    code = _check_view(cells, samples, n, per)
+    if code != OK:
+        return code, cells[:0], 0.0
+    for d in detected:
+        if d < 0 or d >= n:
+            return BAD_DETECTED, cells[:0], 0.0
+    m = cells.shape[0]
+    touched = np.empty(m, dtype=np.int64)
+    n_touched = 0
+    d_mu = 0.0
+    i = 0
+    while i < m:
+        c = cells[i]
+        j = i
+        while j < m and cells[j] == c:
+            j += 1
+        if not confirmed[c]:
+            step = l_miss
+            for d in detected:
+                if d == c:
+                    step = l_hit
+            for t in range(i, j):
+                s = samples[t]
+                L[c, s] = min(L[c, s] + step, l_max)
+            top = L[c, 0]
+            for s in range(1, per):
+                top = max(top, L[c, s])
+            acc = 0.0
+            for s in range(per):
+                acc += math.exp(L[c, s] - top)
+            qc = q0 - (top + math.log(acc / per))
+            old = mu[c]
+            q[c] = qc
+            p[c] = 1.0 / (1.0 + math.exp(qc))
+            mu[c] = math.exp(-k * abs(qc))
+            d_mu += mu[c] - old
+            touched[n_touched] = c
+            n_touched += 1
+        i = j
+    return OK, touched[:n_touched], d_mu
+
+
+@_compile
+def status_update(seen: np.ndarray, counts: np.ndarray, searched: np.ndarray,
+                  cells: np.ndarray, samples: np.ndarray,
+                  fraction: float) -> tuple[int, np.ndarray, int]:
+    """One scan on the status map, in place: ``(code, cells that gained points, change of n_searched)``."""
+    n, per = seen.shape
+    code = _check_view(cells, samples, n, per)
+    if code != OK:
+        return code, cells[:0], 0
+    m = cells.shape[0]
+    gained = np.empty(m, dtype=np.int64)
+    n_gained = 0
+    d_searched = 0
+    i = 0
+    while i < m:
+        c = cells[i]
+        added = 0
+        while i < m and cells[i] == c:
+            if not seen[c, samples[i]]:
+                seen[c, samples[i]] = True
+                added += 1
+            i += 1
+        if added:
+            counts[c] += added
+            now = counts[c] / per >= fraction
+            d_searched += int(now) - int(searched[c])
+            searched[c] = now
+            gained[n_gained] = c
+            n_gained += 1
+    return OK, gained[:n_gained], d_searched
+
+
+@_compile
+def target_cells(P: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell: float, shape: np.ndarray,
+                 view_cells: np.ndarray) -> np.ndarray:
+    """Sorted unique flat cells of the points ``P`` (n, 3) inside the area and in view."""
+    eps = 1e-9
+    out = np.empty(P.shape[0], dtype=np.int64)
+    n_out = 0
+    for i in range(P.shape[0]):
+        inside = True
+        for a in range(3):
+            if not (P[i, a] >= lo[a] - eps and P[i, a] <= hi[a] + eps):
+                inside = False
+        if inside:
+            c = _flat_of(P[i], lo, cell, shape)
+            if _count_in(view_cells, c) > 0:
+                out[n_out] = c
+                n_out += 1
+    return np.unique(out[:n_out])
+
+
+@_compile
+def _false_rate(p: np.ndarray, view_cells: np.ndarray, lo: np.ndarray, cell: float,
+                shape: np.ndarray, pf: float, v_sphere: float, h3: float) -> float:
+    seen = max(_count_in(view_cells, _flat_of(p, lo, cell, shape)), 1) * h3
+    return min(pf * v_sphere / seen, 0.5)
+
+
+@_compile
+def tracker_observe(pos: np.ndarray, hits: np.ndarray, log_odds: np.ndarray,
+                    last_hit: np.ndarray, confirmed: np.ndarray, ids: np.ndarray, next_id: int,
+                    P: np.ndarray, view_cells: np.ndarray, step: int, position: np.ndarray,
+                    sensor_range: float, radius: float, confirmed_radius: float,
+                    pd: float, pf: float, v_sphere: float, h3: float, prior: float,
+                    threshold: float, min_hits: int, forget_after: int, lo: np.ndarray,
+                    cell: float, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                             np.ndarray, np.ndarray, np.ndarray, int]:
+    """One scan's TARGET contacts ``P`` folded into the clusters; the new cluster arrays.
+
+    Returns ``(pos, hits, log_odds, last_hit, confirmed, ids, next_id)`` after joining
+    (each contact to its nearest cluster, ties to the lower row, if within that
+    cluster's radius; a cluster's first joining contact is its one hit), the
+    Eq. 16/17 updates with the local false rate, new clusters from the
+    contacts that joined none (ids from ``next_id`` on) and forgetting.
+    """
+    n, k = hits.shape[0], P.shape[0]
+    hit = np.zeros(n, dtype=np.bool_)
+    first = np.full(n, -1, dtype=np.int64)
+    joined = np.zeros(k, dtype=np.bool_)
+    if n > 0 and k > 0:
+        reach = radius
+        for j in range(n):
+            if confirmed[j]:
+                reach = max(radius, confirmed_radius)
+        for i in range(k):
+            best, best_d2 = -1, np.inf
+            for j in range(n):
+                d0, d1, d2 = P[i, 0] - pos[j, 0], P[i, 1] - pos[j, 1], P[i, 2] - pos[j, 2]
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                if dd < best_d2:
+                    best, best_d2 = j, dd
+            r = max(radius, confirmed_radius) if confirmed[best] else radius
+            if best_d2 <= reach * reach and best_d2 <= r * r:
+                joined[i] = True
+                if first[best] < 0:
+                    first[best] = i
+        for j in range(n):
+            if first[j] >= 0:
+                hit[j] = True
+                hits[j] += 1
+                last_hit[j] = step
+                if not confirmed[j]:
+                    for a in range(3):
+                        pos[j, a] += (P[first[j], a] - pos[j, a]) / hits[j]
+    r2 = sensor_range * sensor_range
+    for j in range(n):
+        if confirmed[j]:
+            continue
+        d0, d1, d2 = pos[j, 0] - position[0], pos[j, 1] - position[1], pos[j, 2] - position[2]
+        if d0 * d0 + d1 * d1 + d2 * d2 <= r2:
+            q = _false_rate(pos[j], view_cells, lo, cell, shape, pf, v_sphere, h3)
+            # Eq. 16 / Eq. 17 with the local false rate q in place of pf
+            log_odds[j] += math.log(pd / q) if hit[j] else math.log((1.0 - pd) / (1.0 - q))
+    n_fresh = k - int(joined.sum())
+    total = n + n_fresh
+    keep = np.empty(total, dtype=np.bool_)
+    new_pos = np.empty((total, 3))
+    new_hits = np.empty(total, dtype=np.int64)
+    new_lo = np.empty(total)
+    new_last = np.empty(total, dtype=np.int64)
+    new_conf = np.empty(total, dtype=np.bool_)
+    new_ids = np.empty(total, dtype=np.int64)
+    new_pos[:n], new_hits[:n], new_lo[:n] = pos, hits, log_odds
+    new_last[:n], new_conf[:n], new_ids[:n] = last_hit, confirmed, ids
+    row = n
+    for i in range(k):
+        if not joined[i]:
+            q = _false_rate(P[i], view_cells, lo, cell, shape, pf, v_sphere, h3)
+            new_pos[row] = P[i]
+            new_hits[row], new_lo[row], new_last[row] = 1, prior + math.log(pd / q), step
+            new_conf[row], new_ids[row] = False, next_id + row - n
+            row += 1
+    for j in range(total):
+        suspect = (not new_conf[j]) and new_hits[j] >= min_hits and new_lo[j] >= threshold
+        # evidence has turned against the cluster (below its prior): a false contact
+        alive = new_lo[j] >= prior and step - new_last[j] <= forget_after
+        keep[j] = new_conf[j] or suspect or alive
+    return (new_pos[keep], new_hits[keep], new_lo[keep], new_last[keep], new_conf[keep],
+            new_ids[keep], next_id + n_fresh)
