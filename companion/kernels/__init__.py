@@ -47,7 +47,10 @@ _chosen: str | None = None
 
 
 def _numba_installed() -> bool:
-    return importlib.util.find_spec("numba") is not None
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):  # an import hook refusing it, a broken install
+        return False
 
 
 def _check(name: str) -> str:
