@@ -6,8 +6,8 @@ Both backends (:mod:`companion.kernels`) fly the same mission in the same
 process, one after the other: the section 7.1 world (seed 7), paper strategy,
 on 100 m cells (``paper_7_1``, whole in-process runner: steps/s) and on 10 m
 cells (``fine_10m``, the core's per-step latency, ``Searcher.step``: map
-update, suspects, decision, planning). Before timing, each backend flies a
-few steps so numba's compile (or cache load) is not counted.
+update, suspects, decision, planning). Before timing, each backend flies
+300 steps first so numba's compile (or cache load) is not counted.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ STEPS_10M = 300
 def _run(mission: str, steps: int) -> dict:
     cfg = load_mission(MISSIONS / mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
-    run_mission(STRATEGIES["paper"](cfg), cfg, world, seed=7, max_steps=5)  # compile / load
+    run_mission(STRATEGIES["paper"](cfg), cfg, world, seed=7, max_steps=300)  # compile / load
     searcher = STRATEGIES["paper"](cfg)
     t0 = time.perf_counter()
     rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
