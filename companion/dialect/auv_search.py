@@ -7914,6 +7914,7 @@ MAVLINK_MSG_ID_AUV_SONAR_CONTACT = 44001
 MAVLINK_MSG_ID_AUV_CAMERA_REQUEST = 44002
 MAVLINK_MSG_ID_AUV_CAMERA_VERDICT = 44003
 MAVLINK_MSG_ID_AUV_STEP_DONE = 44004
+MAVLINK_MSG_ID_AUV_DECISION = 44005
 MAVLINK_MSG_ID_SENSOR_OFFSETS = 150
 MAVLINK_MSG_ID_SET_MAG_OFFSETS = 151
 MAVLINK_MSG_ID_MEMINFO = 152
@@ -8442,6 +8443,55 @@ class MAVLink_auv_step_done_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_auv_step_done_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_auv_decision_message(MAVLink_message):
+    """
+    One decision of the search gain function: the neighbouring cell
+    chosen as the next goal, the phase of the weights, the chosen
+    cell's total gain and each term's signed, weighted contribution to
+    it. Sent by the companion once per decision, for logs and review.
+    """
+
+    id = MAVLINK_MSG_ID_AUV_DECISION
+    msgname = "AUV_DECISION"
+    fieldnames = ["time_boot_ms", "step", "cell_i", "cell_j", "cell_k", "phase", "gain", "term_count", "contributions"]
+    ordered_fieldnames = ["time_boot_ms", "step", "gain", "contributions", "cell_i", "cell_j", "cell_k", "phase", "term_count"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint16_t", "uint16_t", "uint16_t", "uint8_t", "float", "uint8_t", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms"}
+    native_format = bytearray(b"<IIffHHHBB")
+    orders = [0, 1, 4, 5, 6, 7, 2, 8, 3]
+    lengths = [1, 1, 1, 8, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 8, 0, 0, 0, 0, 0]
+    crc_extra = 150
+    unpacker = struct.Struct("<IIf8fHHHBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, step: int, cell_i: int, cell_j: int, cell_k: int, phase: int, gain: float, term_count: int, contributions: Sequence[float]):
+        MAVLink_message.__init__(self, MAVLink_auv_decision_message.id, MAVLink_auv_decision_message.msgname)
+        self._fieldnames = MAVLink_auv_decision_message.fieldnames
+        self._instance_field = MAVLink_auv_decision_message.instance_field
+        self._instance_offset = MAVLink_auv_decision_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.step = step
+        self.cell_i = cell_i
+        self.cell_j = cell_j
+        self.cell_k = cell_k
+        self.phase = phase
+        self.gain = gain
+        self.term_count = term_count
+        self.contributions = contributions
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.step, self.gain, self.contributions[0], self.contributions[1], self.contributions[2], self.contributions[3], self.contributions[4], self.contributions[5], self.contributions[6], self.contributions[7], self.cell_i, self.cell_j, self.cell_k, self.phase, self.term_count), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_auv_decision_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sensor_offsets_message(MAVLink_message):
@@ -22493,6 +22543,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_AUV_CAMERA_REQUEST: MAVLink_auv_camera_request_message,
     MAVLINK_MSG_ID_AUV_CAMERA_VERDICT: MAVLink_auv_camera_verdict_message,
     MAVLINK_MSG_ID_AUV_STEP_DONE: MAVLink_auv_step_done_message,
+    MAVLINK_MSG_ID_AUV_DECISION: MAVLink_auv_decision_message,
     MAVLINK_MSG_ID_SENSOR_OFFSETS: MAVLink_sensor_offsets_message,
     MAVLINK_MSG_ID_SET_MAG_OFFSETS: MAVLink_set_mag_offsets_message,
     MAVLINK_MSG_ID_MEMINFO: MAVLink_meminfo_message,
@@ -23353,6 +23404,48 @@ class MAVLink(object):
 
         """
         self.send(self.auv_step_done_encode(time_boot_ms, target_system, target_component), force_mavlink1=force_mavlink1)
+
+    def auv_decision_encode(self, time_boot_ms: int, step: int, cell_i: int, cell_j: int, cell_k: int, phase: int, gain: float, term_count: int, contributions: Sequence[float]) -> MAVLink_auv_decision_message:
+        """
+        One decision of the search gain function: the neighbouring cell chosen
+        as the next goal, the phase of the weights, the chosen cell's
+        total gain and each term's signed, weighted contribution to
+        it. Sent by the companion once per decision, for logs and
+        review.
+
+        time_boot_ms              : Vehicle time of the step the decision was taken at. [ms] (type:uint32_t)
+        step                      : Search step the decision was taken at, from 0. (type:uint32_t)
+        cell_i                    : Chosen cell, north index. (type:uint16_t)
+        cell_j                    : Chosen cell, east index. (type:uint16_t)
+        cell_k                    : Chosen cell, down index. (type:uint16_t)
+        phase                     : Phase (row) of the gain weights: 0 early, 1 mid, 2 late. (type:uint8_t)
+        gain                      : Total gain of the chosen cell. (type:float)
+        term_count                : Number of entries of contributions in use (the terms of the gain function). (type:uint8_t)
+        contributions             : Signed, weighted contribution of each term to gain, in the companion's term order (uncertainty, exploration, steering, attraction, revisit); entries from term_count on are 0. (type:float)
+
+        """
+        return MAVLink_auv_decision_message(time_boot_ms, step, cell_i, cell_j, cell_k, phase, gain, term_count, contributions)
+
+    def auv_decision_send(self, time_boot_ms: int, step: int, cell_i: int, cell_j: int, cell_k: int, phase: int, gain: float, term_count: int, contributions: Sequence[float], force_mavlink1: bool = False) -> None:
+        """
+        One decision of the search gain function: the neighbouring cell chosen
+        as the next goal, the phase of the weights, the chosen cell's
+        total gain and each term's signed, weighted contribution to
+        it. Sent by the companion once per decision, for logs and
+        review.
+
+        time_boot_ms              : Vehicle time of the step the decision was taken at. [ms] (type:uint32_t)
+        step                      : Search step the decision was taken at, from 0. (type:uint32_t)
+        cell_i                    : Chosen cell, north index. (type:uint16_t)
+        cell_j                    : Chosen cell, east index. (type:uint16_t)
+        cell_k                    : Chosen cell, down index. (type:uint16_t)
+        phase                     : Phase (row) of the gain weights: 0 early, 1 mid, 2 late. (type:uint8_t)
+        gain                      : Total gain of the chosen cell. (type:float)
+        term_count                : Number of entries of contributions in use (the terms of the gain function). (type:uint8_t)
+        contributions             : Signed, weighted contribution of each term to gain, in the companion's term order (uncertainty, exploration, steering, attraction, revisit); entries from term_count on are 0. (type:float)
+
+        """
+        self.send(self.auv_decision_encode(time_boot_ms, step, cell_i, cell_j, cell_k, phase, gain, term_count, contributions), force_mavlink1=force_mavlink1)
 
     def sensor_offsets_encode(self, mag_ofs_x: int, mag_ofs_y: int, mag_ofs_z: int, mag_declination: float, raw_press: int, raw_temp: int, gyro_cal_x: float, gyro_cal_y: float, gyro_cal_z: float, accel_cal_x: float, accel_cal_y: float, accel_cal_z: float) -> MAVLink_sensor_offsets_message:
         """

@@ -2,9 +2,9 @@
 <!--
   auv_search: the MAVLink dialect of the auv-perception-search project.
 
-  Sonar scans, sonar contacts, camera confirmation requests and verdicts, and the
-  lockstep handshake of the software vehicle. Every field is documented in
-  docs/dialect.md. Message ids 44000-44004 are unused by ardupilotmega.xml and
+  Sonar scans, sonar contacts, camera confirmation requests and verdicts, the
+  lockstep handshake of the software vehicle and the companion's search decisions.
+  Every field is documented in docs/dialect.md. Message ids 44000-44005 are unused by ardupilotmega.xml and
   every dialect shipped with pymavlink (tests/test_dialect.py checks this).
 
   Regenerate the committed module with:  python -m companion.dialect.generate
@@ -84,6 +84,18 @@
       <field type="uint32_t" name="time_boot_ms" units="ms">Vehicle time of the step the sender has finished.</field>
       <field type="uint8_t" name="target_system">System ID of the vehicle.</field>
       <field type="uint8_t" name="target_component">Component ID of the vehicle (1).</field>
+    </message>
+    <message id="44005" name="AUV_DECISION">
+      <description>One decision of the search gain function: the neighbouring cell chosen as the next goal, the phase of the weights, the chosen cell's total gain and each term's signed, weighted contribution to it. Sent by the companion once per decision, for logs and review.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Vehicle time of the step the decision was taken at.</field>
+      <field type="uint32_t" name="step">Search step the decision was taken at, from 0.</field>
+      <field type="uint16_t" name="cell_i">Chosen cell, north index.</field>
+      <field type="uint16_t" name="cell_j">Chosen cell, east index.</field>
+      <field type="uint16_t" name="cell_k">Chosen cell, down index.</field>
+      <field type="uint8_t" name="phase">Phase (row) of the gain weights: 0 early, 1 mid, 2 late.</field>
+      <field type="float" name="gain">Total gain of the chosen cell.</field>
+      <field type="uint8_t" name="term_count">Number of entries of contributions in use (the terms of the gain function).</field>
+      <field type="float[8]" name="contributions">Signed, weighted contribution of each term to gain, in the companion's term order (uncertainty, exploration, steering, attraction, revisit); entries from term_count on are 0.</field>
     </message>
   </messages>
 </mavlink>

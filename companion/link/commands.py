@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from companion.decision.gain import TERMS, DecisionRecord
 from companion.dialect import mavlink, mavutil
 from companion.geometry import VectorLike
 from companion.link.errors import CommandDenied, LinkTimeout, ParamRejected
@@ -180,3 +181,11 @@ class Commands:
     def statustext(self, *, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         """A STATUSTEXT; longer than 50 characters: in MAVLink 2 chunks."""
         send_statustext(self.t.mav, severity, text)
+
+    def decision(self, *, record: DecisionRecord, time_ms: int) -> None:
+        """AUV_DECISION: one gain decision (``record``) taken at the step stamped ``time_ms``;
+        the contributions go in the order of :data:`~companion.decision.gain.TERMS`."""
+        values = [float(record.contributions.get(name, 0.0)) for name in TERMS]
+        slots = max(mavlink.MAVLink_auv_decision_message.array_lengths)  # the contributions array
+        self.t.mav.auv_decision_send(time_ms, record.step, *record.cell, record.phase, record.gain,
+                                     len(values), values + [0.0] * (slots - len(values)))
