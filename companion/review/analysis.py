@@ -27,7 +27,8 @@ Interpretations
   verdicts folded in as in flight (confirm: p = 1; nothing: Eq. 13). This
   gives the coverage and the total uncertainty (Eq. 18 with k = 1, the
   paper's Table 6 figure) every ``every`` scans, and the fraction of each
-  column of cells (north, east; mean over depth) the sonar has seen.
+  column of cells (north, east; mean over depth) the sonar has seen, and the
+  centre (NED m) of the cell each logged gain decision chose.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.geometry import Grid
 from companion.maps.perception import PerceptionMaps
 from companion.observations import ContactKind
 from companion.planning.obstacles import ObstacleMap
@@ -79,6 +81,7 @@ class Review:
     safety_margin: float | None = None
     curve: list[tuple[int, float, float]] = field(default_factory=list)
     top_view: np.ndarray | None = None
+    decision_centres: np.ndarray | None = None
 
     def summary(self) -> dict:
         """The headline figures (JSON-able)."""
@@ -226,4 +229,7 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
         r.safety_margin = cfg.planner.safety_margin
         r.turn_violations = _turn_violations(track, cfg)
         r.curve, r.top_view = _replay(log, cfg, every, on_progress)
+        grid = Grid(tuple(cfg.area.origin), tuple(cfg.area.size), cfg.area.cell)
+        cells = np.array([d.cell for _, d in log.decisions], dtype=float).reshape(-1, 3)
+        r.decision_centres = grid.centre(cells)
     return r

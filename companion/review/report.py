@@ -1,10 +1,12 @@
 """The review as text (terminal) and as one self-contained HTML page with SVG plots.
 
 The page needs no network and no plotting library: the plots are inline SVG
-drawn here. Plots: the plan view (east to the right, north up) with the area,
-the track, the estimated obstacles, the confirmed targets and, with the
-mission, the replayed fraction of each column of cells the sonar has seen
-(mean over depth); depth over time; coverage and total uncertainty over scans.
+drawn here (the interactive page, when plotly is installed, is
+:mod:`companion.review.interactive`). Plots: the plan view (east to the right,
+north up) with the area, the track, the estimated obstacles, the confirmed
+targets and, with the mission, the replayed fraction of each column of cells
+the sonar has seen (mean over depth); depth over time with the events marked
+(:mod:`companion.review.events`); coverage and total uncertainty over scans.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from companion.review.analysis import Review
+from companion.review.events import Event, events, kind_counts
 from companion.review.tlog import MissionLog
 
-__all__ = ["text_report", "html_report"]
+__all__ = ["text_report", "compare_text", "html_report", "headline_rows", "thin"]
 
 _MAX_POINTS = 4000  # polyline points per plot; longer tracks are thinned evenly
 
@@ -26,7 +29,13 @@ def _fmt(x: float | None, unit: str = "", nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}{unit}"
 
 
-def _rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
+def thin(n: int, limit: int = _MAX_POINTS) -> np.ndarray:
+    """Indices of at most ``limit`` of ``n`` points, evenly spread, first and last kept."""
+    return np.unique(np.linspace(0, n - 1, min(n, limit)).astype(int)) if n else np.zeros(0, int)
+
+
+def headline_rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
+    """The headline figures as (label, value) rows, the same in the terminal and on the pages."""
     rows = [
         ("vehicle", f"{log.vehicle or 'unknown'} (system {log.sysid})"),
         ("scans", f"{r.scans} ({r.incomplete_scans} incomplete, {r.lost_scans} lost)"),
@@ -36,8 +45,8 @@ def _rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
         ("max speed", _fmt(r.max_speed, " m/s", 2)
          + ("" if r.max_speed_limit is None else f" (limit {r.max_speed_limit:g})")),
         ("targets confirmed", str(len(r.confirmed))),
-        ("camera looks: nothing / out of range / unanswered",
-         f"{r.looks_nothing} / {r.looks_out_of_range} / {r.looks_unanswered}"),
+        ("camera looks: confirmed / nothing / out of range / unanswered",
+         f"{len(r.confirmed)} / {r.looks_nothing} / {r.looks_out_of_range} / {r.looks_unanswered}"),
         ("sonar contacts: target / obstacle", f"{r.target_contacts} / {r.obstacle_contacts}"),
         ("obstacles estimated", str(len(r.obstacles))),
         ("min clearance to an estimated obstacle", _fmt(r.min_clearance, " m")
@@ -45,6 +54,12 @@ def _rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
         ("setpoint miss: median / max", f"{_fmt(r.setpoint_miss_median, ' m', 2)} / "
                                         f"{_fmt(r.setpoint_miss_max, ' m', 2)}"),
     ]
+    said = kind_counts(events(log))
+    rows.append(("reported: failsafes / area exits / collisions",
+                 f"{said['failsafe']} / {said['area exit']} / {said['collision']}"))
+    rows.append(("gain decisions logged", str(len(log.decisions))
+                 + (f" ({log.dropped['AUV_DECISION']} malformed, dropped)"
+                    if log.dropped["AUV_DECISION"] else "")))
     if r.area_exits is not None:
         rows.append(("scans outside the area", str(r.area_exits)))
     if r.turn_violations is not None:
@@ -58,7 +73,7 @@ def _rows(r: Review, log: MissionLog) -> list[tuple[str, str]]:
 
 def text_report(r: Review, log: MissionLog) -> str:
     """The headline figures and the event list, for a terminal."""
-    rows = _rows(r, log)
+    rows = headline_rows(r, log)
     w = max(len(k) for k, _ in rows)
     lines = [f"review of {log.path}"] + [f"  {k:<{w}}  {v}" for k, v in rows]
     for t, p in r.confirmed:
@@ -66,12 +81,19 @@ def text_report(r: Review, log: MissionLog) -> str:
     return "\n".join(lines)
 
 
-def _events(r: Review, log: MissionLog) -> list[tuple[float, str]]:
-    ev = [(t, f"mode {m}, {'armed' if a else 'disarmed'}") for t, m, a in log.modes]
-    ev += [(t.time, f"[{t.severity}] {t.text} (component {t.component})") for t in log.texts]
-    ev += [(lk.time, f"camera look #{lk.request_id} at {np.round(lk.position, 1).tolist()}: "
-                     f"{lk.result or 'no answer'}") for lk in log.looks]
-    return sorted(ev, key=lambda e: e[0])
+def compare_text(runs: Sequence[tuple[str, Review, MissionLog]]) -> str:
+    """The headline figures of several runs side by side, one column per run."""
+    tables = [dict(headline_rows(r, log)) for _, r, log in runs]
+    keys = list(dict.fromkeys(k for t in tables for k in t))
+    heads = [name for name, _, _ in runs]
+    cols = [[h, *(t.get(k, "-") for k in keys)] for h, t in zip(heads, tables, strict=True)]
+    widths = [max(len(c) for c in col) for col in cols]
+    w = max(len(k) for k in keys)
+    lines = []
+    for i, key in enumerate(["", *keys]):
+        cells = (f"{col[i]:<{cw}}" for col, cw in zip(cols, widths, strict=True))
+        lines.append(f"  {key:<{w}}  " + "  ".join(cells))
+    return "\n".join(lines)
 
 
 def _ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
@@ -125,10 +147,16 @@ class _Plot:
     def line(self, x: np.ndarray, y: np.ndarray, cls: str) -> None:
         if len(x) == 0:
             return
-        keep = np.unique(np.linspace(0, len(x) - 1, min(len(x), _MAX_POINTS)).astype(int))
+        keep = thin(len(x))
         u, v = self.px(np.asarray(x)[keep], np.asarray(y)[keep])
         pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(u, v, strict=True))
         self.parts.append(f'<polyline points="{pts}" class="{cls}"/>')
+
+    def vline(self, x: float, cls: str, title: str) -> None:
+        """A vertical mark across the plot at data ``x`` (an event), its text on hover."""
+        u, _ = self.px(x, self.y0)
+        self.parts.append(f'<line x1="{u:.1f}" x2="{u:.1f}" y1="{self.PAD}" y2="{self.PAD + self.h:.1f}" '
+                          f'class="ev {cls}"><title>{html.escape(title)}</title></line>')
 
     def circle(self, x: float, y: float, r_data: float | None, cls: str, title: str, r_px: float = 4) -> None:
         u, v = self.px(x, y)
@@ -180,11 +208,14 @@ def _plan_view(r: Review, log: MissionLog, area: tuple[np.ndarray, np.ndarray] |
     return p.svg()
 
 
-def _depth(r: Review) -> str:
+def _depth(r: Review, evs: list[Event]) -> str:
     z = r.track[:, 2] if len(r.track) else np.zeros(1)
     t = r.times if len(r.times) else np.zeros(1)
-    p = _Plot("depth over time", (float(t.min()), float(t.max())), (float(z.min()), float(z.max())),
-              "vehicle time (s)", "depth (m, down)", flip_y=True)
+    p = _Plot("depth over time (events marked)", (float(t.min()), float(t.max())),
+              (float(z.min()), float(z.max())), "vehicle time (s)", "depth (m, down)", flip_y=True)
+    for e in evs:
+        if e.kind not in ("text", "camera") and p.x0 <= e.time <= p.x1:
+            p.vline(e.time, e.kind.replace(" ", "-"), f"t={e.time:.1f} s {e.kind}: {e.text}")
     p.line(r.times, r.track[:, 2], "trk")
     return p.svg()
 
@@ -202,7 +233,9 @@ def _curves(curve: Sequence[tuple[int, float, float]]) -> str:
 _CSS = """
 body { font-family: sans-serif; margin: 24px; color: #222; }
 table { border-collapse: collapse; } td { padding: 2px 10px; border-bottom: 1px solid #ddd; }
-svg { margin: 8px; } svg text { font-size: 11px; } svg text.t { font-size: 13px; font-weight: bold; }
+svg { margin: 8px; } svg text { font-size: 13px; } svg text.t { font-size: 15px; font-weight: bold; }
+.ev { stroke-width: 1.5; } .mode { stroke: #888; } .failsafe { stroke: #d00; } .area-exit { stroke: #a0f; }
+.collision { stroke: #000; } .confirmed { stroke: #e8a000; }
 .ax { fill: none; stroke: #444; } .trk { fill: none; stroke: #1f5fbf; stroke-width: 1.2; }
 .rep { fill: none; stroke: #bbb; stroke-width: 0.8; } .cov { fill: none; stroke: #1f9f3f; stroke-width: 1.5; }
 .unc { fill: none; stroke: #c03030; stroke-width: 1.5; stroke-dasharray: 5 3; }
@@ -213,11 +246,14 @@ svg { margin: 8px; } svg text { font-size: 11px; } svg text.t { font-size: 13px;
 def html_report(r: Review, log: MissionLog, area: tuple[np.ndarray, np.ndarray] | None = None,
                 title: str = "") -> str:
     """One self-contained HTML page: headline table, plots, events."""
-    rows = "\n".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>" for k, v in _rows(r, log))
-    plots = [_plan_view(r, log, area), _depth(r)]
+    rows = "\n".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>"
+                     for k, v in headline_rows(r, log))
+    evs = events(log)
+    plots = [_plan_view(r, log, area), _depth(r, evs)]
     if r.curve:
         plots.append(_curves(r.curve))
-    events = "\n".join(f"<tr><td>{t:.1f}</td><td>{html.escape(e)}</td></tr>" for t, e in _events(r, log))
+    listed = "\n".join(f"<tr><td>{e.time:.1f}</td><td>{html.escape(e.kind)}</td>"
+                       f"<td>{html.escape(e.text)}</td></tr>" for e in evs)
     name = html.escape(title or str(log.path))
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Mission review: {name}</title>
@@ -230,11 +266,12 @@ def html_report(r: Review, log: MissionLog, area: tuple[np.ndarray, np.ndarray] 
 <p>Plan view: blue = track (sonar poses), grey = reported LOCAL_POSITION_NED, grey discs =
 obstacles estimated from the sonar, orange = confirmed targets, shading = replayed fraction
 of each column of cells the sonar has seen (mean over depth, white = unseen).
-Curves: green = coverage, red dashed = total uncertainty.</p>
+Depth: events marked (grey = mode change, red = failsafe, violet = area exit, black = collision,
+orange = confirmation; hover for the text). Curves: green = coverage, red dashed = total uncertainty.</p>
 <div>{"".join(plots)}</div>
 <h2>Events</h2>
-<table><tr><td><b>time (s)</b></td><td><b>event</b></td></tr>
-{events}
+<table><tr><td><b>time (s)</b></td><td><b>kind</b></td><td><b>event</b></td></tr>
+{listed}
 </table>
 </body></html>
 """

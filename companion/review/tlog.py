@@ -13,8 +13,14 @@ read, by sender:
   companion's own :class:`~companion.link.ScanAssembler`, so lost and
   incomplete scans count as they did in flight) and the **camera**
   (``AUV_CAMERA_VERDICT``);
-* the **companion**: ``SET_POSITION_TARGET_LOCAL_NED``, ``AUV_CAMERA_REQUEST``
-  and its ``STATUSTEXT``.
+* the **companion**: ``SET_POSITION_TARGET_LOCAL_NED``, ``AUV_CAMERA_REQUEST``,
+  ``AUV_DECISION`` (each gain decision: read back into a
+  :class:`~companion.decision.gain.DecisionRecord`, the contributions named by
+  :data:`~companion.decision.gain.TERMS` in their order) and its ``STATUSTEXT``.
+
+A decision that cannot be one (more terms than its array holds, a gain or a
+contribution that is not a finite number) is dropped and counted in
+``MissionLog.dropped``; nothing else of the log changes.
 
 Times are the vehicle's ``time_boot_ms`` in seconds. A message without one
 (a heartbeat, a status text) takes the latest vehicle time read before it.
@@ -30,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.decision.gain import TERMS, DecisionRecord
 from companion.dialect import mavlink, mavutil
 from companion.link.codec import AssembledScan, ScanAssembler, ned
 from companion.link.statustext import StatusTextAssembler
@@ -78,7 +85,9 @@ class MissionLog:
     looks: list[Look] = field(default_factory=list)
     modes: list[tuple[float, str, bool]] = field(default_factory=list)
     texts: list[Text] = field(default_factory=list)
+    decisions: list[tuple[float, DecisionRecord]] = field(default_factory=list)
     counts: Counter = field(default_factory=Counter)
+    dropped: Counter = field(default_factory=Counter)
     lost_scans: int = 0
     lost_contacts: int = 0
 
@@ -147,6 +156,17 @@ class _Reader:
             look = self.looks[msg.request_id] = Look(msg.time_boot_ms / 1000.0, msg.request_id, ned(msg))
         look.result = _RESULTS.get(msg.result, f"result {msg.result}")
         look.judged, look.distance = ned(msg), float(msg.distance)
+
+    def _auv_decision(self, msg: Any, src: tuple[int, int]) -> None:
+        values = list(msg.contributions)
+        if not (msg.term_count <= len(values) and np.all(np.isfinite([msg.gain, *values]))):
+            self.log.dropped["AUV_DECISION"] += 1
+            return
+        n = msg.term_count
+        names = [*TERMS, *(f"term {i}" for i in range(len(TERMS), len(values)))][:n]
+        record = DecisionRecord(int(msg.step), (msg.cell_i, msg.cell_j, msg.cell_k), int(msg.phase),
+                                float(msg.gain), dict(zip(names, values[:n], strict=True)))
+        self.log.decisions.append((msg.time_boot_ms / 1000.0, record))
 
     def _statustext(self, msg: Any, src: tuple[int, int]) -> None:
         text = self.texts.add(msg)
