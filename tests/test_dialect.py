@@ -1,7 +1,11 @@
-"""The project dialect: generated module matches the XML, ids are free, messages round-trip."""
+"""The project dialect: generated module matches the XML, ids are free, messages round-trip,
+and installed where pymavlink looks, the real ``mavlogdump.py`` decodes our messages."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -10,8 +14,10 @@ import pytest
 
 from companion.dialect import connect, mavlink, mavutil
 from companion.dialect.generate import MODULE, XML, generate
+from companion.dialect.install import DEFAULT_TARGET, install
+from tests.review_logs import gain_decisions, write_decisions
 
-OUR_IDS = {44000, 44001, 44002, 44003, 44004}
+OUR_IDS = {44000, 44001, 44002, 44003, 44004, 44005}
 
 
 def _message_ids(xml: Path) -> dict[int, str]:
@@ -29,6 +35,8 @@ def test_message_ids_collide_with_no_dialect_shipped_with_pymavlink():
     assert set(ours) == OUR_IDS
     standard = Path(pymavlink.__file__).parent / "dialects" / "v20"
     for xml in standard.glob("*.xml"):
+        if xml.name == XML.name:  # our own, when the dialect is installed there
+            continue
         clash = set(ours) & set(_message_ids(xml))
         assert not clash, f"{xml.name} already uses {clash}"
 
@@ -76,3 +84,59 @@ def test_camera_and_step_messages_round_trip():
 def test_connect_rejects_bad_ids():
     with pytest.raises(ValueError, match="source_component"):
         connect("udpout:127.0.0.1:9", source_system=1, source_component=0)
+
+
+def test_decision_round_trip():
+    dec = _roundtrip(mavlink.MAVLink_auv_decision_message(
+        7000, 12, 3, 4, 5, 1, 0.75, 5, [0.5, 0.25, -0.1, 0.1, 0.0, 0.0, 0.0, 0.0]))
+    assert (dec.step, dec.cell_i, dec.cell_j, dec.cell_k, dec.phase, dec.term_count) == (12, 3, 4, 5, 1, 5)
+    assert dec.contributions[:5] == pytest.approx([0.5, 0.25, -0.1, 0.1, 0.0])
+
+
+def _pymavlink_copy(root: Path) -> Path:
+    """A pymavlink package under ``root`` made of links to the installed one, except its own
+    ``dialects/v20`` folder (links to the shipped dialects): a place to install into that
+    leaves the shared environment alone. Returns that folder."""
+    real = Path(pymavlink.__file__).resolve().parent
+    pkg = root / "pymavlink"
+    for src, dst in ((real, pkg), (real / "dialects", pkg / "dialects"),
+                     (DEFAULT_TARGET, pkg / "dialects" / "v20")):
+        dst.mkdir(parents=True)
+        for entry in src.iterdir():
+            if not (dst / entry.name).exists() and entry.name not in ("dialects", "v20", "__pycache__"):
+                (dst / entry.name).symlink_to(entry)
+    return pkg / "dialects" / "v20"
+
+
+def _mavlogdump(tlog: Path, pythonpath: Path, *args: str) -> str:
+    env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    env.pop("MAVLINK_DIALECT", None)
+    return subprocess.run(
+        [str(Path(sys.executable).parent / "mavlogdump.py"), *args, str(tlog)], env=env,
+        capture_output=True, text=True, timeout=60, check=True).stdout
+
+
+def test_installed_dialect_lets_mavlogdump_decode_our_messages(tmp_path):
+    tlog = tmp_path / "decisions.tlog"
+    records = gain_decisions(130)
+    write_decisions(tlog, [(1000 * r.step, r) for r in records])
+    target = _pymavlink_copy(tmp_path / "site")
+    before = _mavlogdump(tlog, tmp_path / "site", "--dialect", "ardupilotmega")
+    assert "UNKNOWN_44005" in before and "AUV_DECISION" not in before
+    res = subprocess.run([sys.executable, "-m", "companion.dialect.install", "--target", str(target)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert (target / "auv_search.py").read_bytes() == MODULE.read_bytes()
+    after = _mavlogdump(tlog, tmp_path / "site", "--dialect", "auv_search")
+    lines = [ln for ln in after.splitlines() if "AUV_DECISION" in ln]
+    assert len(lines) == len(records) >= 2 and "UNKNOWN" not in after
+    assert f"step : {records[1].step}, cell_i : {records[1].cell[0]}" in lines[1]
+    assert "HEARTBEAT" not in after  # nothing else was sent
+
+
+def test_install_into_a_missing_folder_is_one_error_line(tmp_path):
+    with pytest.raises(ValueError, match="not a folder"):
+        install(tmp_path / "nowhere")
+    res = subprocess.run([sys.executable, "-m", "companion.dialect.install", "--target",
+                          str(tmp_path / "nowhere")], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.startswith("error: ") and res.stderr.count("\n") == 1
