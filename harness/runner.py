@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.decision.gain import DecisionRecord
 from companion.dialect import mavlink
 from companion.executive import MissionExecutive, MissionRecord, Observation, Severity
 from companion.link.commands import GUIDED, POSITION_VELOCITY
@@ -69,6 +70,7 @@ class SimBackend:
         self.refused = 0
         self.verdict: Verdict | None = None
         self.texts: list[tuple[int, str]] = []
+        self.decisions = 0
 
     @property
     def all_found(self) -> bool:
@@ -120,6 +122,9 @@ class SimBackend:
 
     def say(self, text: str, severity: Severity) -> None:
         self.texts.append((int(severity), text))
+
+    def explain(self, decision: DecisionRecord, time: float) -> None:
+        self.decisions += 1  # in-process the searcher's decision_log is the record
 
 
 @dataclass

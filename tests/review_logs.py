@@ -3,9 +3,8 @@
 * :func:`fly`: the companion and the software vehicle in lockstep over loopback;
   the companion's ``.tlog``, its summary and the vehicle's report.
 * :func:`gain_decisions`: the same mission in-process (same seed: the same
-  flight step for step), its searcher's gain decisions.
-* :func:`write_decisions`: those decisions sent by :meth:`Commands.decision`
-  through a :class:`Transport` (its own ``.tlog``), to a pymavlink receiver.
+  flight step for step), its searcher's gain decisions (the companion logs
+  each as AUV_DECISION).
 * :func:`merge_by_vehicle_time`: the flight's log with extra frames put in where
   the vehicle's clock reached their time, as the companion would have logged them.
 * :func:`vehicle_texts`: STATUSTEXT frames from the vehicle's ids (failsafes,
@@ -21,10 +20,8 @@ import sys
 from pathlib import Path
 
 from companion.decision.gain import DecisionRecord
-from companion.dialect import connect, mavlink, mavutil
-from companion.link.commands import Commands
+from companion.dialect import mavlink, mavutil
 from companion.link.statustext import send_statustext
-from companion.link.transport import Transport, drain
 from companion.mission import load_mission
 from harness.links import free_udp_port
 from harness.runner import run_trial
@@ -61,27 +58,6 @@ def gain_decisions(steps: int, seed: int = 1) -> list[DecisionRecord]:
     run_trial(cfg, load_world(WORLD, cfg.area), seed=seed, max_steps=steps,
               on_step=lambda _, searcher: seen.update(searcher=searcher))
     return list(seen["searcher"].decision_log)
-
-
-def write_decisions(tlog: Path, decisions: list[tuple[int, DecisionRecord]]) -> list:
-    """Send ``(time_ms, record)`` pairs as the companion would; its ``.tlog`` at ``tlog``; the
-    AUV_DECISION messages a pymavlink receiver on loopback got."""
-    port = free_udp_port()
-    rx = connect(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    t = Transport(f"udpout:127.0.0.1:{port}", system=1, component=COMPANION, tlog=tlog)
-    try:
-        cmd = Commands(t, target_system=1)
-        for time_ms, record in decisions:
-            cmd.decision(record=record, time_ms=time_ms)
-        got: list = []
-        for _ in range(50):
-            got += [m for m in drain(rx, 0.05) if m.get_type() == "AUV_DECISION"]
-            if len(got) >= len(decisions):
-                break
-    finally:
-        t.close()
-        rx.close()
-    return got
 
 
 def vehicle_texts(texts: list[tuple[int, int, str]]) -> list[tuple[int, bytes]]:
@@ -126,8 +102,3 @@ def merge_by_vehicle_time(flight: Path, out: Path, extra: list[tuple[int, bytes]
                 f.write(struct.pack(">Q", int(ts * 1e6)) + pending[i][1])
                 i += 1
     return out
-
-
-def decision_frames(tlog: Path) -> list[tuple[int, bytes]]:
-    """``(time_boot_ms, frame)`` of every AUV_DECISION in ``tlog``."""
-    return [(t or 0, frame) for _, frame, t, kind in _frames(tlog) if kind == "AUV_DECISION"]

@@ -314,3 +314,13 @@ def test_sim_vehicle_warns_of_an_empty_world_and_runs(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stderr.splitlines()[0] == empty_world_warning(load_world(world), 3)
     assert "Traceback" not in p.stderr
+
+
+def test_a_tlog_in_a_missing_folder_is_one_error_line(tmp_path):
+    tlog = tmp_path / "nowhere" / "x.tlog"
+    out = subprocess.run(
+        [sys.executable, "-m", "companion", "run", "--mission",
+         str(ROOT / "missions" / "small.mission.toml"), "--connect", "udpin:127.0.0.1:0",
+         "--tlog", str(tlog)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"error: telemetry log {tlog}: No such file or directory"

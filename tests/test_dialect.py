@@ -15,7 +15,7 @@ import pytest
 from companion.dialect import connect, mavlink, mavutil
 from companion.dialect.generate import MODULE, XML, generate
 from companion.dialect.install import DEFAULT_TARGET, install
-from tests.review_logs import gain_decisions, write_decisions
+from tests.review_logs import fly, gain_decisions
 
 OUR_IDS = {44000, 44001, 44002, 44003, 44004, 44005}
 
@@ -117,9 +117,8 @@ def _mavlogdump(tlog: Path, pythonpath: Path, *args: str) -> str:
 
 
 def test_installed_dialect_lets_mavlogdump_decode_our_messages(tmp_path):
-    tlog = tmp_path / "decisions.tlog"
+    tlog, _, _ = fly(tmp_path, 130)  # the companion logs each gain decision
     records = gain_decisions(130)
-    write_decisions(tlog, [(1000 * r.step, r) for r in records])
     target = _pymavlink_copy(tmp_path / "site")
     before = _mavlogdump(tlog, tmp_path / "site", "--dialect", "ardupilotmega")
     assert "UNKNOWN_44005" in before and "AUV_DECISION" not in before
@@ -131,7 +130,7 @@ def test_installed_dialect_lets_mavlogdump_decode_our_messages(tmp_path):
     lines = [ln for ln in after.splitlines() if "AUV_DECISION" in ln]
     assert len(lines) == len(records) >= 2 and "UNKNOWN" not in after
     assert f"step : {records[1].step}, cell_i : {records[1].cell[0]}" in lines[1]
-    assert "HEARTBEAT" not in after  # nothing else was sent
+    assert "AUV_SONAR_SCAN" in after  # the project's other messages decoded too
 
 
 def test_install_into_a_missing_folder_is_one_error_line(tmp_path):

@@ -22,14 +22,7 @@ from companion.dialect import mavlink
 from companion.mission import load_mission
 from companion.review import read_tlog, review
 from sim_vehicle.world import load_world
-from tests.review_logs import (
-    decision_frames,
-    fly,
-    gain_decisions,
-    merge_by_vehicle_time,
-    vehicle_texts,
-    write_decisions,
-)
+from tests.review_logs import fly, gain_decisions, merge_by_vehicle_time, vehicle_texts
 from tests.test_sim_vehicle_mavlink import MISSION, ROOT, WORLD
 
 STEPS = 420  # the first target of the 7.1 world is confirmed at step ~369 (seed 1)
@@ -204,31 +197,23 @@ AREA_EXIT = "LEFT THE AREA (#1) at (0, 400, 400)"
 
 
 @pytest.fixture(scope="module")
-def decided(flight, tmp_path_factory) -> tuple[Path, list, list]:
-    """``(tlog, decision records, AUV_DECISION messages received)``: the flight's log with the
-    same mission's gain decisions sent through ``Commands.decision`` and two failsafes and an
-    area exit from the vehicle, each where the vehicle's clock reached its time."""
+def decided(flight, tmp_path_factory) -> tuple[Path, list]:
+    """``(tlog, decision records)``: the flight's log — with the AUV_DECISION the companion sent
+    at each gain decision — and two failsafes and an area exit from the vehicle, each where the
+    vehicle's clock reached its time; the records are the same mission's decisions in-process."""
     tlog, _, _ = flight
     d = tmp_path_factory.mktemp("decided")
-    scans = read_tlog(tlog).scans
-    records = gain_decisions(STEPS)
-    got = write_decisions(d / "decisions.tlog", [(scans[r.step].time_ms, r) for r in records])
     texts = vehicle_texts([(100_000, mavlink.MAV_SEVERITY_WARNING, FAILSAFE),
                            (101_000, mavlink.MAV_SEVERITY_INFO, "setpoints resumed"),
                            (150_000, mavlink.MAV_SEVERITY_WARNING, FAILSAFE),
                            (200_000, mavlink.MAV_SEVERITY_CRITICAL, AREA_EXIT)])
-    merged = merge_by_vehicle_time(tlog, d / "decided.tlog",
-                                   decision_frames(d / "decisions.tlog") + texts)
-    return merged, records, got
+    return merge_by_vehicle_time(tlog, d / "decided.tlog", texts), gain_decisions(STEPS)
 
 
-def test_decisions_sent_by_the_companion_come_back_from_its_log(decided):
-    tlog, records, got = decided
-    assert len(records) >= 3 and len(got) == len(records)
-    for msg, rec in zip(got, records, strict=True):  # on the wire
-        assert (msg.step, (msg.cell_i, msg.cell_j, msg.cell_k), msg.phase) == (rec.step, rec.cell, rec.phase)
-        assert msg.term_count == len(TERMS) and list(msg.contributions[len(TERMS):]) == [0.0] * 3
+def test_the_companions_decisions_come_back_from_its_log(decided):
+    tlog, records = decided
     log = read_tlog(tlog)  # the values are float32 on the wire
+    assert len(records) >= 3 and len(log.decisions) == len(records)
     for (t, back), rec in zip(log.decisions, records, strict=True):
         assert (back.step, back.cell, back.phase) == (rec.step, rec.cell, rec.phase)
         assert back.gain == pytest.approx(rec.gain, rel=1e-6)
@@ -239,7 +224,7 @@ def test_decisions_sent_by_the_companion_come_back_from_its_log(decided):
 
 
 def test_malformed_decisions_are_dropped_and_counted(decided, tmp_path):
-    tlog, _, _ = decided
+    tlog, _ = decided
     frames: list[bytes] = []
 
     class _Sink:
@@ -257,7 +242,7 @@ def test_malformed_decisions_are_dropped_and_counted(decided, tmp_path):
 
 
 def test_review_counts_the_vehicles_events_and_names_severities(decided, tmp_path):
-    tlog, records, _ = decided
+    tlog, records = decided
     out_json, page = tmp_path / "r.json", tmp_path / "r.html"
     res = _review_cli(str(tlog), "--mission", str(MISSION), "--json", str(out_json),
                       "--html", str(page), "--static")
@@ -282,7 +267,7 @@ def _plotly_divs(dom: str) -> int:
 
 
 def test_interactive_page_explains_decisions_and_renders_in_chromium(decided, tmp_path, chromium):
-    tlog, records, _ = decided
+    tlog, records = decided
     page = tmp_path / "review.html"
     res = _review_cli(str(tlog), "--mission", str(MISSION), "--html", str(page))
     assert res.returncode == 0, res.stderr
@@ -321,8 +306,8 @@ def test_two_logs_are_compared_side_by_side(flight, decided, tmp_path, chromium)
     assert f'"name":"{a.name}: depth"' in text and f'"name":"{b.name}: depth"' in text  # overlaid
     dom, console = render(chromium, page)
     assert console == [], console
-    # plan and 3D per run, side views and coverage overlaid, decisions of A only, events
-    assert _plotly_divs(dom) == 2 + 2 + 2 + 1 + 1 + 1
+    # plan and 3D per run, side views and coverage overlaid, each run's decisions, events
+    assert _plotly_divs(dom) == 2 + 2 + 2 + 1 + 2 + 1
 
 
 def test_without_plotly_the_static_page_is_written(flight, tmp_path):

@@ -26,6 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
+from companion.decision.gain import DecisionRecord
 from companion.observations import Scan, Verdict
 
 __all__ = ["Severity", "Observation", "Stale", "Backend"]
@@ -103,4 +104,8 @@ class Backend(Protocol):
 
     def say(self, text: str, severity: Severity) -> None:
         """Tell the operator."""
+        ...
+
+    def explain(self, decision: DecisionRecord, time: float) -> None:
+        """A gain decision taken at this step (vehicle time ``time``, s): for the log and review."""
         ...

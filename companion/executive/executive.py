@@ -10,7 +10,8 @@ mission step for step. For each observation from the backend:
    :meth:`Backend.skip_step`;
 2. **search step** — the searcher folds in the scan (None when it was
    incomplete), the camera verdict and the position, and returns a setpoint
-   and perhaps a camera request; its events (suspect approached, target
+   and perhaps a camera request; a gain decision taken at the step is
+   handed to :meth:`Backend.explain` (the log's decision explanation); its events (suspect approached, target
    confirmed, ...) go to the operator;
 3. **camera** — a request is sent before the setpoint, so its verdict can
    come back with the next scan;
@@ -169,6 +170,9 @@ class MissionExecutive:
                                            scan=obs.scan, verdict=obs.verdict, yaw=obs.yaw))
         if self.timing:
             r.core_seconds.append(_time.perf_counter() - t0)
+        decision = self.searcher.last_decision
+        if decision is not None and decision.step == step:
+            b.explain(decision, obs.time)
         for event in out.events:  # suspects approached, targets confirmed, ...: live on the GCS
             b.say(f"companion: {event}", Severity.INFO)
         if out.confirm_request is not None:

@@ -114,6 +114,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.decision.gain import DecisionRecord
 from companion.dialect import mavlink
 from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
 from companion.executive.backend import Observation, Severity, Stale
@@ -569,6 +570,10 @@ class MavlinkBackend:
 
     def say(self, text: str, severity: Severity) -> None:
         self._commands().statustext(text=text, severity=int(severity))
+
+    def explain(self, decision: DecisionRecord, time: float) -> None:
+        """AUV_DECISION: in the tlog for the review page's decision explanation, and to any GCS."""
+        self._commands().decision(record=decision, time_ms=_ms(time))
 
     # --- internals -------------------------------------------------------------------------
 

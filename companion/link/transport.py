@@ -120,7 +120,12 @@ class Transport:
         if signing_key is not None:
             for m in (self.mav, *(link.mav for link in self.links)):
                 sign(m, signing_key)
-        self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
+        try:
+            self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
+        except OSError as exc:
+            for link in self.links:
+                link.close()
+            raise ValueError(f"telemetry log {tlog}: {exc.strerror or exc}") from None
         self.mav.set_send_callback(self._sent)
         self.listeners: list[Listener] = []
         self.routes: dict[tuple[int, int], int] = {}

@@ -33,6 +33,7 @@ from enum import Enum
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.decision.gain import DecisionRecord
 from companion.decision.suspects import Cluster, SuspectTracker
 from companion.geometry import finite_ned
 from companion.maps.perception import PerceptionMaps
@@ -125,6 +126,11 @@ class Searcher:
         self.suspect: Cluster | None = None
         self.approach_steps = 0
         self.found: list[np.ndarray] = []
+
+    @property
+    def last_decision(self) -> DecisionRecord | None:
+        """The newest gain decision (strategies with a gain function record theirs)."""
+        return None
 
     # -- hook -----------------------------------------------------------------
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
