@@ -17,9 +17,11 @@ Every trial is the companion's mission executive over the simulator's models
 
 3. Speed: steps per second of the in-process runner, and the per-step latency
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
+   The compiled per-scan kernels against the numpy reference (``benchmarks/kernels.py``).
 4. Robustness: the pose filter over noise, outliers and dropouts
    (``benchmarks/pose_filter.py``), a companion killed mid-mission and resumed
-   (``benchmarks/resume.py``), and, on request (``--only realworld``), ArduSub
+   (``benchmarks/resume.py``), a mission under fuzz frames at both processes
+   (``benchmarks/soak.py``), and, on request (``--only realworld``), ArduSub
    SITL and the hostile-link missions.
 
 Every figure on the page comes from this script; nothing is typed in by hand
@@ -45,7 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import pose_filter, resume  # noqa: E402
+from benchmarks import kernels, pose_filter, resume, soak  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
 from harness.cli import summarise  # noqa: E402
@@ -382,7 +384,9 @@ TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "table6": "Table 6: total uncertainty every 600 steps",
           "speed": "Speed",
           "pose_filter": "Pose filter: fused against raw over noise, outliers and dropouts",
-          "resume": "Crash and resume"}
+          "resume": "Crash and resume",
+          "soak": "Hostile input: a mission under 100,000 fuzz frames at each process",
+          "kernels": "Compiled per-scan kernels (numba) against the numpy reference"}
 
 
 def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
@@ -393,8 +397,8 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "mismatch", "realworld", "resume", "pose_filter", "table5", "table6",
-                 "speed"):
+    for name in ("table3", "mismatch", "realworld", "resume", "soak", "pose_filter", "table5",
+                 "table6", "speed", "kernels"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -418,7 +422,8 @@ def main() -> int:
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
-    todo = args.only or ["speed", "pose_filter", "resume", "table6", "table5", "mismatch", "table3"]
+    todo = args.only or ["speed", "kernels", "pose_filter", "resume", "soak", "table6", "table5",
+                         "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -430,7 +435,8 @@ def main() -> int:
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
               "realworld": lambda: realworld(args.ardusub),
-              "pose_filter": pose_filter.section, "resume": resume.section}[name]
+              "pose_filter": pose_filter.section, "resume": resume.section,
+              "soak": soak.section, "kernels": kernels.section}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}

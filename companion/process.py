@@ -50,6 +50,7 @@ class CompanionResult(MissionRecord):
     sysid: int = 0
     lost_scans: int = 0
     lost_contacts: int = 0
+    scan_resyncs: int = 0
     pose_accepted: int = 0
     pose_rejected: int = 0
     pose_resets: int = 0
@@ -77,7 +78,8 @@ class CompanionResult(MissionRecord):
             "targets_confirmed": len(self.found), "false_suspects": self.false_suspects,
             "coverage": round(self.coverage, 4), "path_m": round(self.path_length, 1),
             "incomplete_scans": self.incomplete_scans, "lost_scans": self.lost_scans,
-            "lost_contacts": self.lost_contacts, "pose_accepted": self.pose_accepted,
+            "lost_contacts": self.lost_contacts, "scan_resyncs": self.scan_resyncs,
+            "pose_accepted": self.pose_accepted,
             "pose_rejected": self.pose_rejected, "pose_resets": self.pose_resets,
             "watchdog_trips": self.watchdog_trips, "vehicle_reboots": self.reboots,
             "paused_steps": self.paused_steps, "resumed_at_step": self.resumed_at,
@@ -161,6 +163,7 @@ class Companion:
         return CompanionResult(
             **{k.name: getattr(rec, k.name) for k in dataclasses.fields(MissionRecord)},
             sysid=b.sysid, lost_scans=a.lost_scans, lost_contacts=a.lost_contacts,
+            scan_resyncs=a.resyncs,
             pose_accepted=f.accepted, pose_rejected=f.rejected, pose_resets=f.resets,
             reboots=b.reboots, resumed_at=None if self.resumed is None else self.resumed.record.steps,
             planned_speed=self.cfg.planner.speed, statustexts=b.statustexts,

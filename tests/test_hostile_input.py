@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -491,3 +492,28 @@ def test_the_sensors_only_component_believes_only_the_autopilots_finite_position
     assert r.as_dict() == {"LOCAL_POSITION_NED:not_finite": 1, "LOCAL_POSITION_NED:time_backwards": 1,
                            "LOCAL_POSITION_NED:time_future": 1}
     assert np.isfinite(reports.clock.now_ms)
+
+
+def test_a_stuck_lockstep_step_is_said_and_the_scan_assembly_resynced(monkeypatch):
+    """The vehicle asks for a step again and again whose scan the assembly takes for one already
+    seen: within LOCKSTEP_STUCK the companion says so and assembles the next resend afresh."""
+    import companion.executive.mavlink as backend_module
+
+    monkeypatch.setattr(backend_module, "LOCKSTEP_STUCK", 0.05)
+    b = MavlinkBackend(load_mission(MISSION), CompanionOptions(
+        connect=f"udpin:127.0.0.1:{free_udp_port()}", lockstep=True))
+    try:
+        feed(b, heartbeat(), AP)
+        for t in (4500, 4750, 5000):
+            feed(b, position(t), AP)
+        feed(b, scan(5000, 7), SONAR)
+        assert len(b.scans) == 1
+        b.scans.clear()  # its observation went missing: the step was never answered
+        feed(b, scan(5000, 7), SONAR)  # the vehicle asks again: a duplicate to the assembly
+        assert not b.scans and b.assembler.resyncs == 0
+        time.sleep(0.1)
+        feed(b, scan(5000, 7), SONAR)  # stuck: resynced (said), and this resend assembled afresh
+        feed(b, scan(5000, 7), SONAR)
+        assert b.assembler.resyncs == 1 and len(b.scans) == 1 and b.scans[0].time_ms == 5000
+    finally:
+        b.close()

@@ -188,11 +188,13 @@ def test_setpoint_outside_area_and_bad_mask_ignored_with_reason(vehicle):
 
 def test_parameters_read_and_set(vehicle):
     vehicle.mav.param_request_list_send(vehicle.target_system, 1)
-    seen = {}
-    while len(seen) < 12:
+    seen: dict = {}
+    count = None
+    while count is None or len(seen) < count:
         m = wait(vehicle, "PARAM_VALUE")
-        seen[m.param_id] = m.param_value
+        seen[m.param_id], count = m.param_value, m.param_count
     assert seen["SIM_SPEED"] == 2.0 and seen["SIM_SONAR_RNG"] == 100.0
+    assert seen["WPNAV_SPEED"] == 200.0  # the same speed in ArduSub's name and units
     assert {"SIM_TURN_MAX", "SIM_SONAR_PD", "SIM_SONAR_PF", "SIM_POS_NOISE",
             "SIM_SP_LOSS_T"} <= set(seen)
     vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SP_LOSS_T", 5.0,

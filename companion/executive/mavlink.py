@@ -161,6 +161,9 @@ HEARTBEAT_LOSS = 3.0
 ENGAGE_BACKOFF = (1.0, 8.0)
 #: wall s: a lockstep answer is sent again at most this often
 ANSWER_AGAIN = 0.1
+#: wall s: in lockstep, a step the vehicle keeps asking for (its scan comes again and again) that
+#: yields no observation this long is a stuck exchange: said, and the scan assembly resynced
+LOCKSTEP_STUCK = 3.0
 #: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
 #: one that never answers does not hear us: a signing key or a one-way link)
 ENGAGE_UNANSWERED = 3
@@ -273,6 +276,7 @@ class MavlinkBackend:
         self._last_beat_wall: float | None = None
         self._last_answer: Callable[[], None] | None = None
         self._answered_ms = -1
+        self._asked: tuple[int, float] | None = None  # (step stamp, wall s) the vehicle asks for
         self._answered_wall = 0.0
         self.answers_resent = 0
         self.last_scan_ms: int | None = None
@@ -334,9 +338,11 @@ class MavlinkBackend:
                            and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
         elif kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
             self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
-            if self.opts.lockstep and kind == "AUV_SONAR_SCAN" and \
-                    msg.time_boot_ms == self._answered_ms:
-                self._answer_again()  # the vehicle asks again: our answer was lost
+            if self.opts.lockstep and kind == "AUV_SONAR_SCAN":
+                if msg.time_boot_ms == self._answered_ms:
+                    self._answer_again()  # the vehicle asks again: our answer was lost
+                else:
+                    self._watch_stuck(msg.time_boot_ms)
             self.scans.extend(self.assembler.add(msg))
         elif kind == "AUV_CAMERA_VERDICT":
             if not self._looking or msg.request_id != self.request_id:
@@ -522,7 +528,22 @@ class MavlinkBackend:
         again (its scan comes a second time: our answer was lost) or the link goes quiet."""
         send()
         self._last_answer, self._answered_ms = send, time_ms
+        self._asked = None
         self._answered_wall = time.monotonic()
+
+    def _watch_stuck(self, time_ms: int) -> None:
+        """Lockstep: the vehicle asks for step ``time_ms``, not answered yet. Asked for
+        :data:`LOCKSTEP_STUCK` wall s without an observation coming of it, the exchange is stuck
+        (the assembly took the scan for one already seen): say so and resync the assembly, so
+        the vehicle's next resend is assembled afresh."""
+        wall = time.monotonic()
+        if self._asked is None or self._asked[0] != time_ms:
+            self._asked = (time_ms, wall)
+        elif wall - self._asked[1] > LOCKSTEP_STUCK and not self.scans:
+            self._asked = (time_ms, wall)
+            self.say(f"companion: lockstep step {time_ms} ms stuck for {LOCKSTEP_STUCK:g} s, "
+                     "resyncing the scan assembly", Severity.WARNING)
+            self.scans.extend(self.assembler.resync())
 
     def _answer_again(self) -> None:
         if self._last_answer is not None and time.monotonic() - self._answered_wall > ANSWER_AGAIN:

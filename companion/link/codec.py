@@ -281,7 +281,8 @@ class ScanAssembler:
     * ``duplicates`` — frames received again and ignored: a summary of a scan
       pending or finished, a contact already applied (or already waiting);
     * ``late_contacts`` — contacts, never received before, of a scan already
-      finished (incomplete): dropped, the scan has gone.
+      finished (incomplete): dropped, the scan has gone;
+    * ``resyncs`` — :meth:`resync` calls.
 
     Contacts that cannot belong to a scan it may see (an ``index`` at or past
     the ``contact_count``, a ``time_boot_ms`` other than their pending scan's,
@@ -311,7 +312,7 @@ class ScanAssembler:
         self._newest: tuple[int, int] | None = None  # (scan_id, time_boot_ms) of the newest scan
         self._lowest = 0  # lowest scan_id of the sequence still in the window
         self.lost_scans = self.lost_contacts = self.orphans = 0
-        self.duplicates = self.late_contacts = 0
+        self.duplicates = self.late_contacts = self.resyncs = 0
 
     @property
     def pending_time_ms(self) -> int | None:
@@ -343,6 +344,17 @@ class ScanAssembler:
         for sid in [sid for sid, e in self._early.items() if e.time_ms < cutoff]:
             self._drop_early(sid)
         return self._finish_all(sid for sid, p in self._pending.items() if p.summary.time_boot_ms < cutoff)
+
+    def resync(self) -> list[AssembledScan]:
+        """Forget every scan id seen (pending scans finished first, as :meth:`flush`): the next
+        summary starts a new sequence, even one of a scan already finished. For a lockstep
+        exchange found stuck; counted in ``resyncs``."""
+        self.resyncs += 1
+        out = self.flush()
+        self._finished.clear()
+        self._missing.clear()
+        self._newest = None
+        return out
 
     def flush(self) -> list[AssembledScan]:
         """Finish every pending scan now (incomplete if contacts are missing), oldest first.
