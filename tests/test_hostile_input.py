@@ -517,3 +517,18 @@ def test_a_stuck_lockstep_step_is_said_and_the_scan_assembly_resynced(monkeypatc
         assert b.assembler.resyncs == 1 and len(b.scans) == 1 and b.scans[0].time_ms == 5000
     finally:
         b.close()
+
+
+def test_the_feed_forward_never_carries_the_target_out_of_the_area(backend):
+    """A companion that dies leaves the vehicle flying along its last moving target until the
+    setpoint-loss failsafe: that target must stay inside the area meanwhile."""
+    from companion.executive.mavlink import FEED_FORWARD_HORIZON
+
+    a = backend.cfg.area
+    hi = np.asarray(a.origin, dtype=float) + np.asarray(a.size, dtype=float)
+    near = hi - np.array([1.0, 50.0, 50.0])  # 1 m from the north face
+    v = backend._inside(np.array([2.0, 2.0, -1.0]), near)
+    assert (near + v * FEED_FORWARD_HORIZON)[0] == pytest.approx(hi[0])  # stops at the face
+    assert v[1:] == pytest.approx([2.0, -1.0])  # the other axes keep their speed
+    far = hi - 100.0
+    assert backend._inside(np.array([2.0, -2.0, 0.5]), far) == pytest.approx([2.0, -2.0, 0.5])

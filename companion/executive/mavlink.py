@@ -161,6 +161,10 @@ HEARTBEAT_LOSS = 3.0
 ENGAGE_BACKOFF = (1.0, 8.0)
 #: wall s: a lockstep answer is sent again at most this often
 ANSWER_AGAIN = 0.1
+#: vehicle s: a position + velocity target is a moving point until the vehicle's setpoint-loss
+#: failsafe (ArduPilot's GUIDED stops following one 3 s after the last); the feed-forward velocity
+#: never carries it out of the area within this horizon (MavlinkBackend._inside)
+FEED_FORWARD_HORIZON = 3.0
 #: wall s: in lockstep, a step the vehicle keeps asking for (its scan comes again and again) that
 #: yields no observation this long is a stuck exchange: said, and the scan assembly resynced
 LOCKSTEP_STUCK = 3.0
@@ -553,10 +557,20 @@ class MavlinkBackend:
     def send_setpoint(self, position: np.ndarray, time: float) -> None:
         velocity = None
         if self.opts.setpoint_velocity and self.last_position is not None:
-            velocity = (position - self.last_position) / self.cfg.planner.step
+            velocity = self._inside((position - self.last_position) / self.cfg.planner.step,
+                                    position)
         cmd, t = self._commands(), _ms(time)
         self._answer(lambda: cmd.setpoint(position=position, time_ms=t, velocity=velocity), t)
         self.sent_setpoints.append(position)
+
+    def _inside(self, velocity: np.ndarray, position: np.ndarray) -> np.ndarray:
+        """``velocity`` shortened per axis so that the moving target ``position + v t`` stays in
+        the area for :data:`FEED_FORWARD_HORIZON` s: if the companion dies, the vehicle flies on
+        along it until its setpoint-loss failsafe, and must not leave the area meanwhile."""
+        lo = np.asarray(self.cfg.area.origin, dtype=float)
+        hi = lo + np.asarray(self.cfg.area.size, dtype=float)
+        ahead = np.clip(position + velocity * FEED_FORWARD_HORIZON, lo, hi)
+        return (ahead - position) / FEED_FORWARD_HORIZON
 
     def hold(self, time: float) -> None:
         """Hold at the position estimate (else the last step's position, else the start)."""
