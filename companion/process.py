@@ -18,7 +18,13 @@ It adds the two things a process that may die has to do:
   the ``on_exit`` action — ``hold`` where the vehicle is (default: the
   vehicle stays in GUIDED holding a position target, where a pilot or the
   vehicle's own failsafes can take it over), ``surface`` (SURFACE mode) or
-  ``disarm`` — and returns the result as any other ending does.
+  ``disarm`` — and returns the result as any other ending does. A ground
+  station's abort (:mod:`companion.control`) ends the mission as "aborted"
+  and applies the same ``on_exit`` action.
+
+A ground station's parameter set reaches the search through :meth:`Companion._retune`:
+the new mission is handed to the searcher's components
+(:func:`companion.control.retune`) and the watchdog to the executive.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import numpy as np
 from companion.checkpoint import Checkpoint, CheckpointPolicy, fingerprint, save
 from companion.cli_args import ON_EXIT
 from companion.config import MissionConfig
+from companion.control import Tuning, retune
 from companion.estimation.pose_filter import PoseFilter
 from companion.executive import CompanionOptions, MavlinkBackend, MissionExecutive, MissionRecord
 from companion.executive.backend import Severity
@@ -133,7 +140,8 @@ class Companion:
         b, o = self.backend, self.opts
         try:
             b.connect()
-            self.cfg = b.cfg = matched_speed(self.cfg, b.vehicle_speed())
+            # the mission as flown: any parameter a ground station set already, the vehicle's speed
+            self.cfg = b.cfg = matched_speed(b.control.tuning.cfg, b.vehicle_speed())
             limit = self.cfg.mission.max_steps if o.max_steps is None else o.max_steps
             r = self.resumed
             if r is not None and self.policy is not None:
@@ -148,10 +156,13 @@ class Companion:
                                               watchdog=o.watchdog, on_done=o.on_done,
                                               on_step=self._on_step,
                                               record=None if r is None else r.record)
+            b.control.searcher, b.control.on_tuning = self.searcher, self._retune
+            self._retune(dataclasses.replace(b.control.tuning, cfg=self.cfg))
             try:
-                self.executive.run()
+                if self.executive.run().end == "aborted":
+                    self._stop("aborted by the ground station")
             except KeyboardInterrupt:
-                self._stop()
+                self._stop("stopped")
         finally:
             if self.executive is not None:
                 self._checkpoint()
@@ -179,9 +190,17 @@ class Companion:
             self.fingerprint, self.opts.strategy, self.searcher, self.executive.record,
             self.backend.filter))
 
-    def _stop(self) -> None:
-        """Stopped mid-search: tell the vehicle the ``on_exit`` action (best effort: the vehicle
-        may be the reason we stop)."""
+    def _retune(self, tuning: Tuning) -> None:
+        """A ground station's parameter set: the searcher and the executive carry on with it."""
+        self.backend.control.tuning = tuning
+        self.cfg = self.backend.cfg = tuning.cfg
+        retune(self.searcher, tuning.cfg)
+        if self.executive is not None:
+            self.executive.watchdog = tuning.live.watchdog
+
+    def _stop(self, why: str) -> None:
+        """Stopped (``why``) mid-search: tell the vehicle the ``on_exit`` action (best effort: the
+        vehicle may be the reason we stop)."""
         b, wait = self.backend, min(self.opts.timeout, 2.0)
         if b.cmd is None:
             return
@@ -192,9 +211,9 @@ class Companion:
                 b.cmd.set_mode("SURFACE", timeout=wait)
             else:
                 b.cmd.disarm(timeout=wait)
-            b.say(f"companion: stopped, vehicle told to {self.on_exit}", Severity.WARNING)
+            b.say(f"companion: {why}, vehicle told to {self.on_exit}", Severity.WARNING)
         except LinkError as exc:
-            print(f"companion: stopped; {self.on_exit} not confirmed: {exc}", file=sys.stderr)
+            print(f"companion: {why}; {self.on_exit} not confirmed: {exc}", file=sys.stderr)
 
 
 def run_companion(cfg: MissionConfig, opts: CompanionOptions,

@@ -79,6 +79,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--on-exit", choices=ON_EXIT, default=ON_EXIT[0],
                    help="what the vehicle is told when the companion is stopped (SIGINT/SIGTERM) "
                         "mid-search: hold where it is (default), surface, or disarm")
+    p.add_argument("--wait-start", action="store_true",
+                   help="connect, then wait for a ground station's MAV_CMD_MISSION_START to the "
+                        "companion's component before engaging the vehicle and searching "
+                        "(default: start at once)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -102,7 +106,7 @@ def run_command(args: argparse.Namespace) -> int:
         tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
         on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
         signing_key=None if args.signing_key is None else load_key(args.signing_key),
-        setpoint_velocity=not args.position_only)
+        setpoint_velocity=not args.position_only, wait_start=args.wait_start)
     policy = None if args.checkpoint is None else CheckpointPolicy(args.checkpoint,
                                                                    args.checkpoint_every)
     n = cfg.mission.expected_targets

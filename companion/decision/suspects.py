@@ -273,3 +273,8 @@ class SuspectTracker:
     @property
     def n_confirmed(self) -> int:
         return int(self.confirmed.sum())
+
+    @property
+    def n_suspects(self) -> int:
+        """Clusters that are suspects now (enough evidence, not confirmed)."""
+        return int(self._suspect_mask().sum())

@@ -29,7 +29,7 @@ import numpy as np
 from companion.decision.gain import DecisionRecord
 from companion.observations import Scan, Verdict
 
-__all__ = ["Severity", "Observation", "Stale", "Backend"]
+__all__ = ["Severity", "Observation", "Stale", "Backend", "MissionAborted"]
 
 
 class Severity(IntEnum):
@@ -38,6 +38,10 @@ class Severity(IntEnum):
     CRITICAL = 2
     WARNING = 4
     INFO = 6
+
+
+class MissionAborted(Exception):
+    """Raised by :meth:`Backend.next_observation` when the operator aborted the mission."""
 
 
 @dataclass(frozen=True)
@@ -78,7 +82,8 @@ class Backend(Protocol):
 
         Returns Stale at most once per vehicle second while it lasts, and None
         when the backend itself ended the mission (a simulator that knows every
-        target was found).
+        target was found); raises :class:`MissionAborted` when the operator
+        aborted it (a ground station's command).
         """
         ...
 

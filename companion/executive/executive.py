@@ -23,7 +23,10 @@ mission step for step. For each observation from the backend:
    ``watchdog`` vehicle seconds (:class:`Stale`), the vehicle is told to hold
    where it is (a position-only target is held for ever by ArduSub, so the
    vehicle's own failsafe may never fire) and the operator is told once; the
-   next scan resumes the search.
+   next scan resumes the search;
+6. **abort** — the backend raises :class:`~companion.executive.backend.MissionAborted`
+   (a ground station aborted the mission): the mission ends as "aborted",
+   and whoever runs the executive gives the vehicle its on-exit action.
 
 The total uncertainty (Eq. 18) is sampled every :data:`UNCERTAINTY_EVERY`
 steps before the step (Table 6), and once more at the step limit when it
@@ -38,7 +41,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from companion.executive.backend import Backend, Observation, Severity, Stale
+from companion.executive.backend import Backend, MissionAborted, Observation, Severity, Stale
 from companion.strategies import Searcher, StepInput
 
 __all__ = ["UNCERTAINTY_EVERY", "RESUME_WINDOW", "ON_DONE", "StepRecord", "MissionRecord", "MissionExecutive"]
@@ -69,7 +72,8 @@ class MissionRecord:
     """What one mission did, as the companion saw it.
 
     ``end``: "done" (the search ended itself), "max_steps", "vehicle" (the
-    backend ended it) or "stopped" (interrupted); ``last_time``: vehicle time
+    backend ended it), "aborted" (the operator aborted it) or "stopped"
+    (interrupted); ``last_time``: vehicle time
     (s) of the last search step; ``found``: confirmed target
     positions (NED m); ``uncertainty``: total uncertainty every
     :data:`UNCERTAINTY_EVERY` steps; ``records``: every step (when kept);
@@ -132,7 +136,11 @@ class MissionExecutive:
         """Run until the mission ends; the record (also when the backend raises)."""
         try:
             while not self.record.end:
-                obs = self.backend.next_observation(self.watchdog)
+                try:
+                    obs = self.backend.next_observation(self.watchdog)
+                except MissionAborted:
+                    self.record.end = "aborted"
+                    break
                 if obs is None:
                     self.record.end = "vehicle"
                 elif isinstance(obs, Stale):

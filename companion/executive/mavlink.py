@@ -98,6 +98,17 @@ answered) and is sent again when the vehicle sends that step's scan again
 **Pilot takes over.** While the vehicle is not in GUIDED or not armed, the
 observations say so (``engaged`` False); the executive then answers each step
 with :meth:`skip_step` (``AUV_STEP_DONE`` in lockstep).
+
+**Ground stations** (:mod:`companion.control`): requests to our component are
+served by :class:`~companion.control.GroundControl` before any other check
+(they come from another system), and what it was asked is carried out here,
+between two pumps of the link: a *start* (``wait_start``: nothing is engaged
+before it) lets the engaging begin; a *pause* holds the vehicle where it is
+and, until the *continue*, the observations say ``engaged`` False — the same
+path as a pilot's take-over, so no search step is taken and each step is
+answered with :meth:`skip_step`; an *abort* raises
+:class:`~companion.executive.backend.MissionAborted`. The live values go out
+with our heartbeat, once per vehicle second.
 """
 
 from __future__ import annotations
@@ -114,10 +125,11 @@ from typing import Any
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.control import ABORT, PAUSE, START, GroundControl, LiveParams, Tuning
 from companion.decision.gain import DecisionRecord
 from companion.dialect import mavlink
 from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
-from companion.executive.backend import Observation, Severity, Stale
+from companion.executive.backend import MissionAborted, Observation, Severity, Stale
 from companion.executive.executive import ON_DONE
 from companion.link import (
     AssembledScan,
@@ -182,7 +194,9 @@ class CompanionOptions:
     answer and for the first heartbeat; ``link_timeout``: wall s without any
     message before giving up; ``resend``: wall s between command resends;
     ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`);
-    ``setpoint_velocity``: send the planned velocity as feed-forward with each setpoint.
+    ``setpoint_velocity``: send the planned velocity as feed-forward with each setpoint;
+    ``wait_start``: engage the vehicle and search only once a ground station sends
+    ``MAV_CMD_MISSION_START`` (:mod:`companion.control`).
     """
 
     connect: str | tuple[str, ...]
@@ -202,6 +216,7 @@ class CompanionOptions:
     resend: float = 0.5
     signing_key: bytes | None = field(default=None, repr=False)
     setpoint_velocity: bool = True
+    wait_start: bool = False
 
     def __post_init__(self) -> None:
         links = (self.connect,) if isinstance(self.connect, str) else tuple(self.connect)
@@ -253,6 +268,9 @@ class MavlinkBackend:
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
                               tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud)
         self.link.listeners.append(self._on_message)
+        self.control = GroundControl(self.link.mav, Tuning(cfg, LiveParams(watchdog=opts.watchdog)),
+                                     system=lambda: self.link.system,
+                                     component=COMPANION_COMPONENT, wait_start=opts.wait_start)
         self.sysid = 0
         self._kind: tuple[int, int] | None = None  # (type, autopilot) of the adopted heartbeat
         self.statustexts: list[tuple[int, int, str]] = []
@@ -262,7 +280,7 @@ class MavlinkBackend:
         self._looking = False  # a camera request is waiting for its verdict
         self.request_id = 0
         self.guided = False
-        self.want_engaged = True
+        self.want_engaged = not opts.wait_start
         self.ever_engaged = False
         self.lost_vehicle = False
         self.position_ready = False
@@ -296,6 +314,8 @@ class MavlinkBackend:
     def _on_message(self, msg: Any) -> None:
         """Listener: check each vehicle message (see the module docstring), then fold it into
         the clock, the filter, the assembler and the state."""
+        if self.control.handle(msg):
+            return  # a ground station's request to us
         if not self.sysid:
             self._adopt(msg)
         if not self.sysid or msg.get_srcSystem() != self.sysid:
@@ -480,6 +500,7 @@ class MavlinkBackend:
                 return self._observation(self.scans.popleft())
             msgs = self.link.pump(0.05)
             self.rejections.flush()
+            self._carry_out()
             if msgs:
                 self._last_rx = time.monotonic()
             elif time.monotonic() - self._last_rx > self.opts.link_timeout:
@@ -502,7 +523,7 @@ class MavlinkBackend:
     def _observation(self, a: AssembledScan) -> Observation:
         self.last_scan_ms = a.time_ms if self.last_scan_ms is None else max(self.last_scan_ms,
                                                                               a.time_ms)
-        if not self.guided:
+        if not self.guided or not self.control.searching:
             return Observation(a.time_ms / 1000.0, a.position, a.scan, engaged=False)
         t = a.time_ms / 1000.0
         pos = self._planner_position(a, t)
@@ -577,13 +598,25 @@ class MavlinkBackend:
 
     # --- internals -------------------------------------------------------------------------
 
+    def _carry_out(self) -> None:
+        """What the ground stations asked (see the module docstring), oldest first."""
+        events, self.control.events = self.control.events, []
+        for event in events:
+            if event == START:
+                self.want_engaged = True
+            elif event == PAUSE and self.guided:
+                self.hold(self.cache.now or 0.0)
+            elif event == ABORT:
+                raise MissionAborted("aborted by a ground station")
+
     def _heartbeat(self) -> None:
-        """Our HEARTBEAT once per vehicle second."""
+        """Our HEARTBEAT and the live values once per vehicle second."""
         now = self.cache.now
         sec = -1 if now is None else int(now)
         if self.cmd is not None and sec > self._last_beat_s:
             self._last_beat_s = sec
             self.cmd.heartbeat()
+            self.control.telemetry(self.cache.now_ms or 0)
 
     def _kick(self) -> None:
         """Lockstep, no scan yet: the step's scan went out before we listened; answer that step.
