@@ -1,5 +1,7 @@
-"""Command line of the harness: ``python -m harness batch ...`` (in-process missions) and
-``python -m harness proxy ...`` (a hostile UDP link, :mod:`harness.proxy`).
+"""Command line of the harness (installed: ``auv-harness``): ``python -m harness batch ...``
+(in-process missions), ``python -m harness proxy ...`` (a hostile UDP link, :mod:`harness.proxy`)
+and ``python -m harness up ...`` (one SITL loopback mission with ground-station ports,
+:mod:`harness.up`).
 
 ``batch`` runs missions in-process (the companion's mission executive over the
 simulator's models), prints a progress bar and a summary table, and can
@@ -25,7 +27,7 @@ from companion.mission import load_mission
 from companion.params import ConfigError, from_mapping
 from companion.progress import Progress
 from companion.strategies import STRATEGIES
-from harness import proxy
+from harness import proxy, up
 from harness.runner import TrialResult, run_trial
 from sim_vehicle.world import RandomTargets, World, empty_world_warning, load_world
 
@@ -60,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     proxy.add_parser(sub)
+    up.add_parser(sub)
     return p
 
 
@@ -167,7 +170,7 @@ def _batch(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return proxy.run(args) if args.command == "proxy" else _batch(args)
+        return {"proxy": proxy.run, "up": up.run}.get(args.command, _batch)(args)
     except (ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -23,29 +23,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from companion.review.tlog import read_tlog
+from harness.stack import ROOT, ardusub_mission, can_isolate, run_isolated, run_stack
 
 __all__ = ["run_ardusub_mission", "main", "can_isolate"]
-
-ROOT = Path(__file__).resolve().parents[1]
-HOME = "33.810313,-118.393867,0,185"  # ArduSub's home must be at the surface (altitude 0)
-SONAR_PORT = 14560
-
-
-def can_isolate() -> bool:
-    """True when ``unshare -n`` works here (a private network namespace for ArduSub)."""
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return False
-    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10)
-    return probe.returncode == 0
 
 
 def _measure(tlog: Path, planned_speed: float) -> dict:
@@ -76,46 +62,13 @@ def run_ardusub_mission(ardusub: Path, mission: Path, world: Path, out: Path, *,
                         timeout: float = 600.0, position_only: bool = False) -> dict:
     """Run one mission (see the module docstring) in the current network namespace; the result."""
     out.mkdir(parents=True, exist_ok=True)
-    py = sys.executable
-    parm = ardusub.parent / "sub.parm"
-    defaults = ["--defaults", str(parm)] if parm.exists() else []
-    procs: list[subprocess.Popen] = []
-    log = (out / "ardusub.log").open("w")
-    try:
-        procs.append(subprocess.Popen(
-            [str(ardusub), "--model", "vectored", "--home", HOME, "--speedup", f"{speedup:g}",
-             "-I0", "-w", *defaults], cwd=out, stdout=log, stderr=subprocess.STDOUT))
-        time.sleep(1.0)
-        companion = [py, "-m", "companion", "run", "--mission", str(mission),
-                     "--connect", "tcp:127.0.0.1:5760",
-                     "--connect", f"udpin:127.0.0.1:{SONAR_PORT}",
-                     "--tlog", str(out / "companion.tlog"), "--json", str(out / "companion.json"),
-                     "--quiet", "--timeout", "20"]
-        if max_steps is not None:
-            companion += ["--max-steps", str(max_steps)]
-        if position_only:
-            companion.append("--position-only")
-        comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
-        procs.append(comp)
-        time.sleep(2.0)
-        procs.append(subprocess.Popen(
-            [py, "-m", "sim_vehicle", "--sensors-only", "--autopilot", "tcp:127.0.0.1:5762",
-             "--connect", f"udpout:127.0.0.1:{SONAR_PORT}", "--mission", str(mission),
-             "--world", str(world), "--seed", str(seed), "--report", str(out / "sonar.json")],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(out / "sonar.err").open("w")))
-        stdout, stderr = comp.communicate(timeout=timeout)
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.send_signal(2)  # SIGINT: the sonar writes its report
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-        log.close()
-    result: dict = {"companion_exit": comp.returncode, "companion_stdout": stdout.strip(),
-                    "companion_stderr": stderr.strip()[-2000:]}
+    extra = ["--quiet", *(("--max-steps", str(max_steps)) if max_steps is not None else ()),
+             *(("--position-only",) if position_only else ())]
+    output = out / "companion.log"
+    children = ardusub_mission(ardusub, mission, world, out, speedup=speedup, seed=seed,
+                               report=out / "sonar.json", extra=extra, companion_output=output)
+    status = run_stack(children, "companion", timeout)
+    result: dict = {"companion_exit": status, "companion_output": output.read_text()[-2000:]}
     for name in ("companion", "sonar"):
         f = out / f"{name}.json"
         result[name] = json.loads(f.read_text()) if f.exists() else None
@@ -147,14 +100,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.isolate:
         inner = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--isolate"]
-        cmd = f"ip link set lo up && exec {sys.executable} -m harness.sitl " + \
-            " ".join(f"'{a}'" for a in inner)
-        return subprocess.run(["unshare", "-n", "sh", "-c", cmd], cwd=ROOT).returncode
+        return run_isolated(["-m", "harness.sitl", *inner])
     result = run_ardusub_mission(Path(args.ardusub).resolve(), args.mission.resolve(),
                                  args.world.resolve(), args.out.resolve(), speedup=args.speedup,
                                  seed=args.seed, max_steps=args.max_steps, timeout=args.timeout,
                                  position_only=args.position_only)
-    print(json.dumps({k: v for k, v in result.items() if k != "companion_stderr"}, indent=1))
+    print(json.dumps({k: v for k, v in result.items() if k != "companion_output"}, indent=1))
     return 0 if result["companion_exit"] == 0 else 1
 
 

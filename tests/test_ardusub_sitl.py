@@ -33,7 +33,7 @@ def test_every_target_confirmed_on_ardusub_sitl_with_the_sonar_on_its_own_link(t
                         "--out", str(tmp_path), "--isolate", "--timeout", "400"],
                        cwd=ROOT, capture_output=True, text=True, timeout=480)
     result = json.loads((tmp_path / "result.json").read_text())
-    assert p.returncode == 0, result.get("companion_stderr")
+    assert p.returncode == 0, result.get("companion_output")
     summary, measured = result["companion"], result["measured"]
     assert summary["end"] == "done" and summary["targets_confirmed"] == 3
     assert summary["false_suspects"] == 0 and summary["vehicle_reboots"] == 0
