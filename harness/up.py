@@ -165,17 +165,19 @@ def run(args: argparse.Namespace) -> int:
     if args.ardusub is not None:
         args.ardusub = args.ardusub.resolve()
     print(connect_block(args, out), flush=True)
-    stopped_by = [signal.SIGINT]
+    stopped_by = [signal.SIGINT]  # a KeyboardInterrupt is SIGINT unless the handler says SIGTERM
 
     def stop(signum: int, frame: FrameType | None) -> None:
         stopped_by[0] = signal.Signals(signum)
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, stop)
+    stopped: signal.Signals | None = None
     try:
         status = run_stack(plan(args, out), "companion")
     except KeyboardInterrupt:
-        status = 128 + stopped_by[0]
+        stopped = stopped_by[0]
+        status = 128 + stopped
     finally:
         signal.signal(signal.SIGTERM, previous)
     try:
@@ -183,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # a second Ctrl-C: no review page
         pass
     left = [f"  {name:<15} {what}" for name, what in OUTPUTS.items() if (out / name).exists()]
-    print(f"harness up: companion exit {status}; left in {out}:", *left, sep="\n", flush=True)
+    how = f"companion exit {status}" if stopped is None else f"stopped by {stopped.name}"
+    print(f"harness up: {how}; left in {out}:", *left, sep="\n", flush=True)
     return status if status >= 0 else 128 - status
 
