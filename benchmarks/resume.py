@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 from harness.links import interrupted_mission  # noqa: E402
 
 MISSIONS = ROOT / "missions"
-CASES = (("small", 3, True), ("paper_7_1", 15, True), ("small", 3, False))
+CASES = (("small", 3, True), ("small", 3, False))
 
 
 def _row(name: str, n: int, lockstep: bool, label: str, r: dict, whole: dict | None) -> str:
