@@ -284,8 +284,6 @@ def section(frames: int = FRAMES, seed: int = 0, out: Path | None = None) -> tup
     rows = [("clean link", clean, {"to_companion": 0, "to_vehicle": 0}),
             ("fuzzed", fuzzed, fuzzed["fuzz"])]
     lines = [
-        "## Soak: fuzz frames at both processes during a lockstep mission",
-        "",
         f"`missions/small.*` (300 m cube, 3 targets, 1 obstacle), vehicle seed {seed}, lockstep "
         f"over loopback UDP; `python benchmarks/soak.py --frames {frames}`. The fuzzer sends "
         "valid-CRC frames of every dialect message and the common messages each side acts on "
@@ -315,8 +313,7 @@ def section(frames: int = FRAMES, seed: int = 0, out: Path | None = None) -> tup
         "not read (the companion), and the kernel drops datagrams a busy receiver has no room "
         "for. Without fuzz, rejected by the companion: "
         f"{clean['companion']['rejected']}; by the vehicle: "
-        f"{(clean['truth'] or {}).get('rejected', {})} (its reads of `WPNAV_SPEED`, a parameter "
-        "ArduSub has and the software vehicle does not).",
+        f"{(clean['truth'] or {}).get('rejected', {})}.",
         "",
     ]
     return "\n".join(lines), raw
