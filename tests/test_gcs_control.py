@@ -10,6 +10,7 @@ continue, live NAMED_VALUE_FLOAT values, and abort (the mission ends
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -33,6 +34,9 @@ class Station:
 
     def __init__(self, port: int) -> None:
         self.conn = connect(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        # everything the companion routes comes here at lockstep speed: a roomy receive buffer,
+        # so that an answer is not among the datagrams the kernel drops while the test is busy
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.heard: list[Any] = []
         self.assembler = StatusTextAssembler()
         self._texts: list[str] = []
