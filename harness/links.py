@@ -21,7 +21,7 @@ from companion.mission import load_mission
 from companion.process import Companion, CompanionOptions, CompanionResult
 from harness.proxy import Impairment, LossyProxy
 
-__all__ = ["lockstep_mission", "interrupted_mission", "free_udp_port"]
+__all__ = ["lockstep_mission", "interrupted_mission", "checkpoint_steps", "free_udp_port"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,7 +88,8 @@ def _companion_process(mission: Path, port: int, out: Path, extra: tuple[str, ..
         stderr=(out / "companion.err").open("a"))
 
 
-def _checkpoint_steps(path: Path) -> int:
+def checkpoint_steps(path: Path) -> int:
+    """Steps recorded in the checkpoint at ``path``; -1 before the first is written."""
     from companion.checkpoint import load
 
     return load(path).record.steps if path.exists() else -1  # written atomically: whole or none
@@ -117,7 +118,7 @@ def interrupted_mission(mission: Path, world: Path, out: Path, *, kill_at: int |
     deadline = time.monotonic() + wall_timeout
     try:
         if kill_at is not None:
-            while _checkpoint_steps(ckpt) < kill_at and companion.poll() is None:
+            while checkpoint_steps(ckpt) < kill_at and companion.poll() is None:
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"no checkpoint of step {kill_at} within {wall_timeout:g} s")
                 time.sleep(0.05)

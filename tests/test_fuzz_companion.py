@@ -18,10 +18,8 @@ from hypothesis import strategies as st
 
 from benchmarks.soak import TO_COMPANION
 from companion.dialect import mavlink as M
-from companion.executive import CompanionOptions, MavlinkBackend
-from companion.mission import load_mission
-from harness.links import free_udp_port
-from tests.test_hostile_input import AP, MISSION, SONAR, feed, heartbeat, position, state
+from companion.executive import MavlinkBackend
+from tests.test_hostile_input import AP, SONAR, adopted_backend, feed, position, state
 
 _INTS = {"int8_t": (-(1 << 7), (1 << 7) - 1), "uint8_t": (0, 255), "int16_t": (-(1 << 15), (1 << 15) - 1),
          "uint16_t": (0, 0xFFFF), "int32_t": (-(1 << 31), (1 << 31) - 1), "uint32_t": (0, 0xFFFFFFFF),
@@ -67,11 +65,7 @@ def packed(msg: Any, src: tuple[int, int]) -> bytes:
 
 @pytest.fixture(scope="module")
 def backend():
-    b = MavlinkBackend(load_mission(MISSION),
-                       CompanionOptions(connect=f"udpin:127.0.0.1:{free_udp_port()}"))
-    feed(b, heartbeat(), AP)
-    for t in (4500, 4750, 5000):
-        feed(b, position(t), AP)
+    b = adopted_backend()
     yield b
     b.close()
 

@@ -84,15 +84,20 @@ def state(b: MavlinkBackend) -> tuple:
             b._looking)
 
 
-@pytest.fixture
-def backend():
+def adopted_backend(lockstep: bool = False) -> MavlinkBackend:
     """A backend that has adopted vehicle 1 and believes its clock (at 5 s)."""
-    b = MavlinkBackend(load_mission(MISSION),
-                       CompanionOptions(connect=f"udpin:127.0.0.1:{free_udp_port()}"))
+    b = MavlinkBackend(load_mission(MISSION), CompanionOptions(
+        connect=f"udpin:127.0.0.1:{free_udp_port()}", lockstep=lockstep))
     feed(b, heartbeat(), AP)
     for t in (4500, 4750, 5000):
         feed(b, position(t), AP)
     assert b.sysid == 1 and b.cache.now_ms == 5000 and not b.rejections.counts
+    return b
+
+
+@pytest.fixture
+def backend():
+    b = adopted_backend()
     yield b
     b.close()
 
@@ -500,12 +505,8 @@ def test_a_stuck_lockstep_step_is_said_and_the_scan_assembly_resynced(monkeypatc
     import companion.executive.mavlink as backend_module
 
     monkeypatch.setattr(backend_module, "LOCKSTEP_STUCK", 0.05)
-    b = MavlinkBackend(load_mission(MISSION), CompanionOptions(
-        connect=f"udpin:127.0.0.1:{free_udp_port()}", lockstep=True))
+    b = adopted_backend(lockstep=True)
     try:
-        feed(b, heartbeat(), AP)
-        for t in (4500, 4750, 5000):
-            feed(b, position(t), AP)
         feed(b, scan(5000, 7), SONAR)
         assert len(b.scans) == 1
         b.scans.clear()  # its observation went missing: the step was never answered

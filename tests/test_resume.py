@@ -30,7 +30,7 @@ from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
 from companion.executive import MissionExecutive
 from companion.mission import load_mission
 from companion.strategies import STRATEGIES
-from harness.links import free_udp_port, interrupted_mission
+from harness.links import checkpoint_steps, free_udp_port, interrupted_mission
 from harness.runner import SimBackend
 from sim_vehicle.world import load_world
 from tests.test_lossy_link import TINY_MISSION, TINY_WORLD
@@ -158,10 +158,6 @@ def _vehicle(port: int, report: Path, *extra: str) -> subprocess.Popen:
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _steps_in(path: Path) -> int:
-    return load(path).record.steps if path.exists() else -1  # written atomically: whole or none
-
-
 def _tiny(tmp_path: Path) -> tuple[Path, Path]:
     """The two-target 3 x 3-cell slab of the lossy-link test (~100 steps: the suite stays short)."""
     mission, world = tmp_path / "tiny.mission.toml", tmp_path / "tiny.world.toml"
@@ -223,7 +219,7 @@ def test_sigterm_writes_the_summary_the_json_and_the_checkpoint_and_applies_on_e
     vehicle = _vehicle(port, report, "--lockstep")
     try:
         deadline = time.monotonic() + 60
-        while _steps_in(ckpt) < 30:
+        while checkpoint_steps(ckpt) < 30:
             assert time.monotonic() < deadline and companion.poll() is None
             time.sleep(0.05)
         companion.terminate()
