@@ -49,8 +49,8 @@ def test_lost_contacts_and_scans_are_counted_and_never_reach_the_map():
     a = ScanAssembler()
     a.add(_scan(0, 3))
     a.add(_contact(0, 0))
-    assert a.add(_scan(4, 0, t=2000))[0].scan_id == 4  # a newer summary no longer ends scan 0
-    (late,) = a.expire(2001)  # its timeout (1000 ms of vehicle time) does
+    assert a.add(_scan(4, 0, t=2001))[0].scan_id == 4  # a newer summary no longer ends scan 0
+    (late,) = a.expire(2001)  # its timeout (1000 ms of the sonar's time) does
     assert not late.complete and late.scan is None and late.lost_contacts == 2
     assert a.lost_contacts == 2 and a.lost_scans == 3  # ids 1, 2, 3 never came
     a.add(_contact(4, 0, t=2000))  # scan 4 announced no contacts

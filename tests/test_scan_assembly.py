@@ -17,6 +17,7 @@ from companion.link.codec import (
     ID_WINDOW,
     MAX_EARLY_CONTACTS,
     MAX_PENDING,
+    QUIET_TIMEOUTS,
     SCAN_ID_MODULUS,
     AssembledScan,
     ScanAssembler,
@@ -118,10 +119,11 @@ def test_contacts_before_their_summary_are_kept_and_joined():
     (done,) = a.add(_summary(1, 2))  # its contacts were all there: complete with the summary
     _assert_scan_is(done, 1, 2)
     assert a.orphans == 1  # index 7 of a 2-contact scan
-    # contacts whose summary never comes wait no longer than the timeout
+    # contacts whose summary never comes wait no longer than the timeout (the sonar silent after
+    # them: QUIET_TIMEOUTS timeouts of the vehicle's clock)
     a.add(_contact(2, 0, t=2000))
-    assert a.expire(3000) == [] and a.orphans == 1
-    assert a.expire(3001) == [] and a.orphans == 2
+    assert a.expire(7000) == [] and a.orphans == 1
+    assert a.expire(7001) == [] and a.orphans == 2
     assert a.add(_summary(2, 1, t=2000)) == [] and a.pending_time_ms == 2000
 
 
@@ -138,10 +140,10 @@ def test_contacts_waiting_for_a_summary_are_bounded():
 def test_a_lost_contact_is_finished_by_expire_not_by_the_next_summary():
     a = ScanAssembler(timeout_ms=1000)
     _feed(a, [_summary(0, 3, t=1000), _contact(0, 0, t=1000), _contact(0, 2, t=1000)])
-    assert _feed(a, _scan(4, 0, t=2000)) != [] and a.lost_scans == 3  # ids 1, 2, 3 never came
+    assert _feed(a, _scan(4, 0, t=2001)) != [] and a.lost_scans == 3  # ids 1, 2, 3 never came
     assert a.pending_time_ms == 1000  # scan 0 still waits: the newer summary does not end it
     assert a.expire(2000) == []  # exactly timeout_ms old: not yet
-    (late,) = a.expire(2001)
+    (late,) = a.expire(2001)  # the sonar has sent a frame more than timeout_ms later: now
     assert late.scan_id == 0 and not late.complete and late.scan is None
     assert late.expected == 3 and late.lost_contacts == 1 and a.lost_contacts == 1
     assert a.pending_time_ms is None and a.expire(10_000) == []
@@ -150,6 +152,20 @@ def test_a_lost_contact_is_finished_by_expire_not_by_the_next_summary():
     a.add(_contact(0, 5, t=1000))  # one it never announced
     assert (a.late_contacts, a.duplicates, a.orphans) == (1, 1, 1)
     assert _counters(a) == (3, 1, 1, 1, 1)
+
+
+def test_a_sonar_lagging_the_vehicles_clock_loses_no_contact():
+    """The timeout runs on the sonar's own clock: telemetry seconds ahead of it (its own link
+    slower, its process kept waiting) ends nothing; only a sonar gone quiet is given up on."""
+    a = ScanAssembler(timeout_ms=1000)
+    s = _scan(0, 2, t=1000)
+    _feed(a, s[:2])
+    assert a.expire(1000 + QUIET_TIMEOUTS * 1000) == [] and a.pending_time_ms == 1000
+    (done,) = a.add(s[2])
+    _assert_scan_is(done, 0, 2)
+    _feed(a, _scan(1, 2, t=2000)[:2])
+    (quiet,) = a.expire(2001 + QUIET_TIMEOUTS * 1000)
+    assert quiet.scan_id == 1 and not quiet.complete and a.lost_contacts == 1
 
 
 def test_expire_and_flush_finish_oldest_first_and_flush_drops_waiting_contacts():

@@ -70,12 +70,18 @@ def test_scans_follow_the_external_autopilot(rig, tmp_path):
     arm_guided(ctl)
     positions: dict[int, tuple[float, float, float]] = {}
     scans, heartbeats = [], []
+    # a router on the sensors' link (the companion) forwards the autopilot's positions there
+    # too, late: they must not move the sensors' clock
+    router = mavlink.MAVLink(sens, srcSystem=1, srcComponent=1)
     end = time.monotonic() + 30.0 / SPEEDUP + 10.0
     while time.monotonic() < end and not (scans and scans[-1].x > 40.0):
         m = ctl.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.2)
         if m is not None and m.get_srcComponent() == 1:
             positions[m.time_boot_ms] = (m.x, m.y, m.z)
             send_setpoint(ctl, (100.0, 0.0, 0.0), t_ms=m.time_boot_ms)
+            if heartbeats:  # the sensors' link is up
+                t_old = min(positions, key=lambda t: abs(t - (m.time_boot_ms - 3000)))
+                router.local_position_ned_send(t_old, *positions[t_old], 0.0, 0.0, 0.0)
         while (s := sens.recv_match(type=["AUV_SONAR_SCAN", "HEARTBEAT"])) is not None:
             (scans if s.get_type() == "AUV_SONAR_SCAN" else heartbeats).append(s)
     assert scans, proc.stderr.read1().decode() if proc.poll() is not None else "no scans"
@@ -95,4 +101,6 @@ def test_scans_follow_the_external_autopilot(rig, tmp_path):
     assert verdict.distance == pytest.approx(500.0 - scans[-1].x, abs=60.0)
     stop(proc)
     assert proc.returncode == 0, proc.stderr.read().decode()
-    assert json.loads((tmp_path / "sensors.json").read_text())["scans"] >= len(scans)
+    report = json.loads((tmp_path / "sensors.json").read_text())
+    assert report["scans"] >= len(scans)
+    assert not any(k.startswith("LOCAL_POSITION_NED") for k in report["rejected"])

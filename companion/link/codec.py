@@ -14,8 +14,13 @@ sonar apart from the autopilot:
   returned by the :meth:`~ScanAssembler.add` call that completes it (at once
   for a scan with no contacts);
 * a pending scan is finished as *incomplete* only when it is older than the
-  vehicle-time timeout (:meth:`~ScanAssembler.expire`) or when the caller says
-  nothing more is coming (:meth:`~ScanAssembler.flush`);
+  timeout (:meth:`~ScanAssembler.expire`) or when the caller says nothing more
+  is coming (:meth:`~ScanAssembler.flush`). The timeout runs on the *sensor's*
+  clock, the newest stamp of its own frames (never ahead of the vehicle's): a
+  sonar on its own link that lags the autopilot's telemetry, or a sensor
+  process the machine keeps waiting, loses nothing by it. Only a sensor gone
+  quiet is judged by the vehicle's clock alone, after
+  :data:`QUIET_TIMEOUTS` timeouts;
 * a gap in ``scan_id`` counts lost scans; a scan from the gap that arrives
   late is still delivered and then no longer counts as lost.
 
@@ -59,7 +64,7 @@ from companion.observations import Contact, ContactKind, Scan, Verdict
 
 __all__ = [
     "AssembledScan", "DEFAULT_TIMEOUT_MS", "FieldLimits", "ID_WINDOW", "MAX_EARLY_CONTACTS",
-    "MAX_PENDING", "MAX_SONAR_RANGE", "SCAN_ID_MODULUS", "ScanAssembler", "check_fields",
+    "MAX_PENDING", "MAX_SONAR_RANGE", "QUIET_TIMEOUTS", "SCAN_ID_MODULUS", "ScanAssembler", "check_fields",
     "contact_from_msg", "verdict_from_msg", "ned",
 ]
 
@@ -77,6 +82,9 @@ MAX_EARLY_CONTACTS = 256
 
 DEFAULT_TIMEOUT_MS = 1000
 """Vehicle ms a scan waits for its missing contacts (the software vehicle scans at 1 Hz)."""
+
+QUIET_TIMEOUTS = 5
+"""With no newer frame from the sensor, a scan waits this many timeouts of the vehicle's clock."""
 
 
 MAX_SONAR_RANGE = 1000.0
@@ -246,7 +254,8 @@ class ScanAssembler:
     """Feed every scan/contact message to :meth:`add`; it returns the scans it completes.
 
     Call :meth:`expire` with the vehicle's time (ms) as it advances to finish
-    scans whose contacts are overdue, and :meth:`flush` when nothing more is
+    scans whose contacts are overdue (by the sensor's own clock, see the
+    module docstring), and :meth:`flush` when nothing more is
     coming. A scan is finished exactly once; all three return scans in the
     order they finish.
 
@@ -311,6 +320,7 @@ class ScanAssembler:
         self._missing: set[int] = set()
         self._newest: tuple[int, int] | None = None  # (scan_id, time_boot_ms) of the newest scan
         self._lowest = 0  # lowest scan_id of the sequence still in the window
+        self._sensor_ms: int | None = None  # the newest time_boot_ms of the sequence's frames
         self.lost_scans = self.lost_contacts = self.orphans = 0
         self.duplicates = self.late_contacts = self.resyncs = 0
 
@@ -328,19 +338,27 @@ class ScanAssembler:
         """
         kind = msg.get_type()
         if kind == "AUV_SONAR_SCAN":
-            return self._add_summary(msg)
-        if kind == "AUV_SONAR_CONTACT":
-            return self._add_contact(msg)
-        return []
+            out = self._add_summary(msg)
+        elif kind == "AUV_SONAR_CONTACT":
+            out = self._add_contact(msg)
+        else:
+            return []
+        t = int(msg.time_boot_ms)
+        self._sensor_ms = t if self._sensor_ms is None else max(self._sensor_ms, t)
+        return out
 
     def expire(self, now_ms: int) -> list[AssembledScan]:
-        """Finish the pending scans stamped before ``now_ms - timeout_ms``, oldest first.
+        """Finish the pending scans more than ``timeout_ms`` old, oldest first.
 
-        ``now_ms`` is the vehicle's current ``time_boot_ms``. Those scans are
-        finished incomplete (a complete scan is never pending). Contacts that
-        have waited as long for their summary are dropped as orphans.
+        ``now_ms`` is the vehicle's current ``time_boot_ms``. A scan is that
+        old when the sensor has sent a frame stamped ``timeout_ms`` after it
+        (and ``now_ms`` is as late), or, with no such frame, when ``now_ms`` is
+        :data:`QUIET_TIMEOUTS` timeouts after it. Those scans are finished
+        incomplete (a complete scan is never pending). Contacts that have
+        waited as long for their summary are dropped as orphans.
         """
-        cutoff = now_ms - self.timeout_ms
+        sensor = now_ms if self._sensor_ms is None else min(now_ms, self._sensor_ms)
+        cutoff = max(sensor - self.timeout_ms, now_ms - QUIET_TIMEOUTS * self.timeout_ms)
         for sid in [sid for sid, e in self._early.items() if e.time_ms < cutoff]:
             self._drop_early(sid)
         return self._finish_all(sid for sid, p in self._pending.items() if p.summary.time_boot_ms < cutoff)
@@ -353,7 +371,7 @@ class ScanAssembler:
         out = self.flush()
         self._finished.clear()
         self._missing.clear()
-        self._newest = None
+        self._newest = self._sensor_ms = None
         return out
 
     def flush(self) -> list[AssembledScan]:
@@ -418,6 +436,7 @@ class ScanAssembler:
         self._finished.clear()
         self._missing.clear()
         self._newest, self._lowest = (sid, t), sid
+        self._sensor_ms = t
         return out
 
     def _advance(self, sid: int, t: int, d: int) -> None:

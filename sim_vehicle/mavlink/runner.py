@@ -289,7 +289,10 @@ def run_sensors_only(mission: MissionConfig, world: World, opts: RunOptions) -> 
                 if link is auto and msgs:
                     heard = time.monotonic()
                 for msg in msgs:
-                    if msg.get_type() == "LOCAL_POSITION_NED" and \
+                    # positions only from the autopilot's own link: a router (the companion)
+                    # forwards them to the sensors' link too, later, and the two copies
+                    # interleaved would run the clock back and forth
+                    if link is auto and msg.get_type() == "LOCAL_POSITION_NED" and \
                             msg.get_srcSystem() == opts.sysid and \
                             msg.get_srcComponent() == AUTOPILOT_COMPONENT and reports.believe(msg):
                         pose["p"] = np.array([msg.x, msg.y, msg.z], dtype=float)
