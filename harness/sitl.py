@@ -35,12 +35,14 @@ __all__ = ["run_ardusub_mission", "main", "can_isolate"]
 
 
 def _measure(tlog: Path, planned_speed: float) -> dict:
-    """Speed over the search and scan losses, from the companion's log."""
+    """Speed over the search and scan losses, from the companion's log (the scans of the search:
+    from GUIDED on; before it, the first frames of a link just opened may come in a burst)."""
     log = read_tlog(tlog)
     guided = [t for t, mode, armed in log.modes if mode == "GUIDED" and armed]
     sp = log.setpoints
-    out: dict = {"scans": len(log.scans), "lost_scans": log.lost_scans,
-                 "incomplete_scans": sum(not a.complete for a in log.scans)}
+    scans = [a for a in log.scans if guided and a.time_ms >= 1000 * guided[0]]
+    out: dict = {"scans": len(scans), "lost_scans": log.lost_scans,
+                 "incomplete_scans": sum(not a.complete for a in scans)}
     total = out["scans"] + out["lost_scans"]
     out["scans_lost_or_incomplete_pct"] = round(
         100.0 * (out["lost_scans"] + out["incomplete_scans"]) / max(total, 1), 2)

@@ -78,10 +78,15 @@ def test_cache_stamps_untimed_messages_with_the_latest_vehicle_time():
     assert c.latest("SYS_STATUS") is None and c.age("SYS_STATUS") is None
 
 
+#: wall s per 0.25 s tick of the scripted vehicle (~6x real time): slow enough that the
+#: companion's engagement (mode, arm and parameter handshakes) ends well before the scan gap
+TICK_WALL = 0.04
+
+
 class ScriptedVehicle(threading.Thread):
     """Autopilot + sonar on one socket: ACKs every command, answers a read of WPNAV_SPEED as
-    ArduPilot does, positions at 4 Hz of its own clock, scans at whole seconds except during
-    ``gap`` (s); records what the companion sends."""
+    ArduPilot does, positions at 4 Hz of its own clock (paced by :data:`TICK_WALL`), scans at
+    whole seconds except during ``gap`` (s); records what the companion sends."""
 
     def __init__(self, port: int, gap: tuple[float, float], end: float) -> None:
         super().__init__(daemon=True)
@@ -117,7 +122,7 @@ class ScriptedVehicle(threading.Thread):
             mav.local_position_ned_send(ms, *p, 2.0, 0.0, 0.0)
             if t % 1.0 == 0 and not self.gap[0] <= t < self.gap[1]:
                 self.sensor.auv_sonar_scan_send(ms, int(t), *p, 100.0, 0.9, 0.1, 0)
-            time.sleep(0.01)
+            time.sleep(TICK_WALL)
             self._receive(t)
             t += 0.25
 

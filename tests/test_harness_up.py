@@ -187,13 +187,15 @@ def test_bad_options_are_one_line_and_start_nothing(tiny, tmp_path, capsys, extr
 @pytest.mark.skipif(not ARDUSUB or not Path(ARDUSUB).exists(), reason="ARDUSUB_BIN not set")
 @pytest.mark.skipif(not can_isolate(), reason="no private network namespace (unshare -n)")
 def test_ardusub_sitl_with_the_sensors_only_component(tmp_path):
+    """The stack comes up on ArduSub and searches (60 steps: the whole mission on ArduSub is
+    tests/test_ardusub_sitl.py's)."""
     out = tmp_path / "run"
-    p = _up("--ardusub", str(ARDUSUB), "--isolate", "--speedup", "10",
+    p = _up("--ardusub", str(ARDUSUB), "--isolate", "--speedup", "10", "--max-steps", "60",
             "--mission", str(ROOT / "missions" / "sitl_small.mission.toml"),
             "--world", str(ROOT / "missions" / "sitl_small.world.toml"), "--out", str(out))
-    stdout, stderr = p.communicate(timeout=480)
+    stdout, stderr = p.communicate(timeout=240)
     assert p.returncode == 0, (stdout, stderr)
     summary = json.loads((out / "companion.json").read_text())
-    assert summary["end"] == "done" and summary["targets_confirmed"] == 3
+    assert summary["end"] == "max_steps" and summary["steps"] == 60
     assert json.loads((out / "vehicle.json").read_text())["scans"] > 0
     assert read_tlog(out / "companion.tlog").scans and (out / "review.html").exists()

@@ -13,11 +13,11 @@ from harness.links import lockstep_mission
 from harness.proxy import Impairment
 
 HOSTILE = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
-#: a slab of 3 x 3 cells of 40 m with two targets: ~100 steps, so that the suite stays short
-#: (every lockstep step waits for frames delayed by up to 0.3 s)
+#: a slab of 2 x 2 cells of 40 m with two targets: ~40 steps, so that the suite stays short
+#: (every lockstep step waits for frames delayed by up to 0.3 s: ~0.5 s a step)
 TINY_MISSION = """name = "tiny"
 [area]
-size = [120.0, 120.0, 40.0]
+size = [80.0, 80.0, 40.0]
 cell = 40.0
 [sonar]
 sample_spacing = 20.0
@@ -27,9 +27,9 @@ max_steps = 2000
 """
 TINY_WORLD = """name = "tiny"
 [[targets]]
-position = [30.0, 100.0, 15.0]
+position = [20.0, 30.0, 15.0]
 [[targets]]
-position = [100.0, 40.0, 30.0]
+position = [60.0, 20.0, 30.0]
 """
 
 

@@ -159,7 +159,7 @@ def _vehicle(port: int, report: Path, *extra: str) -> subprocess.Popen:
 
 
 def _tiny(tmp_path: Path) -> tuple[Path, Path]:
-    """The two-target 3 x 3-cell slab of the lossy-link test (~100 steps: the suite stays short)."""
+    """The two-target 2 x 2-cell slab of the lossy-link test (~40 steps: the suite stays short)."""
     mission, world = tmp_path / "tiny.mission.toml", tmp_path / "tiny.world.toml"
     mission.write_text(TINY_MISSION)
     world.write_text(TINY_WORLD)
