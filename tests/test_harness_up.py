@@ -105,7 +105,8 @@ def test_ctrl_c_to_the_process_group_mid_mission_leaves_summary_and_vehicle_repo
     port, out = free_udp_port(), tmp_path / "run"
     gcs = Gcs(port)
     try:
-        p = _up("--mission", str(mission), "--world", str(world), "--lockstep",
+        # x10 real time: the ~40-step mission lasts a few seconds (in lockstep it is over at once)
+        p = _up("--mission", str(mission), "--world", str(world), "--speedup", "10",
                 "--gcs-port", str(port), "--out", str(out), start_new_session=True)
         deadline = time.monotonic() + 30
         # mid-mission: the ground station sees the vehicle armed in GUIDED and the search has
