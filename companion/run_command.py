@@ -3,8 +3,10 @@
 The arguments are declared here and added to the main parser by
 :mod:`companion.cli`; :func:`run_command` runs :func:`companion.process.run_companion`
 and prints the summary. Link failures (no heartbeat, a command refused or
-unanswered) are one ``error:`` line and exit status 1; bad files or values
-exit 2 (as every subcommand).
+unanswered, ``--give-up-after`` seconds of silence) are one ``error:`` line and exit
+status 1; bad files or values exit 2 (as every subcommand). A vehicle that falls silent
+is waited for, its link reopened, and the search carried on
+(:mod:`companion.executive.mavlink`).
 
 SIGINT (Ctrl-C) and SIGTERM (``systemctl stop``, ``docker stop``) stop the
 search cleanly: the vehicle is told the ``--on-exit`` action, the summary,
@@ -66,6 +68,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="PARAM_SET before starting (repeatable), e.g. SIM_POS_NOISE=0")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="wall seconds to wait for the heartbeat and each command answer")
+    p.add_argument("--link-timeout", type=float, default=30.0, metavar="S",
+                   help="wall seconds without a message of the vehicle before it is said to be "
+                        "silent (log, STATUSTEXT); the companion then waits for it, reopening a "
+                        "TCP or serial link that closed, and carries on the search (default 30)")
+    p.add_argument("--give-up-after", type=float, metavar="S",
+                   help="end the run (exit 1) after S wall seconds of silence from the vehicle "
+                        "(default: never give up)")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing: sign with this 32-byte key, accept only signed messages")
     p.add_argument("--position-only", action="store_true",
@@ -105,6 +114,7 @@ def run_command(args: argparse.Namespace) -> int:
         lockstep=args.lockstep,
         tlog=args.tlog, planner_pose=args.planner_pose, watchdog=args.watchdog,
         on_done=args.on_done, params=tuple(args.param), timeout=args.timeout,
+        link_timeout=args.link_timeout, give_up_after=args.give_up_after,
         signing_key=None if args.signing_key is None else load_key(args.signing_key),
         setpoint_velocity=not args.position_only, wait_start=args.wait_start)
     policy = None if args.checkpoint is None else CheckpointPolicy(args.checkpoint,

@@ -28,6 +28,18 @@ disarmed *without* a reboot is a pilot taking over: the search pauses and
 the companion does not fight the pilot; it resumes when the pilot gives
 GUIDED and arming back.
 
+**The vehicle falls silent** (a USB serial port re-enumerates, a TCP peer or a
+UDP router restarts): after ``link_timeout`` wall seconds without a message of
+the vehicle's system the companion says so (log, and STATUSTEXT on the links
+still up), keeps its search state and waits; the transport reopens a TCP or
+serial link that closed (:class:`~companion.link.Transport`, with backoff). No
+engage request is sent meanwhile. When the vehicle is heard again, that is
+said too, and the state machine above takes it back: a vehicle that rebooted
+is re-engaged as after any reboot, one that kept GUIDED and armed is flown on
+— the same search either way. Only ``give_up_after`` wall seconds of silence
+(None: never, the default; a service would restart the companion anyway, and
+waiting keeps the maps) end the run with :class:`~companion.link.LinkTimeout`.
+
 **Nothing is acted on unchecked.** Every message from the vehicle's system
 is checked before it reaches the clock, the pose filter, the scan assembler
 or the engage state: the component it must come from (:data:`SOURCES`: the
@@ -198,8 +210,9 @@ class CompanionOptions:
     ``"filter"`` (see the module docstring); ``watchdog``: vehicle s without
     scan or pose before holding; ``on_done``: ``"hold"`` or ``"surface"``;
     ``params``: PARAM_SETs to apply first; ``timeout``: wall s for each command
-    answer and for the first heartbeat; ``link_timeout``: wall s without any
-    message before giving up; ``resend``: wall s between command resends;
+    answer and for the first heartbeat; ``link_timeout``: wall s without a message
+    of the vehicle before it is said to be silent; ``give_up_after``: wall s of silence
+    before giving up (None: never); ``resend``: wall s between command resends;
     ``signing_key``: MAVLink 2 signing key (32 bytes; :mod:`companion.link.signing`);
     ``setpoint_velocity``: send the planned velocity as feed-forward with each setpoint;
     ``wait_start``: engage the vehicle and search only once a ground station sends
@@ -220,6 +233,7 @@ class CompanionOptions:
     pose_filter: PoseFilterParams = field(default_factory=PoseFilterParams)
     timeout: float = 10.0
     link_timeout: float = 30.0
+    give_up_after: float | None = None
     resend: float = 0.5
     signing_key: bytes | None = field(default=None, repr=False)
     setpoint_velocity: bool = True
@@ -236,8 +250,10 @@ class CompanionOptions:
             raise ValueError(f"planner_pose must be 'scan' or 'filter', got {self.planner_pose!r}")
         if self.on_done not in ON_DONE:
             raise ValueError(f"on_done must be one of {ON_DONE}, got {self.on_done!r}")
-        if not self.watchdog > 0:
-            raise ValueError(f"watchdog must be > 0 s, got {self.watchdog}")
+        for name in ("watchdog", "link_timeout", "give_up_after"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0 s, got {value}")
 
 
 def field_limits(cfg: MissionConfig) -> FieldLimits:
@@ -304,7 +320,9 @@ class MavlinkBackend:
         self.last_scan_ms: int | None = None
         self.last_position: np.ndarray | None = None
         self.started_ms = 0
-        self._last_rx = time.monotonic()
+        self._last_rx = self._heard = time.monotonic()
+        self._silent_since: float | None = None  # wall s the vehicle fell silent, while it is
+        self._boot_unsure = False  # silent since the autopilot's clock was last believed
         self._last_stale_s = -1
         self._last_beat_s = -1
 
@@ -328,6 +346,7 @@ class MavlinkBackend:
             self._adopt(msg)
         if not self.sysid or msg.get_srcSystem() != self.sysid:
             return  # another system's: routed, never acted on
+        self._heard = time.monotonic()
         comp, kind = msg.get_srcComponent(), msg.get_type()
         if kind == "STATUSTEXT":
             if (text := self.texts.add(msg)) is not None:
@@ -383,13 +402,18 @@ class MavlinkBackend:
 
     def _admit_time(self, msg: Any, comp: int, kind: str) -> bool:
         """Whether the vehicle clock believes ``msg``'s stamp (:meth:`MessageCache.admit`): a
-        reboot restarts the link state and takes the message as the new clock's first."""
+        reboot restarts the link state and takes the message as the new clock's first. After a
+        silence, until the autopilot's own clock is believed again, every stream's stamps may
+        show a reboot (a lockstep vehicle that rebooted while the link was down sends only its
+        first step's scan, again and again)."""
         t = getattr(msg, "time_boot_ms", None)
         if t is None:
             return True
         stream, t = f"{comp}:{kind}", int(t)
         late = SENSOR_LATE_MS if comp == SENSORS else 0
-        reason = self.cache.admit(stream, t, late_ms=late, boot_clock=comp == AUTOPILOT)
+        reason = self.cache.admit(stream, t, late_ms=late,
+                                  boot_clock=comp == AUTOPILOT or self._boot_unsure)
+        self._boot_unsure = self._boot_unsure and not (reason is None and comp == AUTOPILOT)
         if reason == REBOOT:
             self._restart()
             reason = self.cache.admit(stream, t, late_ms=late, boot_clock=True)
@@ -400,8 +424,16 @@ class MavlinkBackend:
         return True
 
     def _restart(self) -> None:
-        """The vehicle rebooted: its clock and our view of it start again; the search goes on."""
+        """The vehicle rebooted: its clock and our view of it start again; the search goes on.
+
+        The searcher's last move is forgotten too, so its heading comes from the vehicle's yaw
+        again: the next position may be far from the last (a software vehicle boots at the
+        start point), and a heading taken from that jump can point out of the area, where the
+        turn limits would keep the vehicle for ever (measured: stuck at a corner of the area,
+        no target found in 6000 steps)."""
         self.reboots += 1
+        if (searcher := self.control.searcher) is not None:
+            searcher.heading = searcher.last_position = None
         self.lost_vehicle = True
         self.cache.restart()
         self.filter = PoseFilter(self.opts.pose_filter)
@@ -460,7 +492,8 @@ class MavlinkBackend:
 
     def _engage(self) -> None:
         """GUIDED and armed, when the vehicle can take them (see the module docstring)."""
-        if self.guided or not self.want_engaged or self.cmd is None:
+        if self.guided or not self.want_engaged or self.cmd is None \
+                or self._silent_since is not None:
             return
         if not self.position_ready and time.monotonic() < self._position_deadline:
             return
@@ -513,8 +546,7 @@ class MavlinkBackend:
             self._carry_out()
             if msgs:
                 self._last_rx = time.monotonic()
-            elif time.monotonic() - self._last_rx > self.opts.link_timeout:
-                raise LinkTimeout(f"nothing from the vehicle for {self.opts.link_timeout:g} s")
+            self._watch_silence()
             quiet = time.monotonic() - self._last_rx > self.opts.resend
             self._flush_stale_scan(quiet)
             self._heartbeat()
@@ -529,6 +561,23 @@ class MavlinkBackend:
             stale = self._stale(stale_after)
             if stale is not None:
                 return stale
+
+    def _watch_silence(self) -> None:
+        """Say when the vehicle falls silent and when it is heard again; give up after
+        ``give_up_after`` s of silence (see the module docstring)."""
+        o, now = self.opts, time.monotonic()
+        if self._silent_since is None:
+            if now - self._heard > o.link_timeout:
+                self._silent_since, self._boot_unsure = self._heard, True
+                self._tell(f"companion: nothing from the vehicle for {o.link_timeout:g} s; "
+                           "waiting for it, search state kept")
+        elif self._heard > self._silent_since:
+            text = f"companion: vehicle heard again after {self._heard - self._silent_since:.0f} s"
+            self._silent_since = None
+            log.info("%s", text)
+            self.say(text, Severity.INFO)
+        elif o.give_up_after is not None and now - self._heard > o.give_up_after:
+            raise LinkTimeout(f"nothing from the vehicle for {o.give_up_after:g} s")
 
     def _observation(self, a: AssembledScan) -> Observation:
         self.last_scan_ms = a.time_ms if self.last_scan_ms is None else max(self.last_scan_ms,

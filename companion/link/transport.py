@@ -14,6 +14,19 @@ wall clock (unix time), as MAVProxy writes it; the vehicle's time is inside
 each message (``time_boot_ms``). Everything sent and received is logged
 once, in the order it was sent or received (a forwarded message as received).
 
+**A link that closes or fails is reopened** (a TCP peer restarted, a USB
+serial port re-enumerated): pymavlink, without its ``autoreconnect``, gives up
+on such a link quietly (a TCP end of file only prints), so :class:`Transport`
+watches each one — a read that fails, pymavlink's own "port dead" mark, a TCP
+end of file or reset — and closes the dead one. It is tried again after
+:data:`REOPEN_BACKOFF`'s first delay, the delay doubling after each failed
+attempt up to its cap; every attempt and its outcome is a log line. Meanwhile
+nothing is written to it and the other links are served as usual. A UDP link
+never dies: ``udpin`` keeps listening for whoever sends next (a restarted
+router), ``udpout`` keeps sending. An attempt is one connect, which blocks
+for as long as the OS takes to refuse it (at once on a local port; a remote
+host that does not answer may hold it for the OS's TCP connect timeout).
+
 The waits here are wall-clock: they bound how long a dead link can block. All
 protocol timing (steps, the watchdog, heartbeats) uses vehicle time and lives
 in :mod:`companion.executive`.
@@ -21,6 +34,7 @@ in :mod:`companion.executive`.
 
 from __future__ import annotations
 
+import logging
 import select
 import struct
 import time
@@ -32,11 +46,15 @@ from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
-__all__ = ["Transport", "Listener", "drain", "split_url"]
+__all__ = ["Transport", "Listener", "drain", "split_url", "REOPEN_BACKOFF"]
+
+log = logging.getLogger(__name__)
 
 Listener = Callable[[Any], None]
 _NETWORK = ("udp", "tcp", "uds:", "unix:", "ws")
-
+#: wall s before reopening a dead link: the first delay, doubled after each failed attempt up
+#: to the second
+REOPEN_BACKOFF = (0.5, 30.0)
 
 
 def drain(conn: Any, timeout: float) -> list[Any]:
@@ -104,22 +122,20 @@ class Transport:
         self.urls = [urls] if isinstance(urls, str) else list(urls)
         if not self.urls:
             raise ValueError("need at least one connection")
-        self.links = []
-        try:
-            for url in self.urls:
-                device, rate = split_url(url, baud)
-                self.links.append(connect(device, source_system=system, source_component=component,
-                                          baud=rate))
-        except ValueError:
-            for link in self.links:
-                link.close()
-            raise
+        self._baud, self._key = baud, signing_key
         self._outbox = _Outbox()
         self.mav: mavlink.MAVLink = mavlink.MAVLink(self._outbox, srcSystem=system,
                                                      srcComponent=component)
         if signing_key is not None:
-            for m in (self.mav, *(link.mav for link in self.links)):
-                sign(m, signing_key)
+            sign(self.mav, signing_key)
+        self.links: list[Any] = []
+        try:
+            for url in self.urls:
+                self.links.append(self._open(url))
+        except ValueError:
+            for link in self.links:
+                link.close()
+            raise
         try:
             self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
         except OSError as exc:
@@ -130,6 +146,50 @@ class Transport:
         self.listeners: list[Listener] = []
         self.routes: dict[tuple[int, int], int] = {}
         self.sent = self.received = self.forwarded = 0
+        #: dead links: index -> (wall time of the next attempt to reopen it, the delay after that)
+        self.down: dict[int, tuple[float, float]] = {}
+        self.reopened = 0
+
+    def _open(self, url: str, **kwargs: Any) -> Any:
+        """One pymavlink connection to ``url`` as our system and component, signing as set; a
+        TCP client reports its end of file or reset as pymavlink's "port dead" mark (pymavlink
+        only prints them)."""
+        device, rate = split_url(url, self._baud)
+        link = connect(device, source_system=self.mav.srcSystem,
+                       source_component=self.mav.srcComponent, baud=rate, **kwargs)
+        if hasattr(link, "handle_eof"):
+            def dead() -> None:
+                link.portdead = True
+            link.handle_eof = link.handle_disconnect = dead
+        if self._key is not None:
+            sign(link.mav, self._key)
+        return link
+
+    def _lost(self, i: int, why: object) -> None:
+        """Link ``i`` is dead: close it, reopen it later (see the module docstring)."""
+        log.warning("link %s lost (%s); reopening it in %g s", self.urls[i], why, REOPEN_BACKOFF[0])
+        try:
+            self.links[i].close()
+        except OSError:
+            pass
+        self.down[i] = (time.monotonic() + REOPEN_BACKOFF[0], REOPEN_BACKOFF[0])
+
+    def _reopen_due(self) -> None:
+        """One attempt to reopen each dead link whose delay has passed."""
+        now = time.monotonic()
+        for i, (at, delay) in list(self.down.items()):
+            if now < at:
+                continue
+            try:
+                self.links[i] = self._open(self.urls[i], retries=0)
+            except ValueError as exc:
+                delay = min(2 * delay, REOPEN_BACKOFF[1])
+                self.down[i] = (time.monotonic() + delay, delay)
+                log.warning("%s; next attempt in %g s", exc, delay)
+                continue
+            del self.down[i]
+            self.reopened += 1
+            log.warning("link %s reopened", self.urls[i])
 
     @property
     def url(self) -> str:
@@ -171,6 +231,10 @@ class Transport:
         self._write_log(frame)
         # a target not heard of yet (commands before the first answer): every link
         for i in self._links_for(_target(msg), None) or range(len(self.links)):
+            self._write(i, frame)
+
+    def _write(self, i: int, frame: bytes) -> None:
+        if i not in self.down:
             self.links[i].write(frame)
 
     def _for_us(self, msg: Any) -> bool:
@@ -187,22 +251,32 @@ class Transport:
         if len(self.links) > 1:
             frame = bytes(msg.get_msgbuf())
             for i in self._links_for(_target(msg), arrived):
-                self.links[i].write(frame)
+                self._write(i, frame)
                 self.forwarded += 1
         return True
 
     def pump(self, timeout: float) -> list[Any]:
         """Wait at most ``timeout`` wall seconds for data on any link; route everything heard;
-        dispatch and return the messages for us."""
+        dispatch and return the messages for us. Dead links are reopened when due and closed
+        when found dead (see the module docstring)."""
+        self._reopen_due()
+        live = [(i, link) for i, link in enumerate(self.links) if i not in self.down]
         if timeout > 0:
-            fds = [fd for link in self.links if (fd := getattr(link, "fd", None)) is not None]
+            fds = [fd for _, link in live if (fd := getattr(link, "fd", None)) is not None]
             if fds:
                 select.select(fds, [], [], timeout)
-            else:  # pragma: no cover - transports without a selectable descriptor
+            else:  # no selectable descriptor: pymavlink's own, or every link is down
                 time.sleep(timeout)
         out = []
-        for i, link in enumerate(self.links):
-            for msg in drain(link, 0.0):
+        for i, link in live:
+            try:
+                msgs = drain(link, 0.0)
+            except OSError as exc:  # a serial port that went away, a TCP reset
+                self._lost(i, exc)
+                continue
+            if getattr(link, "portdead", False):
+                self._lost(i, "closed by the other end")
+            for msg in msgs:
                 self.received += 1
                 self._write_log(bytes(msg.get_msgbuf()))
                 if self._route(msg, i) and self._for_us(msg):
@@ -223,8 +297,9 @@ class Transport:
 
     def close(self) -> None:
         """Close the connections and the log."""
-        for link in self.links:
-            link.close()
+        for i, link in enumerate(self.links):
+            if i not in self.down:
+                link.close()
         if self._log is not None:
             self._log.close()
             self._log = None
