@@ -6,10 +6,10 @@ and the companion (``python -m companion run``) with a link to the vehicle, a
 ``udpout:`` link to each ``--gcs-port`` on 127.0.0.1, a telemetry log and a
 checkpoint in ``--out``. The companion routes between its links, so a ground
 station listening on such a port (QGroundControl does on 14550;
-``mavproxy.py --master udpin:127.0.0.1:14550``) sees the vehicle and the
-companion and can talk to both. It prints where to connect, the companion's
-progress shows in the terminal, and it ends when the mission does, or on
-Ctrl-C/SIGTERM: then the companion is stopped first with SIGTERM (the vehicle is
+``mavproxy.py --master udpin:127.0.0.1:14550 --target-system 1``, which also shows the
+companion's STATUSTEXT) sees the vehicle and the companion and can talk to both. It
+prints where to connect, the companion's progress shows in the terminal, and it ends
+when the mission does, or on Ctrl-C/SIGTERM: then the companion is stopped first with SIGTERM (the vehicle is
 told to hold, the summary and checkpoint are written) and the vehicle after it
 (it writes its report). The same command with the same ``--out`` carries on a
 stopped search from its checkpoint. Last, the review page is made from the log.
@@ -126,7 +126,8 @@ def connect_block(args: argparse.Namespace, out: Path) -> str:
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}"
     lines = [f"harness up: {vehicle} ({clock}) + companion, mission {args.mission}"]
     lines += [f"  GCS:  connect QGroundControl/MAVProxy to udp:127.0.0.1:{port}  "
-              f"(mavproxy.py --master udpin:127.0.0.1:{port})" for port in args.gcs_port]
+              f"(mavproxy.py --master udpin:127.0.0.1:{port} --target-system 1)"
+              for port in args.gcs_port]
     lines += [f"  tlog: {out / 'companion.tlog'}",
               f"  stop: Ctrl-C (the vehicle holds; summary, report and review page go to {out})"]
     return "\n".join(lines)
