@@ -132,12 +132,13 @@ def _loaded(args: list[str]) -> list[str]:
 HEAVY = ("scipy", "filterpy", "companion.dialect.auv_search", "pymavlink")
 
 
-@pytest.mark.parametrize("args", [["run", "--help"], ["--help"], ["--version"]])
+@pytest.mark.parametrize("args", [["run", "--help"], ["review", "--help"], ["--help"],
+                                  ["--version"]])
 def test_help_loads_neither_scipy_nor_filterpy_nor_the_dialect(args):
     loaded = _loaded(["-m", "companion", *args])
     assert "companion.cli" in loaded  # the trace is real
-    if args[0] == "run":
-        assert "companion.run_command" in loaded
+    declared = {"run": "companion.run_command", "review": "companion.review.command"}.get(args[0])
+    assert declared is None or declared in loaded
     assert not [m for m in loaded if any(m == h or m.startswith(h + ".") for h in HEAVY)]
 
 

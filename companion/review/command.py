@@ -10,6 +10,10 @@ The page is the interactive one (:mod:`companion.review.interactive`) when
 plotly is installed (``pip install .[review]``), else, or with ``--static``,
 the SVG page of :mod:`companion.review.report` (one log only). A log that
 cannot be read is one ``error:`` line and exit status 2.
+
+Only the arguments are declared at import: the log reader (and with it the MAVLink
+dialect), the analysis and the pages are imported when a review runs, so
+``review --help`` loads none of them.
 """
 
 from __future__ import annotations
@@ -17,13 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from companion.cli_args import positive_int
-from companion.mission import load_mission
 from companion.progress import Progress
-from companion.review.analysis import Review, area_box, review
-from companion.review.report import compare_text, html_report, text_report
-from companion.review.tlog import MissionLog, read_tlog
+
+if TYPE_CHECKING:
+    from companion.review.analysis import Review
+    from companion.review.tlog import MissionLog
 
 __all__ = ["add_review_arguments", "review_command", "MAX_LOGS"]
 
@@ -52,6 +57,8 @@ def _names(paths: list[Path]) -> list[str]:
 
 
 def _page(runs: list[tuple[str, Review, MissionLog]], area, title: str, static: bool) -> str:
+    from companion.review.report import html_report
+
     if not static:
         try:
             from companion.review.interactive import Run, interactive_report
@@ -67,6 +74,11 @@ def _page(runs: list[tuple[str, Review, MissionLog]], area, title: str, static: 
 
 def review_command(args: argparse.Namespace) -> int:
     """Review the log(s) as the parsed ``args`` say; exit status."""
+    from companion.mission import load_mission
+    from companion.review.analysis import area_box, review
+    from companion.review.report import compare_text, text_report
+    from companion.review.tlog import read_tlog
+
     if len(args.log) > MAX_LOGS:
         raise ValueError(f"review compares at most {MAX_LOGS} logs, got {len(args.log)}")
     if args.static and len(args.log) > 1:
