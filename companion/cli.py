@@ -7,7 +7,9 @@
 * ``init DIR`` copies the example mission and world files shipped with the package into DIR,
   a start for an installed user (in a source checkout they are ``missions/``).
 
-Errors in files or arguments are one line on stderr and exit status 2.
+Errors in files or arguments are one line on stderr and exit status 2. ``run`` and ``review``
+take ``-q`` (warnings only, no progress bar) and ``-v`` (debug messages too); the default
+logs at info (:func:`companion.cli_args.configure_logging`).
 In-process missions with the simulator (``batch``) are the harness's:
 ``python -m harness batch`` (the companion never imports the simulator).
 
@@ -27,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.cli_args import add_version, prog_name, quiet_broken_pipe
+from companion.cli_args import add_version, configure_logging, prog_name, quiet_broken_pipe
 
 __all__ = ["main", "build_parser", "params_markdown", "init_command", "examples_dir", "COMMANDS"]
 
@@ -151,6 +153,7 @@ def _chosen(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(_chosen(argv)).parse_args(argv)
+    configure_logging(args)
     from companion.params import ConfigError
 
     try:

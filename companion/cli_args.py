@@ -5,6 +5,11 @@ one clear error each, the program name and ``--version``, and a quiet end on a c
   (the console script's name, e.g. ``auv-companion``).
 * :func:`add_version`: ``--version`` prints the program name and the installed package's version
   (from its metadata, looked up only when asked; ``unknown`` in a checkout that is not installed).
+* :func:`add_verbosity` and :func:`configure_logging`: ``-q/--quiet`` (warnings only, and no
+  progress bar), the default (info: what an operator should know, e.g. a link lost and
+  reopened) and ``-v/--verbose`` (debug too), for the project's own loggers (``companion``,
+  ``harness``, ``sim_vehicle``; other libraries' stay at warnings), as ``LEVEL: message`` lines
+  on stderr.
 * :func:`quiet_broken_pipe` wraps a ``main``: when the reader of stdout goes away
   (``python -m companion params | head``) the command stops writing, prints no traceback and
   exits with :data:`BROKEN_PIPE_STATUS` (141 = 128 + SIGPIPE, what a shell reports for a
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import logging
 import os
 import select
 import sys
@@ -25,7 +31,8 @@ from pathlib import Path
 from typing import Any, ParamSpec
 
 __all__ = ["positive_int", "prog_name", "add_version", "package_version", "quiet_broken_pipe",
-           "BROKEN_PIPE_STATUS", "DISTRIBUTION", "ON_EXIT"]
+           "add_verbosity", "configure_logging", "BROKEN_PIPE_STATUS", "DISTRIBUTION", "ON_EXIT",
+           "LOGGERS"]
 
 #: the distribution (pip) name whose metadata gives the version
 DISTRIBUTION = "auv-perception-search"
@@ -34,6 +41,8 @@ BROKEN_PIPE_STATUS = 141
 #: what the vehicle is told when the companion is stopped mid-search (the first is the default);
 #: here, not in :mod:`companion.process`, so ``run --help`` needs none of the run machinery
 ON_EXIT = ("hold", "surface", "disarm")
+#: the project's loggers, whose level -q/-v set
+LOGGERS = ("companion", "harness", "sim_vehicle")
 
 P = ParamSpec("P")
 
@@ -82,6 +91,24 @@ def add_version(parser: argparse.ArgumentParser) -> None:
     """Give ``parser`` a ``--version`` option."""
     parser.add_argument("--version", action=_VersionAction,
                         help="print the program name and version and exit")
+
+
+def add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` ``-v/--verbose`` and ``-q/--quiet`` (one or the other)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("-v", "--verbose", action="store_true", help="debug messages too")
+    g.add_argument("-q", "--quiet", action="store_true",
+                   help="warnings and errors only, and no progress bar")
+
+
+def configure_logging(args: argparse.Namespace) -> None:
+    """Log as ``args`` (of :func:`add_verbosity`, if it has them) ask: -q warnings, default
+    info, -v debug."""
+    level = logging.DEBUG if getattr(args, "verbose", False) else \
+        logging.WARNING if getattr(args, "quiet", False) else logging.INFO
+    logging.basicConfig(format="%(levelname)s: %(message)s", level=logging.WARNING)
+    for name in LOGGERS:
+        logging.getLogger(name).setLevel(level)
 
 
 def _stdout_reader_gone() -> bool:

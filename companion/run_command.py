@@ -24,8 +24,8 @@ import signal
 import sys
 from pathlib import Path
 
-from companion.cli_args import ON_EXIT, positive_int
-from companion.progress import Progress
+from companion.cli_args import ON_EXIT, add_verbosity, positive_int
+from companion.progress import Progress, SearchBar
 from companion.strategies import STRATEGIES
 
 __all__ = ["add_run_arguments", "run_command"]
@@ -93,7 +93,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "companion's component before engaging the vehicle and searching "
                         "(default: start at once)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the summary here")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_verbosity(p)
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -130,14 +130,13 @@ def run_command(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    with Progress(cfg.mission.max_steps, f"{args.strategy} over MAVLink",
-                  enabled=False if args.quiet else None) as bar:
-        def tick(step: int, searcher) -> None:
-            if step % 20 == 0:
-                bar.set(step, f"found {len(searcher.found)}/{n} cov {searcher.maps.coverage:.0%}")
+    with Progress(100, f"{args.strategy} over MAVLink", enabled=False if args.quiet else None,
+                  counts=False) as bar:
+        search = SearchBar(bar, cfg.mission.max_steps, n, every=20)
         try:
-            result = run_companion(cfg, opts, on_step=tick, checkpoint=policy,
+            result = run_companion(cfg, opts, on_step=search.tick, checkpoint=policy,
                                    on_exit=args.on_exit)
+            search.show(result.steps, len(result.found), result.coverage)
         except LinkError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1

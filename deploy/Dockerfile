@@ -29,7 +29,7 @@ VOLUME /var/lib/auv-companion
 ENTRYPOINT ["auv-companion"]
 # the default command: the mission in the state folder, from BlueOS's MAVLink router over UDP,
 # resumed from its checkpoint after a restart
-CMD ["run", "--quiet", "--mission", "/var/lib/auv-companion/mission.toml", \
+CMD ["run", "--mission", "/var/lib/auv-companion/mission.toml", \
      "--connect", "udpin:0.0.0.0:14550", \
      "--checkpoint", "/var/lib/auv-companion/mission.ckpt", \
      "--json", "/var/lib/auv-companion/summary.json"]

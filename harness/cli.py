@@ -6,7 +6,8 @@ and ``python -m harness up ...`` (one SITL loopback mission with ground-station 
 ``batch`` runs missions in-process (the companion's mission executive over the
 simulator's models), prints a progress bar and a summary table, and can
 write JSON. Errors in files or arguments are one line on stderr and exit
-status 2.
+status 2. ``batch`` and ``up`` take ``-q`` (warnings only, no progress bar; ``up`` hands it
+to the companion) and ``-v`` (debug messages too), as the companion's commands do.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import statistics
 import sys
 from collections.abc import Sequence
@@ -21,11 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.cli_args import add_version, positive_int, prog_name, quiet_broken_pipe
+from companion.cli_args import (
+    add_verbosity,
+    add_version,
+    configure_logging,
+    positive_int,
+    prog_name,
+    quiet_broken_pipe,
+)
 from companion.config import MissionConfig
 from companion.mission import load_mission
 from companion.params import ConfigError, from_mapping
-from companion.progress import Progress
+from companion.progress import Progress, SearchBar
 from companion.strategies import STRATEGIES
 from harness import proxy, up
 from harness.runner import TrialResult, run_trial
@@ -60,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-revisit", action="store_true", help="revisit pheromone off")
     b.add_argument("--max-steps", type=positive_int, help="give up after this many steps")
     b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_verbosity(b)
     proxy.add_parser(sub)
     up.add_parser(sub)
     return p
@@ -115,6 +124,11 @@ def summarise(results: list[TrialResult]) -> dict:
     }
 
 
+def _clearance(metres: float, width: int = 0) -> str:
+    """A clearance for the table: metres, or "-" when there was no obstacle to clear (inf)."""
+    return f"{metres:>{width}.1f}" if math.isfinite(metres) else f"{'-':>{width}}"
+
+
 def _table(results: list[TrialResult], summary: dict) -> str:
     head = f"{'seed':>6} {'found':>7} {'steps_to_all':>12} {'path_m':>9} {'false':>5} " \
            f"{'clear_m':>8} {'coll':>4}"
@@ -123,14 +137,18 @@ def _table(results: list[TrialResult], summary: dict) -> str:
         found = sum(f is not None for f in r.found_steps)
         lines.append(
             f"{r.seed:>6} {found:>3}/{r.targets:<3} {str(r.steps_to_all or '-'):>12} "
-            f"{r.path_length:>9.0f} {r.false_suspects:>5} {r.min_clearance:>8.1f} {r.collisions:>4}"
+            f"{r.path_length:>9.0f} {r.false_suspects:>5} {_clearance(r.min_clearance, 8)} "
+            f"{r.collisions:>4}"
         )
     lines.append("-" * len(head))
+    steps = (f"mean {summary['steps_mean']}, median {summary['steps_median']}, "
+             f"p90 {summary['steps_p90']}") if summary["all_found"] else "- (no trial found all)"
+    clear = summary["min_clearance"]
     lines.append(
-        f"all found in {summary['all_found']}/{summary['trials']} trials; steps to all: "
-        f"mean {summary['steps_mean']}, median {summary['steps_median']}, p90 {summary['steps_p90']}; "
+        f"all found in {summary['all_found']}/{summary['trials']} trials; steps to all: {steps}; "
         f"collisions {summary['collisions']}, left area {summary['left_area']}, "
-        f"false suspects/trial {summary['false_suspects_mean']}"
+        f"false suspects/trial {summary['false_suspects_mean']}, min clearance "
+        + (f"{clear:.1f} m" if math.isfinite(clear) else "- (no obstacle)")
     )
     return "\n".join(lines)
 
@@ -140,14 +158,12 @@ def _batch(args: argparse.Namespace) -> int:
     results: list[TrialResult] = []
     enabled = None if not args.quiet else False
     if args.trials == 1:
-        with Progress(cfg.mission.max_steps, f"{args.strategy} seed {args.seed}",
-                      enabled=enabled) as bar:
-            def tick(step: int, searcher) -> None:
-                if step % 50 == 0:
-                    bar.set(step, f"found {len(searcher.found)}/{cfg.mission.expected_targets} "
-                                  f"cov {searcher.maps.coverage:.0%}")
-            results.append(run_trial(cfg, world, seed=args.seed, strategy=args.strategy,
-                                     on_step=tick))
+        with Progress(100, f"{args.strategy} seed {args.seed}", enabled=enabled,
+                      counts=False) as bar:
+            search = SearchBar(bar, cfg.mission.max_steps, cfg.mission.expected_targets, every=50)
+            r = run_trial(cfg, world, seed=args.seed, strategy=args.strategy, on_step=search.tick)
+            search.show(r.steps, sum(f is not None for f in r.found_steps), r.coverage)
+            results.append(r)
     else:
         with Progress(args.trials, f"{args.strategy} trials", enabled=enabled) as bar:
             for i in range(args.trials):
@@ -160,7 +176,9 @@ def _batch(args: argparse.Namespace) -> int:
     if args.json is not None:
         payload = {"mission": str(args.mission), "world": str(args.world) if args.world else None,
                    "strategy": args.strategy, "attraction": not args.no_attraction,
-                   "revisit": not args.no_revisit, "summary": summary,
+                   "revisit": not args.no_revisit,
+                   "summary": {k: None if isinstance(v, float) and not math.isfinite(v) else v
+                               for k, v in summary.items()},  # JSON has no inf
                    "trials": [r.to_json() for r in results]}
         args.json.write_text(json.dumps(payload, indent=1))
     return 0
@@ -169,6 +187,7 @@ def _batch(args: argparse.Namespace) -> int:
 @quiet_broken_pipe
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    configure_logging(args)
     try:
         return {"proxy": proxy.run, "up": up.run}.get(args.command, _batch)(args)
     except (ConfigError, ValueError) as exc:

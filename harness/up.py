@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from companion.cli_args import positive_int
+from companion.cli_args import add_verbosity, positive_int
 from companion.mission import load_mission
 from harness.links import free_udp_port
 from harness.stack import (
@@ -97,6 +97,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--isolate", action="store_true",
                    help="with --ardusub: run in a private network namespace (unshare -n; a ground "
                         "station must then run inside it too)")
+    add_verbosity(p)
     return p
 
 
@@ -105,7 +106,8 @@ def plan(args: argparse.Namespace, out: Path) -> list[Child]:
     "companion"."""
     gcs = [f"udpout:127.0.0.1:{port}" for port in args.gcs_port]
     extra = ["--checkpoint", str(out / "search.ckpt"),
-             *(("--max-steps", str(args.max_steps)) if args.max_steps is not None else ())]
+             *(("--max-steps", str(args.max_steps)) if args.max_steps is not None else ()),
+             *(("-v",) if args.verbose else ("-q",) if args.quiet else ())]
     report = out / "vehicle.json"
     if args.ardusub is not None:
         return ardusub_mission(args.ardusub, args.mission, args.world, out, speedup=args.speedup,

@@ -13,6 +13,9 @@ microseconds, then the raw MAVLink packet. The timestamp is the companion's
 wall clock (unix time), as MAVProxy writes it; the vehicle's time is inside
 each message (``time_boot_ms``). Everything sent and received is logged
 once, in the order it was sent or received (a forwarded message as received).
+A log already at the path (the run before a restart) is never overwritten: it is
+renamed to the first free ``NAME.1.tlog``, ``NAME.2.tlog``, … (:func:`keep_old_log`),
+so the path always holds the latest run and the higher number the later old one.
 
 **A link that closes or fails is reopened** (a TCP peer restarted, a USB
 serial port re-enumerated): pymavlink, without its ``autoreconnect``, gives up
@@ -46,7 +49,7 @@ from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
-__all__ = ["Transport", "Listener", "drain", "split_url", "REOPEN_BACKOFF"]
+__all__ = ["Transport", "Listener", "drain", "split_url", "keep_old_log", "REOPEN_BACKOFF"]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +81,19 @@ def split_url(url: str, baud: int) -> tuple[str, int]:
     if sep and device and not url.startswith(_NETWORK) and rate.isdigit():
         return device, int(rate)
     return url, baud
+
+
+def keep_old_log(path: Path) -> Path | None:
+    """Rename the file at ``path``, if any, to the first free ``STEM.N.SUFFIX`` (N = 1, 2, ...);
+    the new name, or None when there was nothing to keep."""
+    if not path.exists():
+        return None
+    n = 1
+    while (kept := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
+        n += 1
+    path.rename(kept)
+    log.info("telemetry log %s exists: kept as %s", path, kept)
+    return kept
 
 
 def _target(msg: Any) -> tuple[int, int]:
@@ -137,6 +153,8 @@ class Transport:
                 link.close()
             raise
         try:
+            if tlog is not None:
+                keep_old_log(tlog)
             self._log: BinaryIO | None = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115
         except OSError as exc:
             for link in self.links:
@@ -189,7 +207,7 @@ class Transport:
                 continue
             del self.down[i]
             self.reopened += 1
-            log.warning("link %s reopened", self.urls[i])
+            log.info("link %s reopened", self.urls[i])
 
     @property
     def url(self) -> str:
@@ -247,6 +265,8 @@ class Transport:
         source = (msg.get_srcSystem(), msg.get_srcComponent())
         if source == (self.system, self.component):
             return False
+        if self.routes.get(source) != arrived:
+            log.debug("route: %d/%d is on link %s", *source, self.urls[arrived])
         self.routes[source] = arrived
         if len(self.links) > 1:
             frame = bytes(msg.get_msgbuf())

@@ -23,7 +23,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from companion.cli_args import positive_int
+from companion.cli_args import add_verbosity, positive_int
 from companion.progress import Progress
 
 if TYPE_CHECKING:
@@ -47,7 +47,7 @@ def add_review_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, metavar="OUT", help="write the figures as JSON")
     p.add_argument("--every", type=positive_int, default=600,
                    help="replayed coverage/uncertainty every N scans (default 600, as Table 6)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_verbosity(p)
 
 
 def _names(paths: list[Path]) -> list[str]:
@@ -86,10 +86,12 @@ def review_command(args: argparse.Namespace) -> int:
     cfg = load_mission(args.mission) if args.mission is not None else None
     runs = []
     for name, path in zip(_names(args.log), args.log, strict=True):
-        with Progress(100, f"reading {path.name}", enabled=False if args.quiet else None) as bar:
-            log = read_tlog(path, on_progress=lambda f: bar.set(int(100 * f)))
-        with Progress(100, "replaying maps", enabled=False if args.quiet or cfg is None else None) as bar:
-            r = review(log, cfg, every=args.every, on_progress=lambda f: bar.set(int(100 * f)))
+        with Progress(100, f"reading {path.name}", enabled=False if args.quiet else None,
+                      counts=False) as bar:
+            log = read_tlog(path, on_progress=bar.set_fraction)
+        with Progress(100, "replaying maps", enabled=False if args.quiet or cfg is None else None,
+                      counts=False) as bar:
+            r = review(log, cfg, every=args.every, on_progress=bar.set_fraction)
         runs.append((name, r, log))
     print(text_report(runs[0][1], runs[0][2]) if len(runs) == 1 else compare_text(runs))
     if args.json is not None:
