@@ -8,9 +8,9 @@ maps intact, must see the link closed, say the vehicle is silent, reopen the
 connection with backoff, see the reboot, re-engage and find every target of
 the same search.
 
-Two small ones: the transport's backoff (a TCP peer gone, attempts doubling
-to the cap, the link reopened when a peer listens again) and the give-up
-option.
+Small ones: the transport's backoff (a TCP peer gone, attempts doubling to
+the cap, the link reopened when a peer listens again), a TCP server link
+taking the next peer, and the give-up option.
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ def listening(port: int) -> bool:
     return any(r.split()[1].endswith(f":{port:04X}") and r.split()[3] == "0A" for r in rows)
 
 
-def test_the_search_goes_on_after_the_link_drops_and_comes_back(caplog):
+def test_the_search_goes_on_after_the_link_drops_and_comes_back(caplog, monkeypatch):
+    monkeypatch.setattr(transport_module, "REOPEN_BACKOFF", (0.2, 0.4))  # doubling: tested below
     port = free_tcp_port()
     vehicles: list[subprocess.Popen] = []
     coverage: list[float] = []
@@ -162,3 +163,22 @@ def test_the_companion_gives_up_only_when_told_to(caplog):
     finally:
         backend.close()
         peer.close()
+
+
+def test_a_tcp_server_link_takes_the_next_peer_after_one_leaves(caplog):
+    port = free_tcp_port()
+    link = Transport(f"tcpin:127.0.0.1:{port}", system=1, component=191)
+    try:
+        for n in range(2):  # a peer, then the same peer restarted
+            peer = connect(f"tcp:127.0.0.1:{port}", source_system=1, source_component=1)
+            peer.mav.heartbeat_send(mavlink.MAV_TYPE_SUBMARINE,
+                                    mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, n)
+            heard = _pump_until(link, lambda: False, timeout=0.3)
+            assert [m.system_status for m in heard] == [n]
+            peer.close()
+            with caplog.at_level(logging.WARNING):
+                _pump_until(link, lambda: "listening again" in caplog.text)
+            assert "the peer closed its connection; listening again" in caplog.text
+            caplog.clear()
+    finally:
+        link.close()

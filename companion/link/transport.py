@@ -26,7 +26,10 @@ end of file or reset — and closes the dead one. It is tried again after
 attempt up to its cap; every attempt and its outcome is a log line. Meanwhile
 nothing is written to it and the other links are served as usual. A UDP link
 never dies: ``udpin`` keeps listening for whoever sends next (a restarted
-router), ``udpout`` keeps sending. An attempt is one connect, which blocks
+router), ``udpout`` keeps sending; nor does a TCP server link (``tcpin:``), which,
+when its peer's stream ends, drops that connection and takes the next one
+(pymavlink would read the closed stream for ever, spinning, and never accept
+another). An attempt is one connect, which blocks
 for as long as the OS takes to refuse it (at once on a local port; a remote
 host that does not answer may hold it for the OS's TCP connect timeout).
 
@@ -171,7 +174,7 @@ class Transport:
     def _open(self, url: str, **kwargs: Any) -> Any:
         """One pymavlink connection to ``url`` as our system and component, signing as set; a
         TCP client reports its end of file or reset as pymavlink's "port dead" mark (pymavlink
-        only prints them)."""
+        only prints them), a TCP server listens again at its peer's end of stream."""
         device, rate = split_url(url, self._baud)
         link = connect(device, source_system=self.mav.srcSystem,
                        source_component=self.mav.srcComponent, baud=rate, **kwargs)
@@ -179,6 +182,18 @@ class Transport:
             def dead() -> None:
                 link.portdead = True
             link.handle_eof = link.handle_disconnect = dead
+        elif hasattr(link, "listen"):
+            read = link.recv
+
+            def recv(n: int | None = None) -> Any:
+                data = read(n)
+                # b"" only at the end of the stream (no data yet is "" from pymavlink)
+                if isinstance(data, bytes) and not data and link.port is not None:
+                    log.warning("link %s: the peer closed its connection; listening again", url)
+                    link.port.close()
+                    link.port, link.fd = None, link.listen.fileno()
+                return data
+            link.recv = recv
         if self._key is not None:
             sign(link.mav, self._key)
         return link
