@@ -6,10 +6,10 @@ and the companion (``python -m companion run``) with a link to the vehicle, a
 ``udpout:`` link to each ``--gcs-port`` on 127.0.0.1, a telemetry log and a
 checkpoint in ``--out``. The companion routes between its links, so a ground
 station listening on such a port (QGroundControl does on 14550;
-``mavproxy.py --master udpin:127.0.0.1:14550``) sees the vehicle and the
-companion and can talk to both. It prints where to connect, the companion's
-progress shows in the terminal, and it ends when the mission does, or on
-Ctrl-C/SIGTERM: then the companion is stopped first with SIGTERM (the vehicle is
+``mavproxy.py --master udpin:127.0.0.1:14550 --target-system 1``, which also shows the
+companion's STATUSTEXT) sees the vehicle and the companion and can talk to both. It
+prints where to connect, the companion's progress shows in the terminal, and it ends
+when the mission does, or on Ctrl-C/SIGTERM: then the companion is stopped first with SIGTERM (the vehicle is
 told to hold, the summary and checkpoint are written) and the vehicle after it
 (it writes its report). The same command with the same ``--out`` carries on a
 stopped search from its checkpoint. Last, the review page is made from the log.
@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from companion.cli_args import positive_int
+from companion.cli_args import add_verbosity, positive_int
 from companion.mission import load_mission
 from harness.links import free_udp_port
 from harness.stack import (
@@ -97,6 +97,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--isolate", action="store_true",
                    help="with --ardusub: run in a private network namespace (unshare -n; a ground "
                         "station must then run inside it too)")
+    add_verbosity(p)
     return p
 
 
@@ -105,7 +106,8 @@ def plan(args: argparse.Namespace, out: Path) -> list[Child]:
     "companion"."""
     gcs = [f"udpout:127.0.0.1:{port}" for port in args.gcs_port]
     extra = ["--checkpoint", str(out / "search.ckpt"),
-             *(("--max-steps", str(args.max_steps)) if args.max_steps is not None else ())]
+             *(("--max-steps", str(args.max_steps)) if args.max_steps is not None else ()),
+             *(("-v",) if args.verbose else ("-q",) if args.quiet else ())]
     report = out / "vehicle.json"
     if args.ardusub is not None:
         return ardusub_mission(args.ardusub, args.mission, args.world, out, speedup=args.speedup,
@@ -126,7 +128,8 @@ def connect_block(args: argparse.Namespace, out: Path) -> str:
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}"
     lines = [f"harness up: {vehicle} ({clock}) + companion, mission {args.mission}"]
     lines += [f"  GCS:  connect QGroundControl/MAVProxy to udp:127.0.0.1:{port}  "
-              f"(mavproxy.py --master udpin:127.0.0.1:{port})" for port in args.gcs_port]
+              f"(mavproxy.py --master udpin:127.0.0.1:{port} --target-system 1)"
+              for port in args.gcs_port]
     lines += [f"  tlog: {out / 'companion.tlog'}",
               f"  stop: Ctrl-C (the vehicle holds; summary, report and review page go to {out})"]
     return "\n".join(lines)
