@@ -1,6 +1,8 @@
-"""Search strategies: the paper's gain-function search and the section 7.2 baselines."""
+"""Search strategies: the paper's gain-function search, the section 7.2 baselines, the covering
+lanes and the map-driven tour over them."""
 
 from companion.strategies.base import Mode, Searcher, StepInput, StepOutput
+from companion.strategies.lanes import HexLaneSearch, TourSearch
 from companion.strategies.paper import PaperSearch
 from companion.strategies.patterns import CoverageSearch, LawnmowerSearch
 
@@ -8,7 +10,9 @@ STRATEGIES: dict[str, type[Searcher]] = {
     "paper": PaperSearch,
     "coverage": CoverageSearch,
     "lawnmower": LawnmowerSearch,
+    "hexlanes": HexLaneSearch,
+    "tour": TourSearch,
 }
 
 __all__ = ["STRATEGIES", "Mode", "Searcher", "StepInput", "StepOutput", "PaperSearch",
-           "CoverageSearch", "LawnmowerSearch"]
+           "CoverageSearch", "LawnmowerSearch", "HexLaneSearch", "TourSearch"]

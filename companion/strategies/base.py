@@ -18,7 +18,10 @@ Interpretations:
   the vehicle flies to the suspect's current mean position and, once within
   ``0.8 * confirm_distance``, asks the camera. Confirmed: the cell's
   probability becomes 1 (section 3.1); rejected: Eq. 13 on the cell. The search
-  then resumes where it was (section 7.2 for the coverage baseline).
+  then resumes where it was (section 7.2 for the coverage baseline: on to the
+  waypoint it was flying to). A strategy may instead fly back to the point
+  where it left its track first (``rejoin_track``) or choose its goal afresh
+  (``replan_after_detour``).
 * An approach that lasts longer than ``max_approach_steps`` (a suspect inside
   an obstacle's safety sphere, say) is abandoned as a rejection.
 * The mission ends when ``expected_targets`` are confirmed, when the search
@@ -109,6 +112,12 @@ class Searcher:
     name = "base"
     #: long-range goals set by a stall watchdog (strategies that have one count them)
     stall_goals = 0
+    #: after a detour to a suspect, fly back to where the search left its track before going on
+    #: to the goal (patterns: flying straight to the goal would leave the rest of a lane unseen)
+    rejoin_track = False
+    #: after a detour, ask :meth:`next_goal` afresh (``detoured`` is then True) instead of
+    #: flying on to the goal
+    replan_after_detour = False
 
     def __init__(self, cfg: MissionConfig) -> None:
         self.cfg = cfg
@@ -126,6 +135,8 @@ class Searcher:
         self.suspect: Cluster | None = None
         self.approach_steps = 0
         self.found: list[np.ndarray] = []
+        self.rejoin: np.ndarray | None = None
+        self.detoured = False
 
     @property
     def last_decision(self) -> DecisionRecord | None:
@@ -165,10 +176,19 @@ class Searcher:
             self.suspect = self.tracker.nearest_suspect(pos)
             if self.suspect is not None:
                 self.mode, self.approach_steps = Mode.APPROACH, 0
+                if self.rejoin_track and self.rejoin is None:
+                    self.rejoin = pos.copy()
+                if self.replan_after_detour:
+                    self.goal, self.detoured = None, True
                 events.append(f"approach suspect at {np.round(self.suspect.position, 1).tolist()}")
         if self.mode is Mode.APPROACH:
             target, request = self._approach(pos, events)
-        if self.mode is Mode.SEARCH:
+        if self.mode is Mode.SEARCH and self.rejoin is not None:
+            if float(np.linalg.norm(pos - self.rejoin)) <= self.cfg.goal_radius:
+                self.rejoin = None
+            else:
+                target = self.rejoin
+        if self.mode is Mode.SEARCH and self.rejoin is None:
             if self.goal is None or self.goal_reached(pos):
                 self.goal = self.next_goal(inp.step, pos)
                 if self.goal is None:

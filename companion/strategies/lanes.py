@@ -1,0 +1,247 @@
+"""Covering lanes: the fewest straight lanes whose sonar tubes cover the area, and two searches.
+
+A sonar of range R flown along a straight line sees a tube of radius R around
+it. Lanes along east therefore cover the area when every point of the area's
+north-down cross-section lies within the coverage radius ``r`` (a little less
+than R, so that the tube's edge is seen from more than a few scan positions)
+of some lane. The 36-lane lawnmower of section 7.2's comparison spaces lanes on a
+square grid at sqrt(2) R; a staggered (hexagon-like) layout needs fewer
+lanes for the same worst-case distance. :func:`covering_layout` searches the
+staggered layouts (rows in depth; lanes per row alternating between two
+counts; rows and lanes centred in their share of the section or spread to its
+edges) and keeps the one with the fewest lanes whose worst point, on a fine
+lattice of the section, is within ``r`` (ties: the smaller worst distance).
+
+* ``hexlanes`` (:class:`HexLaneSearch`): that layout flown as a fixed pattern,
+  boustrophedon through rows from the start's depth, each lane end to end
+  (``LANE_END_MARGIN`` inside the east faces). The strongest lane baseline.
+* ``tour`` (:class:`TourSearch`): the same lanes, cut into segments of about
+  one cell, flown as the maps say. Each sample point of the status map
+  (section 3.5) belongs to the segment whose lane is nearest and whose east
+  extent holds it; a segment is done once ``DONE_FRACTION`` of its points have
+  been seen (by any scan: a detour to a suspect, a neighbouring lane) or once
+  it has been flown. At each decision the vehicle carries on along its lane
+  while the next segment is not done; otherwise it goes to the entry of the
+  run of not-done segments with the most probability left per metre
+  (``sum p`` of the run's unseen points, Eq. 16-17's map, over the distance to
+  its entry plus its length). With a uniform map that is the nearest long run;
+  with a prior (a map that starts uneven) the likely volume comes first. The
+  mission ends when every target is confirmed or every segment is done.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.strategies.base import Searcher
+from companion.strategies.patterns import WaypointSearch
+
+__all__ = ["COVER_FRACTION", "covering_layout", "lane_rows", "HexLaneSearch", "TourSearch"]
+
+COVER_FRACTION = 0.95
+"""The coverage radius as a fraction of the sonar range R (see the module docstring)."""
+
+LANE_END_MARGIN = 20.0
+"""m: lanes end this far inside the east faces (the sonar sees the rest)."""
+
+DONE_FRACTION = 0.97
+"""A tour segment is done once this fraction of its sample points has been seen."""
+
+_LATTICE = 81  # points per side of the cross-section lattice the worst distance is measured on
+
+
+def _spread(count: int, size: float, edge: float | None) -> list[float]:
+    """``count`` offsets in [0, size]: centred in equal shares (``edge`` None) or from ``edge``
+    to ``size - edge`` evenly."""
+    if edge is None or count == 1:
+        return [(i + 0.5) * size / count for i in range(count)]
+    return [float(v) for v in np.linspace(edge, size - edge, count)]
+
+
+def _worst(points: np.ndarray, lanes: np.ndarray) -> float:
+    """The largest distance (m) from one of ``points`` (n, 2) to its nearest lane (m, 2)."""
+    return float(np.sqrt(((points[:, None, :] - lanes[None, :, :]) ** 2).sum(axis=-1).min(axis=1).max()))
+
+
+@lru_cache(maxsize=32)
+def covering_layout(width: float, height: float,
+                    radius: float) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Rows (down order) of lanes (north, down offsets in m from the section's corner) covering
+    a ``width`` (north) x ``height`` (down) section within ``radius``; see the module docstring.
+    """
+    if not (width > 0 and height > 0 and radius > 0):
+        raise ValueError("the section and the radius must be > 0 m")
+
+    def lattice(n: int) -> np.ndarray:
+        return np.stack(np.meshgrid(np.linspace(0, width, n), np.linspace(0, height, n),
+                                    indexing="ij"), axis=-1).reshape(-1, 2)
+
+    coarse, fine = lattice(_LATTICE // 4 + 1), lattice(_LATTICE)  # coarse: a lower bound, to prune
+    candidates = []
+    for rows in range(1, math.ceil(height / radius) + 2):
+        for row_edge in (None, radius / 2):
+            downs = _spread(rows, height, row_edge)
+            for a in range(1, math.ceil(width / radius) + 2):
+                for b in (a, a + 1):
+                    for edges in ((None, None), (None, 0.2 * radius), (0.2 * radius, None)):
+                        layout = tuple(
+                            tuple((n, d) for n in _spread(a if i % 2 == 0 else b, width, edges[i % 2]))
+                            for i, d in enumerate(downs))
+                        candidates.append((sum(len(r) for r in layout), layout))
+    candidates.sort(key=lambda c: c[0])
+    best: tuple[int, float, tuple] | None = None
+    for total, layout in candidates:
+        if best is not None and total > best[0]:
+            break
+        lanes = np.array([p for row in layout for p in row])
+        if _worst(coarse, lanes) > radius:
+            continue
+        worst = _worst(fine, lanes)
+        if worst <= radius and (best is None or worst < best[1]):
+            best = (total, worst, layout)
+    assert best is not None  # one lane per radius in both directions always covers
+    return best[2]
+
+
+def lane_rows(cfg: MissionConfig, grid) -> list[list[np.ndarray]]:
+    """The covering layout of ``cfg``'s area as NED lane axes: rows of (north, down) points."""
+    lo, size = grid.lo, grid.hi - grid.lo
+    layout = covering_layout(float(size[0]), float(size[2]), COVER_FRACTION * cfg.sonar.range)
+    return [[np.array([lo[0] + n, 0.0, lo[2] + d]) for n, d in row] for row in layout]
+
+
+def _lane_ends(grid) -> tuple[float, float]:
+    lo, hi = float(grid.lo[1]), float(grid.hi[1])
+    margin = min(LANE_END_MARGIN, (hi - lo) / 2)
+    return lo + margin, hi - margin
+
+
+def lane_order(cfg: MissionConfig, grid) -> list[np.ndarray]:
+    """The covering lanes (NED points: north, 0, down) in the pattern's order: rows from the
+    start's depth outwards, each row's lanes boustrophedon."""
+    rows = lane_rows(cfg, grid)
+    start = np.asarray(cfg.area.start, dtype=float)
+    first = int(np.argmin([abs(row[0][2] - start[2]) for row in rows]))
+    order = list(range(first, len(rows))) + list(range(first - 1, -1, -1))
+    return [lane for j, r in enumerate(order)
+            for lane in sorted(rows[r], key=lambda p: p[0], reverse=j % 2 == 1)]
+
+
+def hexlane_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
+    """Lane ends of the covering layout in :func:`lane_order`, each lane the other way."""
+    east = _lane_ends(grid)
+    pts: list[np.ndarray] = []
+    for i, lane in enumerate(lane_order(cfg, grid)):
+        pts.extend(np.array([lane[0], e, lane[2]]) for e in (east[::-1] if i % 2 else east))
+    return pts
+
+
+class HexLaneSearch(WaypointSearch):
+    """The covering layout flown end to end (see the module docstring)."""
+
+    name = "hexlanes"
+    rejoin_track = True
+
+    def pattern(self) -> list[np.ndarray]:
+        return hexlane_waypoints(self.cfg, self.grid)
+
+
+class TourSearch(Searcher):
+    """The covering lanes in segments, flown as the maps say (see the module docstring)."""
+
+    name = "tour"
+    replan_after_detour = True
+
+    def __init__(self, cfg: MissionConfig) -> None:
+        super().__init__(cfg)
+        self.axes = np.array([[a[0], a[2]] for a in lane_order(cfg, self.grid)])  # north, down
+        e0, e1 = _lane_ends(self.grid)
+        self.n_seg = max(1, math.ceil((e1 - e0) / cfg.area.cell))
+        #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
+        self.bounds = np.linspace(e0, e1, self.n_seg + 1)
+        lattice = self.sonar.lattice
+        cells = np.arange(self.grid.n_cells)
+        ax = (np.arange(lattice.s) + 0.5) * lattice.h
+        sub = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+        points = (self.grid.lo + self.grid.unflat(cells)[:, None, :] * self.grid.cell
+                  + sub[None, :, :]).reshape(-1, 3)
+        lane = np.empty(len(points), dtype=np.int64)
+        for i in range(0, len(points), 65536):  # bounded memory on fine grids
+            d2 = ((points[i:i + 65536, None, :][..., [0, 2]] - self.axes[None, :, :]) ** 2).sum(-1)
+            lane[i:i + 65536] = d2.argmin(axis=1)
+        inner = np.searchsorted(self.bounds[1:-1], points[:, 1], side="right")
+        #: segment id (lane * n_seg + k) of every status-map sample point, in flat (cell, sample)
+        self.segment_of = lane * self.n_seg + inner
+        self.cell_of = np.repeat(cells, lattice.per_cell)
+        self.size = np.bincount(self.segment_of, minlength=len(self.axes) * self.n_seg)
+        self.flown = np.zeros(len(self.axes) * self.n_seg, dtype=bool)
+        #: the map started uneven (a prior): runs are chosen by probability per metre
+        self.prior = bool(np.ptp(self.maps.p) > 0)
+        #: (lane, segment k, direction): the goal is the far end of segment k in direction
+        #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
+        self.course: tuple[int, int, int] | None = None
+        self.entering = False
+
+    def _point(self, lane: int, boundary: int) -> np.ndarray:
+        n, d = self.axes[lane]
+        return np.array([n, self.bounds[boundary], d])
+
+    def _left(self) -> tuple[np.ndarray, np.ndarray]:
+        """(done, probability left) per segment, shaped (lanes, segments)."""
+        unseen = ~self.maps.status.seen.reshape(-1)
+        count = np.bincount(self.segment_of, weights=unseen, minlength=self.size.size)
+        mass = np.bincount(self.segment_of, weights=unseen * self.maps.p[self.cell_of],
+                           minlength=self.size.size)
+        done = self.flown | (count <= (1.0 - DONE_FRACTION) * np.maximum(self.size, 1))
+        shape = (len(self.axes), self.n_seg)
+        return done.reshape(shape), mass.reshape(shape)
+
+    def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray, position: np.ndarray):
+        """(score, lane, first segment, direction) of each way into each run of not-done
+        segments of ``lane``: probability left per metre of getting there and flying it."""
+        row, k = done[lane], 0
+        while k < self.n_seg:
+            if row[k]:
+                k += 1
+                continue
+            end = k
+            while end + 1 < self.n_seg and not row[end + 1]:
+                end += 1
+            length = float(self.bounds[end + 1] - self.bounds[k])
+            value = float(mass[lane, k:end + 1].sum())
+            for entry, first, direction in ((k, k, 1), (end + 1, end, -1)):
+                cost = float(np.linalg.norm(self._point(lane, entry) - position)) + length
+                yield (value / cost if self.prior else -cost, lane, first, direction)
+            k = end + 1
+
+    def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
+        if self.course is not None and not self.entering and not self.detoured:
+            lane, k, _ = self.course
+            self.flown[lane * self.n_seg + k] = True
+        detoured, self.detoured = self.detoured, False
+        done, mass = self._left()
+        lanes: list[int] = []
+        if self.course is not None:
+            lane, k, direction = self.course
+            nxt = k + direction
+            if not detoured and 0 <= nxt < self.n_seg and not done[lane, nxt]:
+                self.course, self.entering = (lane, nxt, direction), False
+                return self._point(lane, nxt + (direction > 0))
+            lanes = [lane] if not done[lane].all() else []
+        if not lanes:
+            open_lanes = np.flatnonzero(~done.all(axis=1))
+            # no prior: the pattern's order (the next lane with something left); a prior: all
+            lanes = [int(i) for i in open_lanes] if self.prior else [int(i) for i in open_lanes[:1]]
+        best = max((e for lane in lanes for e in self._entries(lane, done, mass, position)),
+                   default=None)
+        if best is None:
+            self.course = None
+            return None
+        _, lane, first, direction = best
+        # the entry point first (nothing flown on the way there), then the segment's far end
+        self.course, self.entering = (lane, first - direction, direction), True
+        return self._point(lane, first + (direction < 0))

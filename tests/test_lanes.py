@@ -1,0 +1,81 @@
+"""Covering lanes: the staggered layout, the hexlanes pattern and the map-driven tour."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from companion.config import MissionConfig
+from companion.strategies import HexLaneSearch, LawnmowerSearch, TourSearch
+from companion.strategies.lanes import (
+    COVER_FRACTION,
+    LANE_END_MARGIN,
+    covering_layout,
+    hexlane_waypoints,
+)
+from tests.test_strategies import _fly
+
+
+def _worst(layout, width: float, height: float) -> float:
+    pts = np.stack(np.meshgrid(np.linspace(0, width, 161), np.linspace(0, height, 161)),
+                   -1).reshape(-1, 2)
+    lanes = np.array([p for row in layout for p in row])
+    return float(np.linalg.norm(pts[:, None, :] - lanes[None], axis=2).min(axis=1).max())
+
+
+@pytest.mark.parametrize(("width", "height"), [(800.0, 800.0), (300.0, 300.0), (200.0, 40.0)])
+def test_the_layout_covers_the_section_within_the_radius(width, height):
+    r = COVER_FRACTION * 100.0
+    layout = covering_layout(width, height, r)
+    assert _worst(layout, width, height) <= r + 1.0  # a finer lattice than the search's
+    lanes = [p for row in layout for p in row]
+    assert all(0 <= n <= width and 0 <= d <= height for n, d in lanes)
+
+
+def test_the_staggered_layout_needs_fewer_lanes_than_the_lawnmower():
+    cfg = MissionConfig()
+    hexl = hexlane_waypoints(cfg, HexLaneSearch(cfg).grid)
+    lawn = LawnmowerSearch(cfg).waypoints
+    assert len(hexl) // 2 == 33 < len(lawn) // 2 == 36
+    ends = {round(float(w[1]), 6) for w in hexl}
+    assert ends == {LANE_END_MARGIN, 800.0 - LANE_END_MARGIN}
+    # each lane flown end to end, the next one the other way, the first from the start's depth
+    for a, b in zip(hexl[0::2], hexl[1::2], strict=True):
+        assert a[0] == b[0] and a[2] == b[2]
+    assert hexl[0][1] < hexl[1][1] and hexl[2][1] > hexl[3][1]
+    assert hexl[0][2] == min(w[2] for w in hexl)
+
+
+def _small() -> MissionConfig:
+    cfg = MissionConfig()
+    area = dataclasses.replace(cfg.area, size=(200.0, 200.0, 200.0))
+    return dataclasses.replace(cfg, area=area,
+                               mission=dataclasses.replace(cfg.mission, expected_targets=0))
+
+
+def test_the_tour_skips_what_the_maps_have_seen():
+    cfg = _small()
+    t = TourSearch(cfg)
+    lane0 = (t.segment_of // t.n_seg) == 0
+    first = t.segment_of % t.n_seg == 0
+    seen = t.maps.status.seen.reshape(-1)
+    seen[lane0 & ~first] = True  # all of lane 0 but its first segment was seen (a detour, say)
+    goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
+    assert goal.tolist() == t._point(0, 0).tolist()  # into lane 0's first segment
+    t.goal = goal
+    far = t.next_goal(1, goal)  # at the entry: on to the segment's far end
+    assert far.tolist() == t._point(0, 1).tolist()
+    nxt = t.next_goal(2, far)  # lane 0 is done: the next lane in the pattern's order
+    assert [nxt[0], nxt[2]] == t.axes[1].tolist()
+
+
+def test_the_tour_ends_by_itself_in_an_empty_world_no_longer_than_the_lanes():
+    cfg = _small()
+    tour, lanes = TourSearch(cfg), HexLaneSearch(cfg)
+    steps = _fly(tour, cfg, 5000, cfg.area.start)
+    assert tour.mode.value == "done" and steps < 5000
+    assert tour.maps.coverage == 1.0
+    # the same lanes, cut at segment ends (a step more at a segment end, at most)
+    assert steps <= 1.01 * _fly(lanes, cfg, 5000, cfg.area.start)
