@@ -50,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks import kernels, pose_filter, resume, soak  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
-from harness.cli import summarise  # noqa: E402
+from harness.cli import _quantile, summarise  # noqa: E402
 from harness.runner import TrialResult, run_mission, run_trial  # noqa: E402
 from sim_vehicle.truth import check_truth_tables  # noqa: E402
 from sim_vehicle.world import load_world  # noqa: E402
@@ -108,45 +108,103 @@ def _results(records: list[dict]) -> list[TrialResult]:
     return out
 
 
-def table3(trials: int, workers: int) -> tuple[str, dict]:
-    rows, raw = [], {}
-    variants = [
-        ("`paper` (default: sub-cell sample points)", "paper", {}),
-        ("`paper`, cell-centre reading (`[sonar] sample_spacing = 100`)", "paper",
-         {"sonar": {"sample_spacing": 100.0}}),
-        ("`coverage`", "coverage", {}),
-        ("`lawnmower`", "lawnmower", {}),
-    ]
-    for label, strategy, changes in variants:
+def _svg_strip(rows: list[tuple[str, list[int]]], path: Path, limit: int = 30000) -> None:
+    """A strip plot (SVG, no plotting library): each trial's steps to all as a dot, one row per
+    strategy, the mean as a bar and the p90 as a tick."""
+    w, left, row_h, top = 900, 250, 34, 30
+
+    def x(v: float) -> float:
+        return left + (w - left - 20) * min(v, limit) / limit
+
+    height = top + row_h * len(rows) + 40
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{height}" '
+           'font-family="sans-serif" font-size="12">',
+           f'<text x="{left}" y="18">steps to find all 15 targets (one dot per trial; bar: mean, '
+           'tick: p90)</text>']
+    for i, (label, values) in enumerate(rows):
+        y = top + row_h * i + row_h / 2
+        out.append(f'<text x="{left - 8}" y="{y + 4}" text-anchor="end">{label}</text>')
+        for k, v in enumerate(values):
+            jitter = ((k * 37) % 11 - 5) * 1.2
+            out.append(f'<circle cx="{x(v):.1f}" cy="{y + jitter:.1f}" r="2.2" fill="#1f77b4" '
+                       'fill-opacity="0.5"/>')
+        if values:
+            m, p90 = statistics.fmean(values), _quantile(values, 0.9)
+            out.append(f'<line x1="{x(m):.1f}" x2="{x(m):.1f}" y1="{y - 12}" y2="{y + 12}" '
+                       'stroke="#d62728" stroke-width="3"/>')
+            out.append(f'<line x1="{x(p90):.1f}" x2="{x(p90):.1f}" y1="{y - 8}" y2="{y + 8}" '
+                       'stroke="#2ca02c" stroke-width="2"/>')
+    base = top + row_h * len(rows) + 10
+    for v in range(0, limit + 1, 5000):
+        out += [f'<line x1="{x(v):.1f}" x2="{x(v):.1f}" y1="{top}" y2="{base}" stroke="#ccc"/>',
+                f'<text x="{x(v):.1f}" y="{base + 15}" text-anchor="middle">{v:,}</text>']
+    out.append("</svg>")
+    path.write_text("\n".join(out) + "\n")
+
+
+#: (row label, strategy, mission changes, labels the row had before: for --reuse)
+TABLE3_VARIANTS = [
+    ("`paper` (sub-cell sample points)", "paper", {},
+     ("`paper` (default: sub-cell sample points)",)),
+    ("`paper`, cell-centre reading (`[sonar] sample_spacing = 100`)", "paper",
+     {"sonar": {"sample_spacing": 100.0}}, ()),
+    ("`coverage`", "coverage", {}, ()),
+    ("`lawnmower` (36 lanes)", "lawnmower", {}, ("`lawnmower`",)),
+    ("`hexlanes` (33 staggered lanes: the strongest lane baseline)", "hexlanes", {}, ()),
+    ("`tour` (default: the covering lanes flown as the maps say)", "tour", {}, ()),
+]
+
+
+def table3(trials: int, workers: int, stored: dict | None = None) -> tuple[str, dict]:
+    """``stored``: the raw records of an earlier run, by row label; a row with records of the
+    same seeds there is not run again (``--reuse``) and says so."""
+    rows, raw, plot = [], {}, []
+    reused = []
+    for label, strategy, changes, former in TABLE3_VARIANTS:
         t0 = time.perf_counter()
-        jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", s, strategy, changes)
-                for s in range(trials)]
-        recs = _run_many(jobs, workers)
+        old = next((stored[k] for k in (label, *former) if k in (stored or {})), None)
+        if old is not None and sorted(r["seed"] for r in old) == list(range(trials)):
+            recs, wall = old, "reused"
+            reused.append(label)
+        else:
+            jobs = [("paper_table3.mission.toml", "paper_table3.world.toml", s, strategy, changes)
+                    for s in range(trials)]
+            recs = _run_many(jobs, workers)
+            wall = f"{time.perf_counter() - t0:.0f} s"
         raw[label] = recs
         s = summarise(_results(recs))
+        done = [r["steps_to_all"] for r in _ok(recs) if r["steps_to_all"] is not None]
+        plot.append((label.split(" ")[0].strip("`"), done))
         crashed = [r["seed"] for r in recs if "error" in r]
         if crashed:
             label += f" (crashed: seeds {crashed})"
         rows.append(
             f"| {label} | {s['all_found']}/{len(recs)} | {s['steps_mean']} | "
-            f"{s['steps_median']} | {s['steps_p90']} | {s['collisions']} | {s['left_area']} | "
-            f"{s['false_suspects_mean']} | {s['min_clearance']} | {time.perf_counter() - t0:.0f} s |"
+            f"{s['steps_median']} | {s['steps_p90']} | {max(done, default='-')} | "
+            f"{s['collisions']} | {s['left_area']} | "
+            f"{s['false_suspects_mean']} | {s['min_clearance']} | {wall} |"
         )
+    _svg_strip(plot, ROOT / "benchmarks" / "table3_steps.svg")
     text = "\n".join([
         f"Table 3 protocol: {trials} seeded scenarios (seeds 0..{trials - 1}), 15 random targets "
         "in the whole 800 m cube (at most one per 100 m cell, >= 10 m from obstacles), Table 1 "
         "obstacles, start (0, 0, 0), limit 60,000 steps. Steps to all = step at which the 15th "
         "target is confirmed by the camera.",
         "",
-        "| strategy | all 15 found | mean | median | p90 | collisions | left area | "
+        "| strategy | all 15 found | mean | median | p90 | max | collisions | left area | "
         "false suspects / trial | min clearance (m) | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         f"| paper's Table 3, its method (10 runs) | 10/10 | {statistics.fmean(PAPER_TABLE3):.0f} | "
-        f"{statistics.median(PAPER_TABLE3):.0f} | - | - | - | - | - | - |",
+        f"{statistics.median(PAPER_TABLE3):.0f} | - | - | - | - | - | - | - |",
         f"| paper's Table 3, full coverage (10 runs) | 10/10 | "
         f"{statistics.fmean(PAPER_TABLE3_COVERAGE):.0f} | "
-        f"{statistics.median(PAPER_TABLE3_COVERAGE):.0f} | - | - | - | - | - | - |",
+        f"{statistics.median(PAPER_TABLE3_COVERAGE):.0f} | - | - | - | - | - | - | - |",
+        "",
+        "![steps to all per strategy](table3_steps.svg)",
+        "",
+        *(["Rows with wall time 'reused' were not run again (`--reuse`): their strategies did not "
+           "change; their records are those stored from the earlier run."] if reused else []),
         "",
         "Independent references under the same sensor model, estimated outside this script and "
         "not measured here: coverage baseline ~24,300 steps; lawnmower at 141 m ~16,500; "
@@ -414,6 +472,9 @@ def main() -> int:
     ap.add_argument("--only", choices=list(TITLES), action="append")
     ap.add_argument("--trials", type=int, help="Table 3 scenarios (default 100; fewer to compare "
                     "against the stored records without replacing them, with --out elsewhere)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="table3: keep the stored records of rows run before with the same seeds "
+                         "(only for strategies that have not changed since)")
     ap.add_argument("--render", action="store_true", help="only rebuild the page from the stored sections")
     ap.add_argument("--ardusub", default=os.environ.get("ARDUSUB_BIN"),
                     help="ArduSub SITL binary for the real-autopilot rows (default $ARDUSUB_BIN)")
@@ -429,9 +490,11 @@ def main() -> int:
     if args.render:
         render(saved, args.out, store.name, args.quick)
         return 0
+    stored3 = saved.get("table3", {}).get("raw") if args.reuse else None
     for name in todo:
         t0 = time.perf_counter()
-        fn = {"table3": lambda: table3(n3, args.workers), "table5": lambda: table5(n5, args.workers),
+        fn = {"table3": lambda: table3(n3, args.workers, stored3),
+              "table5": lambda: table5(n5, args.workers),
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
               "realworld": lambda: realworld(args.ardusub),

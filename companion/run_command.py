@@ -26,7 +26,7 @@ from pathlib import Path
 
 from companion.cli_args import ON_EXIT, add_verbosity, positive_int
 from companion.progress import Progress, SearchBar
-from companion.strategies import STRATEGIES
+from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 
 __all__ = ["add_run_arguments", "run_command"]
 
@@ -50,8 +50,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "stations): the companion routes between them as MAVLink routes")
     p.add_argument("--baudrate", type=positive_int, default=115200,
                    help="serial baud rate for a device given without one (default 115200)")
-    p.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
-                   help="paper (default), coverage or lawnmower")
+    p.add_argument("--strategy", choices=sorted(STRATEGIES), default=DEFAULT_STRATEGY,
+                   help="tour (default: the covering lanes flown as the maps say), paper (the "
+                        "paper's gain function), hexlanes, lawnmower or coverage (section 7.2)")
     p.add_argument("--lockstep", action="store_true",
                    help="answer every step of a --lockstep software vehicle")
     p.add_argument("--tlog", type=Path, metavar="OUT", help="write every message sent and received")

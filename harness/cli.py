@@ -35,7 +35,7 @@ from companion.config import MissionConfig
 from companion.mission import load_mission
 from companion.params import ConfigError, from_mapping
 from companion.progress import Progress, SearchBar
-from companion.strategies import STRATEGIES
+from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 from harness import proxy, up
 from harness.runner import TrialResult, run_trial
 from sim_vehicle.world import RandomTargets, World, empty_world_warning, load_world
@@ -63,8 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="N random targets in the whole area, no obstacles")
     b.add_argument("--trials", type=positive_int, default=1, help="missions to run (default 1)")
     b.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial i uses seed+i")
-    b.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
-                   help="paper (default), coverage (section 7.2 baseline) or lawnmower")
+    b.add_argument("--strategy", choices=sorted(STRATEGIES), default=DEFAULT_STRATEGY,
+                   help="tour (default: the covering lanes flown as the maps say), paper (the "
+                        "paper's gain function), hexlanes, lawnmower or coverage (section 7.2)")
     b.add_argument("--no-attraction", action="store_true", help="attraction sources off (7.3 exp. 2)")
     b.add_argument("--no-revisit", action="store_true", help="revisit pheromone off")
     b.add_argument("--max-steps", type=positive_int, help="give up after this many steps")

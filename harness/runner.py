@@ -38,7 +38,7 @@ from companion.dialect import mavlink
 from companion.executive import MissionExecutive, MissionRecord, Observation, Severity
 from companion.link.commands import GUIDED, POSITION_VELOCITY
 from companion.observations import Verdict
-from companion.strategies import STRATEGIES, Searcher
+from companion.strategies import DEFAULT_STRATEGY, STRATEGIES, Searcher
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation
 from sim_vehicle.world import World
@@ -183,7 +183,7 @@ def run_trial(
     world: World,
     *,
     seed: int,
-    strategy: str = "paper",
+    strategy: str = DEFAULT_STRATEGY,
     max_steps: int | None = None,
     on_step: Callable[[int, Searcher], None] | None = None,
 ) -> TrialResult:

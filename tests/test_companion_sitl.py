@@ -35,7 +35,7 @@ from companion.link import CommandDenied, Commands, LinkTimeout, ParamRejected, 
 from companion.mission import load_mission
 from companion.observations import Contact
 from companion.process import Companion, CompanionOptions
-from companion.strategies import STRATEGIES
+from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 from harness.runner import run_trial
 from sim_vehicle.world import load_world
 from tests.test_sim_vehicle_mavlink import MISSION, ROOT, WORLD, free_udp_port, spawn_vehicle, stop
@@ -110,8 +110,8 @@ def _g32(v: float) -> float:
     return float(np.float32(v))
 
 
-class WireModel(STRATEGIES["paper"]):
-    """The paper searcher seeing and saying only what float32 MAVLink fields can carry."""
+class WireModel(STRATEGIES[DEFAULT_STRATEGY]):
+    """The default searcher seeing and saying only what float32 MAVLink fields can carry."""
 
     name = "paper-wire"
 

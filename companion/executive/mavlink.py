@@ -158,7 +158,7 @@ from companion.link.codec import FieldLimits, check_fields, ned
 from companion.link.commands import GUIDED
 from companion.link.statustext import Rejections, StatusTextAssembler
 from companion.observations import Verdict
-from companion.strategies import STRATEGIES
+from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 
 __all__ = ["CompanionOptions", "MavlinkBackend", "COMPANION_COMPONENT", "TRACKING_TOLERANCE",
            "field_limits"]
@@ -220,7 +220,7 @@ class CompanionOptions:
     """
 
     connect: str | tuple[str, ...]
-    strategy: str = "paper"
+    strategy: str = DEFAULT_STRATEGY
     baud: int = 115200
     sysid: int | None = None
     lockstep: bool = False

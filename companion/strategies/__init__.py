@@ -14,5 +14,9 @@ STRATEGIES: dict[str, type[Searcher]] = {
     "tour": TourSearch,
 }
 
-__all__ = ["STRATEGIES", "Mode", "Searcher", "StepInput", "StepOutput", "PaperSearch",
+DEFAULT_STRATEGY = "tour"
+"""The strategy a mission flies unless told otherwise: the best measured on the Table 3 protocol
+(see the README); ``paper`` is the paper's method, by name."""
+
+__all__ = ["DEFAULT_STRATEGY", "STRATEGIES", "Mode", "Searcher", "StepInput", "StepOutput", "PaperSearch",
            "CoverageSearch", "LawnmowerSearch", "HexLaneSearch", "TourSearch"]

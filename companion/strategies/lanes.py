@@ -25,8 +25,12 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   run of not-done segments with the most probability left per metre
   (``sum p`` of the run's unseen points, Eq. 16-17's map, over the distance to
   its entry plus its length). With a uniform map that is the nearest long run;
-  with a prior (a map that starts uneven) the likely volume comes first. The
-  mission ends when every target is confirmed or every segment is done.
+  with a prior (a map that starts uneven) the likely volume comes first. Seen
+  means seen in a cell the map holds clear (``p <= CLEAR_P``), so one glimpse
+  is not taken for absence. Once every segment is done, the cells still at
+  least as likely as the prior are visited (``ENDGAME_VISITS`` times at most)
+  so that their suspects can form; the mission ends when every target is
+  confirmed or nothing likely is left.
 """
 
 from __future__ import annotations
@@ -48,8 +52,17 @@ COVER_FRACTION = 0.95
 LANE_END_MARGIN = 20.0
 """m: lanes end this far inside the east faces (the sonar sees the rest)."""
 
-DONE_FRACTION = 0.97
-"""A tour segment is done once this fraction of its sample points has been seen."""
+DONE_FRACTION = 0.9
+"""A tour segment is done once this fraction of its sample points has been seen in cells the
+probability map holds clear (p <= :data:`CLEAR_P`)."""
+
+CLEAR_P = 0.05
+"""A cell is clear once its target-existence probability is at most this (Eq. 16 from the
+prior 0.5: two looks with pd 0.9, pf 0.1 and no contact)."""
+
+ENDGAME_VISITS = 2
+"""Once every segment is done, cells still at least as likely as the prior are visited, each
+at most this often, before the tour gives up on the targets it has not found."""
 
 _LATTICE = 81  # points per side of the cross-section lattice the worst distance is measured on
 
@@ -185,6 +198,7 @@ class TourSearch(Searcher):
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
         self.entering = False
+        self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
 
     def _point(self, lane: int, boundary: int) -> np.ndarray:
         n, d = self.axes[lane]
@@ -192,9 +206,10 @@ class TourSearch(Searcher):
 
     def _left(self) -> tuple[np.ndarray, np.ndarray]:
         """(done, probability left) per segment, shaped (lanes, segments)."""
-        unseen = ~self.maps.status.seen.reshape(-1)
-        count = np.bincount(self.segment_of, weights=unseen, minlength=self.size.size)
-        mass = np.bincount(self.segment_of, weights=unseen * self.maps.p[self.cell_of],
+        p = self.maps.p
+        open_ = ~self.maps.status.seen.reshape(-1) | (p > CLEAR_P)[self.cell_of]
+        count = np.bincount(self.segment_of, weights=open_, minlength=self.size.size)
+        mass = np.bincount(self.segment_of, weights=open_ * p[self.cell_of],
                            minlength=self.size.size)
         done = self.flown | (count <= (1.0 - DONE_FRACTION) * np.maximum(self.size, 1))
         shape = (len(self.axes), self.n_seg)
@@ -240,8 +255,24 @@ class TourSearch(Searcher):
                    default=None)
         if best is None:
             self.course = None
-            return None
+            return self._endgame(position)
         _, lane, first, direction = best
         # the entry point first (nothing flown on the way there), then the segment's far end
         self.course, self.entering = (lane, first - direction, direction), True
         return self._point(lane, first + (direction < 0))
+
+    def _endgame(self, position: np.ndarray) -> np.ndarray | None:
+        """Every segment done: the centre of the likeliest cell still at least as likely as the
+        prior (contacts raised it, no suspect formed yet), discounted by distance as the paper
+        strategy's watchdog does; None when there is none (the maps are sure)."""
+        p = self.maps.p
+        likely = (p >= self.cfg.probability.p0) & (self.endgame_visits < ENDGAME_VISITS)
+        likely &= ~self.maps.confirmed
+        if not likely.any():
+            return None
+        cells = np.flatnonzero(likely)
+        centres = self.grid.centre(self.grid.unflat(cells))
+        d = np.linalg.norm(centres - position, axis=1)
+        k = int(np.argmax(p[cells] / (1.0 + d / (2.0 * self.sonar.range))))
+        self.endgame_visits[cells[k]] += 1
+        return centres[k]
