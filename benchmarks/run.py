@@ -98,14 +98,7 @@ def _ok(records: list[dict]) -> list[dict]:
 
 
 def _results(records: list[dict]) -> list[TrialResult]:
-    out = []
-    for r in records:
-        if "error" in r:
-            continue
-        r = dict(r)
-        r["min_clearance"] = float("inf") if r["min_clearance"] is None else r["min_clearance"]
-        out.append(TrialResult(**r))
-    return out
+    return [TrialResult.from_json(r) for r in _ok(records)]
 
 
 def table3(trials: int, workers: int) -> tuple[str, dict]:

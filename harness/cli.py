@@ -3,23 +3,37 @@
 and ``python -m harness up ...`` (one SITL loopback mission with ground-station ports,
 :mod:`harness.up`).
 
-``batch`` runs missions in-process (the companion's mission executive over the
-simulator's models), prints a progress bar and a summary table, and can
-write JSON. Errors in files or arguments are one line on stderr and exit
-status 2. ``batch`` and ``up`` take ``-q`` (warnings only, no progress bar; ``up`` hands it
-to the companion) and ``-v`` (debug messages too), as the companion's commands do.
+``batch`` runs a campaign of missions (the companion's mission executive over the
+simulator's models): every configuration of its ``--sweep`` (:mod:`harness.sweep`) times every
+trial, in local worker processes or on a Dask cluster (:mod:`harness.campaign`), with a progress
+bar over the whole campaign and a summary table at the end. With ``--json OUT`` each trial's
+record is written as it finishes (:mod:`harness.results`) and the same command run again
+resumes the campaign, running only the trials not in OUT. Ctrl-C or SIGTERM stops it (exit
+130 / 143) with every finished trial kept. Errors in files or arguments, all checked before a
+trial runs, are one line on stderr and exit status 2. ``batch`` and ``up`` take ``-q`` (warnings
+only, no progress bar; ``up`` hands it to the companion) and ``-v`` (debug messages too), as
+the companion's commands do.
+
+Read so: a swept field is written into the mission file's tables as if the file said so; a
+field the command line sets (``[mission] expected_targets`` from the world,
+``max_steps`` with ``--max-steps``, ``enabled`` of ``[attraction]``/``[revisit]`` with
+``--no-attraction``/``--no-revisit``) cannot also be swept. ``--no-attraction`` and
+``--no-revisit`` turn a table off; without them the mission file's ``enabled`` holds.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
-import json
 import math
+import os
+import signal
 import statistics
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,16 +45,19 @@ from companion.cli_args import (
     prog_name,
     quiet_broken_pipe,
 )
-from companion.config import MissionConfig
-from companion.mission import load_mission
+from companion.config import AreaParams
+from companion.mission import read_toml
 from companion.params import ConfigError, from_mapping
 from companion.progress import Progress, SearchBar
 from companion.strategies import STRATEGIES
 from harness import proxy, up
-from harness.runner import TrialResult, run_trial
+from harness.campaign import Trial, connect, records
+from harness.results import ResultsFile, digest, trial_key
+from harness.runner import TrialResult
+from harness.sweep import configurations, parse_sweep
 from sim_vehicle.world import RandomTargets, World, empty_world_warning, load_world
 
-__all__ = ["main", "build_parser", "configure", "summarise"]
+__all__ = ["main", "build_parser", "configure", "campaign_header", "summarise"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,38 +85,86 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-attraction", action="store_true", help="attraction sources off (7.3 exp. 2)")
     b.add_argument("--no-revisit", action="store_true", help="revisit pheromone off")
     b.add_argument("--max-steps", type=positive_int, help="give up after this many steps")
-    b.add_argument("--json", type=Path, metavar="OUT", help="write every trial's record here")
+    b.add_argument("--sweep", action="append", default=[], metavar="TABLE.FIELD=V1,V2,...",
+                   help="run every trial for each of these values of a mission-file field "
+                        "(e.g. sonar.pd=0.7,0.9); several: every combination")
+    where = b.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, metavar="N",
+                       help="local worker processes (default: all cores, %(default)s here)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                       help="run the trials on this Dask distributed cluster instead "
+                            "(needs the campaign extra: dask[distributed])")
+    b.add_argument("--json", type=Path, metavar="OUT",
+                   help="write every trial's record here as it finishes (JSON Lines); the same "
+                        "command again resumes the campaign, running only the missing trials")
+    b.add_argument("--overwrite", action="store_true",
+                   help="replace OUT even if it holds another campaign's results")
     add_verbosity(b)
     proxy.add_parser(sub)
     up.add_parser(sub)
     return p
 
 
-def configure(args: argparse.Namespace) -> tuple[MissionConfig, World]:
-    """Mission config and world for a ``batch`` invocation (raises ConfigError)."""
-    cfg = load_mission(args.mission)
+def _world(args: argparse.Namespace, area: AreaParams) -> World:
+    """The ``--world`` file checked against ``area``, or the ``--random-targets`` protocol."""
     if args.world is not None:
-        world = load_world(args.world, cfg.area)
-        warning = empty_world_warning(world, cfg.mission.expected_targets)
-        if warning:
-            print(warning, file=sys.stderr)
+        return load_world(args.world, area)
+    empty = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
+                  obstacle_radii=np.zeros(0), name="random")
+    spec = from_mapping(RandomTargets, {"count": args.random_targets}, "--random-targets")
+    return dataclasses.replace(empty, random=spec)
+
+
+def _set_by_options(args: argparse.Namespace) -> dict[str, str]:
+    """The mission fields this ``batch`` invocation's options set (they cannot be swept)."""
+    fields = {"mission.expected_targets": "the world's targets"}
+    for name, option, given in (("mission.max_steps", "--max-steps", args.max_steps is not None),
+                                ("attraction.enabled", "--no-attraction", args.no_attraction),
+                                ("revisit.enabled", "--no-revisit", args.no_revisit)):
+        if given:
+            fields[name] = option
+    return fields
+
+
+def configure(args: argparse.Namespace) -> list[Trial]:
+    """Every trial of a ``batch`` invocation, configuration by configuration (raises
+    ConfigError or ValueError before anything runs)."""
+    sweeps = [parse_sweep(text) for text in args.sweep]
+    set_by = _set_by_options(args)
+    for sw in sweeps:
+        if sw.name in set_by:
+            raise ValueError(f"--sweep {sw.name}: set by {set_by[sw.name]}, cannot be swept")
+    trials: list[Trial] = []
+    worlds: dict[AreaParams, World] = {}
+    for assignment, cfg in configurations(read_toml(args.mission), str(args.mission), sweeps):
+        if cfg.area not in worlds:
+            worlds[cfg.area] = _world(args, cfg.area)
+            warning = empty_world_warning(worlds[cfg.area], cfg.mission.expected_targets)
+            if warning and len(worlds) == 1:
+                print(warning, file=sys.stderr)
+        world = worlds[cfg.area]
         n = world.random.count if world.random is not None else len(world.targets)
-    else:
-        empty = World(targets=np.zeros((0, 3)), obstacle_centres=np.zeros((0, 3)),
-                      obstacle_radii=np.zeros(0), name="random")
-        spec = from_mapping(RandomTargets, {"count": args.random_targets}, "--random-targets")
-        world = dataclasses.replace(empty, random=spec)
-        n = args.random_targets
-    mission = dataclasses.replace(cfg.mission, expected_targets=n)
-    if args.max_steps is not None:
-        mission = dataclasses.replace(mission, max_steps=args.max_steps)
-    cfg = dataclasses.replace(
-        cfg,
-        mission=mission,
-        attraction=dataclasses.replace(cfg.attraction, enabled=not args.no_attraction),
-        revisit=dataclasses.replace(cfg.revisit, enabled=not args.no_revisit),
-    )
-    return cfg, world
+        mission = dataclasses.replace(cfg.mission, expected_targets=n,
+                                      max_steps=args.max_steps or cfg.mission.max_steps)
+        cfg = dataclasses.replace(
+            cfg, mission=mission,
+            attraction=dataclasses.replace(cfg.attraction,
+                                           enabled=cfg.attraction.enabled and not args.no_attraction),
+            revisit=dataclasses.replace(cfg.revisit, enabled=cfg.revisit.enabled and not args.no_revisit),
+        )
+        trials += [Trial(assignment, cfg, world, args.seed + i, args.strategy)
+                   for i in range(args.trials)]
+    return trials
+
+
+def campaign_header(args: argparse.Namespace) -> dict[str, Any]:
+    """What makes two ``batch`` runs the same campaign (:mod:`harness.results`): the strategy,
+    the mission and world files' contents and the options that change every trial."""
+    return {"strategy": args.strategy,
+            "mission": digest(read_toml(args.mission)),
+            "world": None if args.world is None else digest(read_toml(args.world)),
+            "random_targets": args.random_targets, "max_steps": args.max_steps,
+            "no_attraction": args.no_attraction, "no_revisit": args.no_revisit}
 
 
 def _quantile(values: Sequence[float], q: float) -> float:
@@ -153,34 +218,100 @@ def _table(results: list[TrialResult], summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _batch(args: argparse.Namespace) -> int:
-    cfg, world = configure(args)
-    results: list[TrialResult] = []
+def _config_table(rows: list[tuple[dict[str, Any], dict]]) -> str:
+    """One line per configuration: its swept values and its summary."""
+    names = list(rows[0][0])
+    width = {n: max(len(n), *(len(str(a[n])) for a, _ in rows)) for n in names}
+    cols = {"trials": "trials", "all found": "all_found", "mean": "steps_mean",
+            "median": "steps_median", "p90": "steps_p90", "coll": "collisions",
+            "left": "left_area", "false/trial": "false_suspects_mean"}
+    widths = [*(width[n] for n in names), *(max(len(c), 7) for c in cols)]
+    head = " ".join(f"{c:>{w}}" for c, w in zip([*names, *cols], widths, strict=True))
+    lines = [head, "-" * len(head)]
+    for a, s in rows:
+        cells = [*(a[n] for n in names), *("-" if s[k] is None else s[k] for k in cols.values())]
+        lines.append(" ".join(f"{str(c):>{w}}" for c, w in zip(cells, widths, strict=True)))
+    return "\n".join(lines)
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a second signal ends the process at once
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    raise KeyboardInterrupt(signum)
+
+
+def _run_campaign(args: argparse.Namespace, trials: list[Trial],
+                  store: ResultsFile | None) -> list[tuple[dict[str, Any], list[TrialResult]]]:
+    """Run the trials ``store`` does not hold yet under the progress bar (over the steps when
+    the campaign is one mission in this process, else over the trials); each configuration's
+    results, in the order planned."""
+    planned = {trial_key(t.config, t.seed) for t in trials}
+    found = {k: r for k, r in (store.done if store else {}).items() if k in planned}
+    todo = [t for t in trials if trial_key(t.config, t.seed) not in found]
     enabled = None if not args.quiet else False
-    if args.trials == 1:
-        with Progress(100, f"{args.strategy} seed {args.seed}", enabled=enabled,
-                      counts=False) as bar:
-            search = SearchBar(bar, cfg.mission.max_steps, cfg.mission.expected_targets, every=50)
-            r = run_trial(cfg, world, seed=args.seed, strategy=args.strategy, on_step=search.tick)
-            search.show(r.steps, sum(f is not None for f in r.found_steps), r.coverage)
-            results.append(r)
+    per_step = len(trials) == 1 and len(todo) == 1 and args.scheduler is None
+    with contextlib.ExitStack() as stack:
+        client = None if args.scheduler is None else stack.enter_context(connect(args.scheduler))
+        if store is not None:
+            stack.enter_context(store)
+        if per_step:
+            t = trials[0]
+            bar = stack.enter_context(Progress(100, f"{t.strategy} seed {t.seed}", enabled=enabled,
+                                               counts=False))
+            search = SearchBar(bar, t.cfg.mission.max_steps, t.cfg.mission.expected_targets,
+                               every=50)
+            stream = records(todo, on_step=search.tick)
+        else:
+            bar = stack.enter_context(Progress(len(trials), f"{args.strategy} trials",
+                                               enabled=enabled))
+            bar.set(len(found), f"{len(found)} already done" if found else None)
+            stream = records(todo, workers=args.workers, client=client)
+        for record in stack.enter_context(contextlib.closing(stream)):
+            found[trial_key(record["config"], record["seed"])] = record
+            if store is not None:
+                store.add(record)
+            if per_step:
+                search.show(record["steps"], sum(f is not None for f in record["found_steps"]),
+                            record["coverage"])
+            else:
+                bar.update(1, note=f"last: {record['steps_to_all'] or 'not all found'}")
+        by_config: dict[str, tuple[dict[str, Any], list[TrialResult]]] = {}
+        for t in trials:
+            key = trial_key(t.config, t.seed)
+            by_config.setdefault(key[0], (t.config, []))[1].append(TrialResult.from_json(found[key]))
+        if store is not None:
+            for config, results in by_config.values():
+                store.add_summary(config, summarise(results))
+    return list(by_config.values())
+
+
+def _report(args: argparse.Namespace, trials: list[Trial],
+            results: list[tuple[dict[str, Any], list[TrialResult]]]) -> None:
+    """The trials' table (one configuration) or the configurations' table (a sweep)."""
+    t = trials[0]
+    print(f"mission {t.cfg.name}, world {t.world.name}, strategy {args.strategy}")
+    if len(results) == 1:
+        print(_table(results[0][1], summarise(results[0][1])))
     else:
-        with Progress(args.trials, f"{args.strategy} trials", enabled=enabled) as bar:
-            for i in range(args.trials):
-                r = run_trial(cfg, world, seed=args.seed + i, strategy=args.strategy)
-                results.append(r)
-                bar.update(1, note=f"last: {r.steps_to_all or 'not all found'}")
-    summary = summarise(results)
-    print(f"mission {cfg.name}, world {world.name}, strategy {args.strategy}")
-    print(_table(results, summary))
-    if args.json is not None:
-        payload = {"mission": str(args.mission), "world": str(args.world) if args.world else None,
-                   "strategy": args.strategy, "attraction": not args.no_attraction,
-                   "revisit": not args.no_revisit,
-                   "summary": {k: None if isinstance(v, float) and not math.isfinite(v) else v
-                               for k, v in summary.items()},  # JSON has no inf
-                   "trials": [r.to_json() for r in results]}
-        args.json.write_text(json.dumps(payload, indent=1))
+        print(_config_table([(config, summarise(r)) for config, r in results]))
+
+
+def _batch(args: argparse.Namespace) -> int:
+    trials = configure(args)
+    store = None if args.json is None else ResultsFile(args.json, campaign_header(args),
+                                                       overwrite=args.overwrite)
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        _report(args, trials, _run_campaign(args, trials, store))
+    except KeyboardInterrupt as exc:
+        signum = exc.args[0] if exc.args else signal.SIGINT
+        kept = "nothing kept (no --json)" if store is None else \
+            f"{len(store.done)} finished trials are in {args.json}; the same command resumes"
+        print(f"\ninterrupted: {kept}", file=sys.stderr)
+        return 128 + int(signum)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -154,6 +154,16 @@ class TrialResult:
         if not math.isfinite(d["min_clearance"]):
             d["min_clearance"] = None
         return d
+
+    @classmethod
+    def from_json(cls, record: dict) -> TrialResult:
+        """The result of a :meth:`to_json` record (keys that are not fields, e.g. a campaign's
+        ``config``, are left out)."""
+        names = {f.name for f in fields(cls)}
+        d = {k: v for k, v in record.items() if k in names}
+        if d["min_clearance"] is None:
+            d["min_clearance"] = math.inf
+        return cls(**d)
 
 
 def run_mission(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ import pytest
 
 from companion.mission import load_mission
 from companion.planning.turn_limits import turn_ok
+from harness.results import read_results
 from harness.runner import run_trial
 from sim_vehicle.world import load_world
 
@@ -84,14 +84,14 @@ def test_batch_cli_writes_json_per_trial(tmp_path):
              "--json", str(out), "--no-revisit")
     assert p.returncode == 0, p.stderr
     assert "steps_to_all" in p.stdout and "all found in 0/2 trials" in p.stdout
-    data = json.loads(out.read_text())
-    assert [t["seed"] for t in data["trials"]] == [5, 6]
-    t = data["trials"][0]
+    header, trials, summaries = read_results(out)
+    assert sorted(t["seed"] for t in trials) == [5, 6]
+    t = trials[0]
     for key in ("steps_to_all", "found_steps", "path_length", "false_suspects", "min_clearance",
                 "collisions", "uncertainty"):
         assert key in t
     assert t["steps_to_all"] is None and len(t["found_steps"]) == 15
-    assert data["revisit"] is False
+    assert header["no_revisit"] is True and summaries[0]["summary"]["trials"] == 2
 
 
 def test_bad_mission_file_is_one_clear_line(tmp_path):
