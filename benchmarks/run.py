@@ -18,6 +18,8 @@ Every trial is the companion's mission executive over the simulator's models
 3. Speed: steps per second of the in-process runner, and the per-step latency
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
    The compiled per-scan kernels against the numpy reference (``benchmarks/kernels.py``).
+   Campaign throughput (trials per minute) with 1, 2 and all local workers and on a Dask
+   LocalCluster (``benchmarks/campaign.py``).
 4. Robustness: the pose filter over noise, outliers and dropouts
    (``benchmarks/pose_filter.py``), a companion killed mid-mission and resumed
    (``benchmarks/resume.py``), a mission under fuzz frames at both processes
@@ -47,7 +49,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import kernels, pose_filter, resume, soak  # noqa: E402
+from benchmarks import campaign, kernels, pose_filter, resume, soak  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
 from harness.cli import summarise  # noqa: E402
@@ -379,7 +381,8 @@ TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "pose_filter": "Pose filter: fused against raw over noise, outliers and dropouts",
           "resume": "Crash and resume",
           "soak": "Hostile input: a mission under 100,000 fuzz frames at each process",
-          "kernels": "Compiled per-scan kernels (numba) against the numpy reference"}
+          "kernels": "Compiled per-scan kernels (numba) against the numpy reference",
+          "campaign": "Campaign throughput: local workers and a Dask cluster"}
 
 
 def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
@@ -391,7 +394,7 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
     for name in ("table3", "mismatch", "realworld", "resume", "soak", "pose_filter", "table5",
-                 "table6", "speed", "kernels"):
+                 "table6", "speed", "kernels", "campaign"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -415,8 +418,8 @@ def main() -> int:
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
-    todo = args.only or ["speed", "kernels", "pose_filter", "resume", "soak", "table6", "table5",
-                         "mismatch", "table3"]
+    todo = args.only or ["speed", "kernels", "campaign", "pose_filter", "resume", "soak", "table6",
+                         "table5", "mismatch", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -429,7 +432,7 @@ def main() -> int:
               "mismatch": lambda: mismatch(nm, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
-              "soak": soak.section, "kernels": kernels.section}[name]
+              "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}

@@ -5,7 +5,9 @@ simulator; the software vehicle (``sim_vehicle/``) imports nothing of the
 companion's executive, process or command line. This package joins them:
 :mod:`harness.runner` runs the companion's mission executive over the
 simulator's models (:class:`~harness.runner.SimBackend`), for batches,
-benchmarks and tests; :mod:`harness.cli` is ``python -m harness batch``;
+benchmarks and tests; :mod:`harness.cli` is ``python -m harness batch``, a campaign of such missions
+(:mod:`harness.sweep` its configurations, :mod:`harness.campaign` where its trials run: local
+workers or a Dask cluster, :mod:`harness.results` its resumable results file);
 :mod:`harness.up` (``python -m harness up``) flies one SITL loopback mission over MAVLink with
 the processes of :mod:`harness.stack`, which :mod:`harness.sitl` shares.
 """

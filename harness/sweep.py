@@ -77,8 +77,8 @@ def configurations(data: Mapping[str, Any], source: str,
     """``(assignment, config)`` of every combination of the sweeps' values (one, ``{}``, without
     a sweep), each built from the parsed mission file ``data`` by the mission loader.
 
-    Raises :class:`ConfigError` (one line: the combination, then the loader's message) for the
-    first configuration the loader refuses, a sweep given twice, a value given twice, or more
+    Raises :class:`ConfigError` (one line: the combination, then the loader's message; without a
+    sweep, the loader's own) for the first configuration the loader refuses, a sweep given twice, a value given twice, or more
     than :data:`MAX_CONFIGURATIONS` combinations.
     """
     names = [s.name for s in sweeps]
@@ -102,6 +102,8 @@ def configurations(data: Mapping[str, Any], source: str,
         try:
             cfg = mission_from_dict(tables, source)
         except ConfigError as exc:
+            if not sweeps:
+                raise  # the mission file's own error
             raise ConfigError(label, "", str(exc)) from None
         assignment = {s.name: _plain(getattr(getattr(cfg, s.table), s.field)) for s in sweeps}
         key = json.dumps(assignment, sort_keys=True)
