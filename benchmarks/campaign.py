@@ -9,13 +9,16 @@ paper strategy, run by :func:`harness.campaign.records` — what ``harness batch
 (this process has run one trial first, so the kernels they inherit are loaded). The Dask rows run
 on a ``distributed.LocalCluster`` of that many single-threaded worker processes (Dask's own
 spawned processes), started and given one trial per worker before the clock starts, as a
-cluster is up before a campaign is sent to it. Scaling is throughput over (workers x the
-one-worker throughput); the machine's load average at the start is printed with the table, as
-other processes on the machine take cores from the workers.
+cluster is up before a campaign is sent to it. Each figure is the best of ``ROUNDS`` rounds
+(each round takes every row in turn, so that all rows share the machine's moods), the round
+other processes on the machine slowed least; the load average at the start is printed with
+the table. Scaling is throughput
+over (workers x the one-worker throughput).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -31,6 +34,7 @@ from sim_vehicle.world import load_world  # noqa: E402
 
 MISSIONS = ROOT / "missions"
 TRIALS = 32
+ROUNDS = 5
 
 
 def _trials(n: int, first: int = 0) -> list[Trial]:
@@ -46,29 +50,39 @@ def _timed(trials: list[Trial], **where: Any) -> dict[str, float]:
     return {"trials": done, "seconds": round(seconds, 2), "per_minute": round(60 * done / seconds, 1)}
 
 
-def _on_dask(workers: int, trials: list[Trial]) -> dict[str, float]:
+def _dask_client(stack: contextlib.ExitStack, workers: int) -> Any:
+    """A client of a new LocalCluster of ``workers`` single-threaded processes, warmed up."""
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        client.gather(client.map(run, _trials(workers, first=1000), pure=False))  # warm up
-        return _timed(trials, client=client)
+    cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1,
+                                               processes=True, dashboard_address=":0"))
+    client = stack.enter_context(Client(cluster))
+    client.gather(client.map(run, _trials(workers, first=1000), pure=False))  # one trial each
+    return client
 
 
-def measure(trials: int = TRIALS) -> dict[str, Any]:
-    """Throughput per backend and worker count: ``{"local": {W: {...}}, "dask": {W: {...}}, ...}``
-    (no ``dask`` entry when dask is not installed)."""
+def measure(trials: int = TRIALS, rounds: int = ROUNDS) -> dict[str, Any]:
+    """Throughput per backend and worker count, the best of ``rounds`` (each round takes every
+    backend and count in turn): ``{"local": {W: {...}}, "dask": {W: {...}}, ...}`` with every
+    round's wall time under ``"rounds"`` (no ``dask`` entry when dask is not installed)."""
     cores = os.cpu_count() or 1
     counts = sorted({1, 2, cores})
     campaign = _trials(trials)
     run(campaign[0])  # load the kernels (numba's cache) before the workers fork
     out: dict[str, Any] = {"cores": cores, "load_1min": round(os.getloadavg()[0], 2),
-                           "trials": trials, "local": {w: _timed(campaign, workers=w) for w in counts}}
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        return out
-    out["dask"] = {w: _on_dask(w, campaign) for w in counts}
+                           "trials": trials, "rounds": rounds}
+    with contextlib.ExitStack() as stack:
+        places: dict[tuple[str, int], dict[str, Any]] = {("local", w): {"workers": w} for w in counts}
+        try:
+            places.update({("dask", w): {"client": _dask_client(stack, w)} for w in counts})
+        except ImportError:  # no dask: local rows only
+            pass
+        runs = [{place: _timed(campaign, **where) for place, where in places.items()}
+                for _ in range(rounds)]
+    for place in places:
+        best = max((r[place] for r in runs), key=lambda r: r["per_minute"])
+        out.setdefault(place[0], {})[place[1]] = {**best, "rounds": [r[place]["seconds"]
+                                                                     for r in runs]}
     return out
 
 
@@ -88,9 +102,10 @@ def section() -> tuple[str, dict]:
         "~520 steps each), paper strategy, through `harness.campaign.records` (what `harness "
         "batch --workers N` / `--scheduler` run). 'local' = forked worker processes, start-up "
         "included; 'dask' = a `distributed.LocalCluster` of single-threaded worker processes, "
-        "started and warmed before timing. Scaling = trials/min over (workers x the 1-worker "
-        f"figure). {raw['cores']} cores, load average {raw['load_1min']} at the start (other "
-        "processes share the cores).",
+        f"started and warmed before timing. Best of {raw['rounds']} rounds (every round's wall "
+        "time in the raw records). Scaling = trials/min over (workers x the 1-worker figure). "
+        f"{raw['cores']} cores, load average {raw['load_1min']} at the start (other processes "
+        "share the cores).",
         "", *lines])
     return text, raw
 

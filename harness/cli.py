@@ -70,7 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser(
         "batch",
         help="run missions in-process with the simulator's models",
-        description="Run N missions in-process (1 step = 1 s = 2 m) and summarise them.",
+        description="Run a campaign of missions in-process (1 step = 1 s = 2 m): --trials seeds "
+                    "for each --sweep configuration, on local workers or a Dask cluster, "
+                    "and summarise them.",
     )
     b.add_argument("--mission", required=True, type=Path, help="mission file (TOML): the belief")
     g = b.add_mutually_exclusive_group(required=True)
@@ -78,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="world file (TOML): targets, obstacles and the simulator's truth")
     g.add_argument("--random-targets", type=positive_int, metavar="N",
                    help="N random targets in the whole area, no obstacles")
-    b.add_argument("--trials", type=positive_int, default=1, help="missions to run (default 1)")
+    b.add_argument("--trials", type=positive_int, default=1,
+                   help="missions to run (per configuration; default 1)")
     b.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial i uses seed+i")
     b.add_argument("--strategy", choices=sorted(STRATEGIES), default="paper",
                    help="paper (default), coverage (section 7.2 baseline) or lawnmower")

@@ -78,8 +78,8 @@ def configurations(data: Mapping[str, Any], source: str,
     a sweep), each built from the parsed mission file ``data`` by the mission loader.
 
     Raises :class:`ConfigError` (one line: the combination, then the loader's message; without a
-    sweep, the loader's own) for the first configuration the loader refuses, a sweep given twice, a value given twice, or more
-    than :data:`MAX_CONFIGURATIONS` combinations.
+    sweep, the loader's own) for the first configuration the loader refuses, a sweep given
+    twice, a value given twice, or more than :data:`MAX_CONFIGURATIONS` combinations.
     """
     names = [s.name for s in sweeps]
     for i, n in enumerate(names):

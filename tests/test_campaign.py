@@ -136,7 +136,7 @@ def test_a_dask_cluster_gives_the_in_process_records(mission, tmp_path, capsys):
     # imports the whole stack anew in each worker: seconds)
     with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}), \
             distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                     dashboard_address=None) as cluster:
+                                     dashboard_address=":0") as cluster:
         assert _batch(mission, tmp_path / "there.jsonl", "--scheduler",
                       cluster.scheduler_address) == 0
         assert len(cluster.scheduler.workers) == 2
