@@ -11,9 +11,8 @@ on a ``distributed.LocalCluster`` of that many single-threaded worker processes 
 spawned processes), started and given one trial per worker before the clock starts, as a
 cluster is up before a campaign is sent to it. Each figure is the best of ``ROUNDS`` rounds
 (each round takes every row in turn, so that all rows share the machine's moods), the round
-other processes on the machine slowed least; the load average at the start is printed with
-the table. Scaling is throughput
-over (workers x the one-worker throughput).
+other processes on the machine slowed least; the load averages at the start and the end are
+printed with the table. Scaling is throughput over (workers x the one-worker throughput).
 """
 
 from __future__ import annotations
@@ -79,6 +78,7 @@ def measure(trials: int = TRIALS, rounds: int = ROUNDS) -> dict[str, Any]:
             pass
         runs = [{place: _timed(campaign, **where) for place, where in places.items()}
                 for _ in range(rounds)]
+    out["load_1min_end"] = round(os.getloadavg()[0], 2)
     for place in places:
         best = max((r[place] for r in runs), key=lambda r: r["per_minute"])
         out.setdefault(place[0], {})[place[1]] = {**best, "rounds": [r[place]["seconds"]
@@ -104,8 +104,8 @@ def section() -> tuple[str, dict]:
         "included; 'dask' = a `distributed.LocalCluster` of single-threaded worker processes, "
         f"started and warmed before timing. Best of {raw['rounds']} rounds (every round's wall "
         "time in the raw records). Scaling = trials/min over (workers x the 1-worker figure). "
-        f"{raw['cores']} cores, load average {raw['load_1min']} at the start (other processes "
-        "share the cores).",
+        f"{raw['cores']} cores, 1-minute load average {raw['load_1min']} at the start and "
+        f"{raw['load_1min_end']} at the end (other processes share the cores).",
         "", *lines])
     return text, raw
 
