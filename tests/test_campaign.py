@@ -1,8 +1,8 @@
 """Campaigns (``harness batch``): local workers and a Dask cluster give the serial run's records,
 a stopped campaign resumes with only its missing trials, sweeps run every combination.
 
-Every campaign here is a tiny mission (3 x 3 x 1 cells of 40 m, two random targets, 50-500 steps
-a trial) so that a test takes about a second.
+Every campaign here is the hostile-link test's tiny mission (a slab of 40 m cells) with two random
+targets, a fraction of a second a trial, so that a test takes about a second.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def test_a_sweep_runs_every_combination_through_the_mission_loader(mission, tmp_
     ("sonar.pd", "--sweep 'sonar.pd': expected TABLE.FIELD=V1,V2,..."),
     ("sonar.pd=high", "--sweep sonar.pd=high: the values must be JSON values"),
     ("area.cell=50",
-     "--sweep planner.speed=2 area.cell=50: {m} [area]: size (120.0, 120.0, 40.0) must be a multiple"),
+     "--sweep planner.speed=2 area.cell=50: {m} [area]: size (80.0, 80.0, 40.0) must be a multiple"),
     ("mission.expected_targets=1,2", "--sweep mission.expected_targets: set by the world's targets"),
     ("sonar.pd=0.9,0.90", "--sweep planner.speed=2 sonar.pd=0.9: the same configuration as an earlier one"),
 ])
@@ -146,7 +146,7 @@ def test_a_dask_cluster_gives_the_in_process_records(mission, tmp_path, capsys):
 def test_ctrl_c_stops_the_workers_and_keeps_every_finished_trial(mission, tmp_path):
     out = tmp_path / "stopped.jsonl"
     p = subprocess.Popen([sys.executable, "-m", "harness", "batch", "--mission", str(mission),
-                          "--random-targets", "2", "--trials", "300", "--workers", "2",
+                          "--random-targets", "2", "--trials", "1000", "--workers", "2",
                           "--json", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True,
                          env={**os.environ, "AUV_KERNELS": "numpy"})  # no numba to load: quicker
@@ -164,7 +164,7 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_trial(mission, tmp_pa
         p.kill()
     assert p.returncode == 130, err
     kept = read_results(out)[1]
-    assert 1 <= len(kept) < 300
+    assert 1 <= len(kept) < 1000
     assert err.strip() == f"interrupted: {len(kept)} finished trials are in {out}; the same " \
                           "command resumes"
     time.sleep(0.2)
