@@ -38,7 +38,7 @@ def fly(d: Path, steps: int, seed: int = 1) -> tuple[Path, dict, dict]:
     comp = subprocess.Popen(
         [sys.executable, "-m", "companion", "run", "--mission", str(MISSION),
          "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--max-steps", str(steps),
-         "--tlog", str(tlog), "--json", str(summary), "--quiet"],
+         "--strategy", "paper", "--tlog", str(tlog), "--json", str(summary), "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     vehicle = spawn_vehicle("--connect", f"udpout:127.0.0.1:{port}", "--lockstep", "--seed", str(seed),
                             "--report", str(report))
@@ -55,7 +55,7 @@ def gain_decisions(steps: int, seed: int = 1) -> list[DecisionRecord]:
     """The gain decisions of the 7.1 mission flown in-process for ``steps`` (paper strategy)."""
     cfg = load_mission(MISSION)
     seen: dict = {}
-    run_trial(cfg, load_world(WORLD, cfg.area), seed=seed, max_steps=steps,
+    run_trial(cfg, load_world(WORLD, cfg.area), seed=seed, max_steps=steps, strategy="paper",
               on_step=lambda _, searcher: seen.update(searcher=searcher))
     return list(seen["searcher"].decision_log)
 

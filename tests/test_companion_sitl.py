@@ -110,30 +110,36 @@ def _g32(v: float) -> float:
     return float(np.float32(v))
 
 
-class WireModel(STRATEGIES[DEFAULT_STRATEGY]):
-    """The default searcher seeing and saying only what float32 MAVLink fields can carry."""
+def wire_model(strategy: str) -> type:
+    """``strategy``'s searcher seeing and saying only what float32 MAVLink fields can carry."""
 
-    name = "paper-wire"
+    class WireModel(STRATEGIES[strategy]):  # type: ignore[valid-type,misc]
+        name = f"{strategy}-wire"
 
-    def __init__(self, cfg) -> None:
-        super().__init__(cfg)
-        self.outputs: list = []
-        self.positions: list[np.ndarray] = []
+        def __init__(self, cfg) -> None:
+            super().__init__(cfg)
+            self.outputs: list = []
+            self.positions: list[np.ndarray] = []
 
-    def step(self, inp):
-        scan, verdict = inp.scan, inp.verdict
-        if scan is not None:
-            scan = replace(scan, position=_f32(scan.position), range=_g32(scan.range),
-                           contacts=tuple(Contact(_f32(c.position), _g32(c.sigma), c.kind,
-                                                  _g32(c.radius)) for c in scan.contacts))
-        if verdict is not None:
-            verdict = replace(verdict, position=_f32(verdict.position))
-        self.positions.append(_f32(inp.position))
-        out = super().step(replace(inp, position=self.positions[-1], scan=scan, verdict=verdict))
-        req = None if out.confirm_request is None else _f32(out.confirm_request)
-        out = replace(out, setpoint=_f32(out.setpoint), confirm_request=req)
-        self.outputs.append(out)
-        return out
+        def step(self, inp):
+            scan, verdict = inp.scan, inp.verdict
+            if scan is not None:
+                scan = replace(scan, position=_f32(scan.position), range=_g32(scan.range),
+                               contacts=tuple(Contact(_f32(c.position), _g32(c.sigma), c.kind,
+                                                      _g32(c.radius)) for c in scan.contacts))
+            if verdict is not None:
+                verdict = replace(verdict, position=_f32(verdict.position))
+            self.positions.append(_f32(inp.position))
+            out = super().step(replace(inp, position=self.positions[-1], scan=scan, verdict=verdict))
+            req = None if out.confirm_request is None else _f32(out.confirm_request)
+            out = replace(out, setpoint=_f32(out.setpoint), confirm_request=req)
+            self.outputs.append(out)
+            return out
+
+    return WireModel
+
+
+WireModel = wire_model(DEFAULT_STRATEGY)
 
 
 def test_the_same_executive_on_two_backends_gives_the_same_mission(lockstep_vehicle, monkeypatch):
@@ -180,12 +186,15 @@ def test_first_target_confirmed_over_mavlink_then_surface(lockstep_vehicle, tmp_
     mission.write_text(MISSION.read_text().replace("expected_targets = 15", "expected_targets = 1"))
     cfg = load_mission(mission)
     assert cfg.mission.expected_targets == 1
+    # the paper's search finds a first target soonest here (the tour's first lanes miss them)
     companion = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True,
-                                                on_done="surface", max_steps=1000, timeout=15.0))
+                                                on_done="surface", max_steps=1000, timeout=15.0,
+                                                strategy="paper"))
     vehicle = start(1)
     res = companion.run()
-    monkeypatch.setitem(STRATEGIES, WireModel.name, WireModel)
-    ref = run_trial(cfg, load_world(WORLD, cfg.area), seed=1, strategy=WireModel.name,
+    paper_wire = wire_model("paper")
+    monkeypatch.setitem(STRATEGIES, paper_wire.name, paper_wire)
+    ref = run_trial(cfg, load_world(WORLD, cfg.area), seed=1, strategy=paper_wire.name,
                     max_steps=1000)
     assert res.end == "done" and res.steps == ref.steps
     assert any(r.camera_request is not None for r in res.records)

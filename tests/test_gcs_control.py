@@ -99,7 +99,8 @@ def mission() -> Iterator[tuple[Companion, Station, list[CompanionResult]]]:
     """The companion (--wait-start) running in a thread over links A and C; the ground station."""
     a, c = free_udp_port(), free_udp_port()
     opts = CompanionOptions(connect=(f"udpin:127.0.0.1:{a}", f"udpin:127.0.0.1:{c}"), lockstep=True,
-                            max_steps=5000, timeout=10.0, wait_start=True)
+                            max_steps=5000, timeout=10.0, wait_start=True,
+                            strategy="paper")  # its gain weights are tuned in a test
     companion = Companion(load_mission(MISSION), opts)
     gcs = Station(c)
     results: list[CompanionResult] = []

@@ -25,12 +25,11 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   run of not-done segments with the most probability left per metre
   (``sum p`` of the run's unseen points, Eq. 16-17's map, over the distance to
   its entry plus its length). With a uniform map that is the nearest long run;
-  with a prior (a map that starts uneven) the likely volume comes first. Seen
-  means seen in a cell the map holds clear (``p <= CLEAR_P``), so one glimpse
-  is not taken for absence. Once every segment is done, the cells still at
-  least as likely as the prior are visited (``ENDGAME_VISITS`` times at most)
-  so that their suspects can form; the mission ends when every target is
-  confirmed or nothing likely is left.
+  with a prior (a map that starts uneven) the likely volume comes first. Once
+  every segment is done, the cells still at least as likely as the prior (seen
+  too briefly for a suspect to form: a small area seen whole by the first scan)
+  are visited (``ENDGAME_VISITS`` times at most); the mission ends when every
+  target is confirmed or nothing likely is left.
 """
 
 from __future__ import annotations
@@ -53,12 +52,7 @@ LANE_END_MARGIN = 20.0
 """m: lanes end this far inside the east faces (the sonar sees the rest)."""
 
 DONE_FRACTION = 0.9
-"""A tour segment is done once this fraction of its sample points has been seen in cells the
-probability map holds clear (p <= :data:`CLEAR_P`)."""
-
-CLEAR_P = 0.05
-"""A cell is clear once its target-existence probability is at most this (Eq. 16 from the
-prior 0.5: two looks with pd 0.9, pf 0.1 and no contact)."""
+"""A tour segment is done once this fraction of its sample points has been seen."""
 
 ENDGAME_VISITS = 2
 """Once every segment is done, cells still at least as likely as the prior are visited, each
@@ -206,10 +200,9 @@ class TourSearch(Searcher):
 
     def _left(self) -> tuple[np.ndarray, np.ndarray]:
         """(done, probability left) per segment, shaped (lanes, segments)."""
-        p = self.maps.p
-        open_ = ~self.maps.status.seen.reshape(-1) | (p > CLEAR_P)[self.cell_of]
-        count = np.bincount(self.segment_of, weights=open_, minlength=self.size.size)
-        mass = np.bincount(self.segment_of, weights=open_ * p[self.cell_of],
+        unseen = ~self.maps.status.seen.reshape(-1)
+        count = np.bincount(self.segment_of, weights=unseen, minlength=self.size.size)
+        mass = np.bincount(self.segment_of, weights=unseen * self.maps.p[self.cell_of],
                            minlength=self.size.size)
         done = self.flown | (count <= (1.0 - DONE_FRACTION) * np.maximum(self.size, 1))
         shape = (len(self.axes), self.n_seg)
