@@ -433,7 +433,7 @@ class MavlinkBackend:
         no target found in 6000 steps)."""
         self.reboots += 1
         if (searcher := self.control.searcher) is not None:
-            searcher.heading = searcher.last_position = None
+            searcher.forget_motion()
         self.lost_vehicle = True
         self.cache.restart()
         self.filter = PoseFilter(self.opts.pose_filter)

@@ -201,6 +201,11 @@ class Searcher:
         nxt = self.planner.step(self.grid.clamp(pos), self.heading, target, self.obstacles)
         return StepOutput(nxt, self.mode, request, tuple(events))
 
+    def forget_motion(self) -> None:
+        """Forget the last position and heading (the vehicle rebooted or was moved): the next
+        move is turn-limited from the yaw it reports, not from a jump to where it now is."""
+        self.heading = self.last_position = None
+
     def _track_heading(self, pos: np.ndarray, yaw: float | None) -> None:
         """The heading is the direction the vehicle really moved last (Eq. 29's v1).
 
