@@ -330,6 +330,53 @@ def mismatch(trials: int, workers: int) -> tuple[str, dict]:
     return text, raw
 
 
+#: (label, world file, expected targets, the simulator's truth apart from the belief)
+STRESS = [
+    ("targets near all eight corners", "stress_corners.world.toml", 8, {}),
+    ("dense obstacle field (27 spheres), 15 random targets", "stress_obstacles.world.toml", 15, {}),
+    ("no targets at all", "stress_empty.world.toml", 0, {}),
+    ("Table 3, true pf 0.2 (believed 0.1)", "paper_table3.world.toml", 15,
+     {"sonar": {"pf": 0.2}}),
+    ("Table 3, true pd 0.7 (believed 0.9)", "paper_table3.world.toml", 15,
+     {"sonar": {"pd": 0.7}}),
+]
+STRESS_STRATEGIES = ("tour", "hexlanes", "lawnmower", "paper")
+
+
+def stress(trials: int, workers: int) -> tuple[str, dict]:
+    """The shipped stress worlds, every strategy, seeds 0..trials-1."""
+    raw, rows = {}, []
+    for label, world, expected, truth in STRESS:
+        for strategy in STRESS_STRATEGIES:
+            changes = {"mission": {"expected_targets": expected}, "truth": truth}
+            jobs = [("paper_table3.mission.toml", world, s, strategy, changes)
+                    for s in range(trials)]
+            recs = _run_many(jobs, workers)
+            raw[f"{label} {strategy}"] = recs
+            res = _results(recs)
+            # steps to all when there are targets; the steps to the end otherwise
+            ends = [r.steps_to_all if expected else r.steps for r in res]
+            done = [e for e in ends if e is not None]
+            found = sum(r.steps_to_all is not None for r in res) if expected else len(res)
+            rows.append(
+                f"| {label} | `{strategy}` | {found}/{len(recs)} | "
+                f"{f'{statistics.fmean(done):,.0f}' if done else '-'} | "
+                f"{f'{max(done):,}' if done else '-'} | "
+                f"{sum(r.false_confirmations for r in res)} | {sum(r.collisions for r in res)} |")
+    text = "\n".join([
+        f"Worlds the project ships (`missions/stress_*.world.toml`) and Table 3 with a sonar "
+        f"worse than believed; mission `paper_table3` (800 m cube, start (0, 0, 0), limit 60,000 "
+        f"steps), seeds 0..{trials - 1} (the vehicle's noise; the random targets where the world "
+        "draws them). 'Steps' is the step the last target was confirmed, or, with no targets, "
+        "the step the search ended by itself (mean and worst over the trials that got there).",
+        "",
+        "| world | strategy | all found (or ended) | steps (mean) | steps (worst) | "
+        "false confirmations | collisions |",
+        "|---|---|---|---|---|---|---|",
+        *rows])
+    return text, raw
+
+
 def realworld(ardusub: str | None) -> tuple[str, dict]:
     """ArduSub SITL (when its binary is given) and the lossy-link lockstep mission."""
     import subprocess
@@ -432,6 +479,7 @@ def speed(steps: int) -> tuple[str, dict]:
 
 TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "mismatch": "Model mismatch: the true sonar is not what the mission assumes",
+          "stress": "Stress worlds: corners, dense obstacles, no targets, a worse sonar",
           "realworld": "Real autopilot and lossy link",
           "table5": "Table 5: attraction sources on and off, per target",
           "table6": "Table 6: total uncertainty every 600 steps",
@@ -451,7 +499,7 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "mismatch", "realworld", "resume", "soak", "pose_filter", "table5",
+    for name in ("table3", "stress", "mismatch", "realworld", "resume", "soak", "pose_filter", "table5",
                  "table6", "speed", "kernels", "campaign"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
@@ -476,11 +524,12 @@ def main() -> int:
                     help="ArduSub SITL binary for the real-autopilot rows (default $ARDUSUB_BIN)")
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
+    n_stress = 2 if args.quick else 4
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
     todo = args.only or ["speed", "kernels", "campaign", "pose_filter", "resume", "soak", "table6",
-                         "table5", "mismatch", "table3"]
+                         "table5", "mismatch", "stress", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -493,6 +542,7 @@ def main() -> int:
               "table5": lambda: table5(n5, args.workers),
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
+              "stress": lambda: stress(n_stress, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
               "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section}[name]

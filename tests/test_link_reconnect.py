@@ -182,3 +182,30 @@ def test_a_tcp_server_link_takes_the_next_peer_after_one_leaves(caplog):
             caplog.clear()
     finally:
         link.close()
+
+
+def test_a_tcp_autopilot_not_up_at_the_start_is_connected_when_it_comes(monkeypatch):
+    """A service started before its autopilot: the refused connect is retried, not an exit."""
+    monkeypatch.setattr(transport_module, "REOPEN_BACKOFF", (0.1, 0.2))
+    port = free_tcp_port()
+    t = Transport([f"tcp:127.0.0.1:{port}"], system=255, component=191)
+    try:
+        assert t.down and t.pump(0.05) == []  # refused: down, nothing heard, no exception
+        server = socket.socket()
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("127.0.0.1", port))
+        server.listen(1)
+        deadline = time.monotonic() + 5.0
+        while t.down and time.monotonic() < deadline:
+            t.pump(0.05)
+        assert not t.down and t.reopened == 1
+        peer, _ = server.accept()
+        t.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                             0, 0, 0)
+        assert peer.recv(1024)  # the link works
+        peer.close()
+        server.close()
+    finally:
+        t.close()
+    with pytest.raises(ValueError, match="cannot open"):  # a malformed URL stays an error
+        Transport(["tcp:127.0.0.1:notaport"], system=255, component=191)

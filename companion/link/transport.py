@@ -29,7 +29,10 @@ never dies: ``udpin`` keeps listening for whoever sends next (a restarted
 router), ``udpout`` keeps sending; nor does a TCP server link (``tcpin:``), which,
 when its peer's stream ends, drops that connection and takes the next one
 (pymavlink would read the closed stream for ever, spinning, and never accept
-another). An attempt is one connect, which blocks
+another). A link that cannot be opened at the start for a reason time
+mends (a TCP server not up yet, a serial device not there yet: a service
+started at boot) is treated as one lost at once; a malformed URL or a UDP
+port in use is an error. An attempt is one connect, which blocks
 for as long as the OS takes to refuse it (at once on a local port; a remote
 host that does not answer may hold it for the OS's TCP connect timeout).
 
@@ -99,6 +102,20 @@ def keep_old_log(path: Path) -> Path | None:
     return kept
 
 
+class _NotOpen:
+    """Stands for a link not opened yet (:func:`_retryable`) until it is."""
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+def _retryable(url: str, exc: ValueError) -> bool:
+    """Whether opening ``url`` failed for a reason that time mends: a TCP client refused (the
+    server is not up yet) or a serial device missing or busy; a malformed URL, a UDP port in
+    use or a TCP server address that cannot be bound are not."""
+    return isinstance(exc.__cause__, OSError) and not url.startswith(("udp", "tcpin:"))
+
+
 def _target(msg: Any) -> tuple[int, int]:
     """(target_system, target_component) of ``msg``; 0 for a field the message lacks (broadcast)."""
     return getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
@@ -148,9 +165,21 @@ class Transport:
         if signing_key is not None:
             sign(self.mav, signing_key)
         self.links: list[Any] = []
+        #: dead links: index -> (wall time of the next attempt to reopen it, the delay after that)
+        self.down: dict[int, tuple[float, float]] = {}
         try:
             for url in self.urls:
-                self.links.append(self._open(url))
+                try:
+                    self.links.append(self._open(url))
+                except ValueError as exc:
+                    if not _retryable(url, exc):
+                        raise
+                    # a TCP server not up yet, a USB serial device not enumerated yet (a
+                    # service started at boot): opened when it comes, as a lost link is
+                    self.links.append(_NotOpen())
+                    self.down[len(self.links) - 1] = (time.monotonic() + REOPEN_BACKOFF[0],
+                                                      REOPEN_BACKOFF[0])
+                    log.warning("%s; trying again in %g s", exc, REOPEN_BACKOFF[0])
         except ValueError:
             for link in self.links:
                 link.close()
@@ -167,8 +196,6 @@ class Transport:
         self.listeners: list[Listener] = []
         self.routes: dict[tuple[int, int], int] = {}
         self.sent = self.received = self.forwarded = 0
-        #: dead links: index -> (wall time of the next attempt to reopen it, the delay after that)
-        self.down: dict[int, tuple[float, float]] = {}
         self.reopened = 0
 
     def _open(self, url: str, **kwargs: Any) -> Any:
