@@ -51,11 +51,12 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks import campaign, kernels, pose_filter, resume, soak  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
+from companion.prior import PriorRegion  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
 from harness.cli import _quantile, summarise  # noqa: E402
 from harness.runner import TrialResult, run_mission, run_trial  # noqa: E402
 from sim_vehicle.truth import check_truth_tables  # noqa: E402
-from sim_vehicle.world import load_world  # noqa: E402
+from sim_vehicle.world import load_world, random_targets  # noqa: E402
 
 MISSIONS = ROOT / "missions"
 PAPER_TABLE3 = [4963, 2470, 8414, 3543, 4480, 3234, 5806, 4417, 3063, 2878]
@@ -377,6 +378,70 @@ def stress(trials: int, workers: int) -> tuple[str, dict]:
     return text, raw
 
 
+#: the prior benchmark's likely box: a fifth of the 800 m cube, away from the start corner
+PRIOR_BOX = ((400.0, 400.0, 0.0), (800.0, 800.0, 640.0))
+PRIOR_INSIDE = 12  # of the 15 targets: 80 % in the box, as the prior says
+
+
+def _prior_job(args: tuple) -> dict:
+    """One Table 3 trial whose targets follow the prior: 12 in :data:`PRIOR_BOX`, 3 outside it."""
+    seed, strategy, told = args
+    cfg = _cfg("paper_table3.mission.toml")
+    if told:
+        lo, hi = PRIOR_BOX
+        cfg = dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=lo, hi=hi),))
+    w = load_world(MISSIONS / "paper_table3.world.toml", cfg.area)
+    rng = np.random.default_rng(10_000 + seed)
+    inside = random_targets(rng, PRIOR_INSIDE, cfg.area, w, region=PRIOR_BOX, one_per_cell_of=100.0)
+    box = PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1])
+    outside = np.zeros((0, 3))
+    while len(outside) < 15 - PRIOR_INSIDE:
+        c = random_targets(rng, 1, cfg.area, w)
+        if not box.contains(c)[0]:
+            outside = np.vstack([outside, c])
+    world = dataclasses.replace(w, random=None, targets=np.vstack([inside, outside]))
+    return run_trial(cfg, world, seed=seed, strategy=strategy).to_json()
+
+
+def prior(trials: int, workers: int) -> tuple[str, dict]:
+    """Targets drawn from a concentrated prior: the tour told it, the tour not told, the lanes."""
+    raw, rows = {}, []
+    for label, strategy, told in (("`tour`, told the prior", "tour", True),
+                                  ("`tour`, not told", "tour", False),
+                                  ("`hexlanes`", "hexlanes", False),
+                                  ("`paper`", "paper", False)):
+        jobs = [(s, strategy, told) for s in range(trials)]
+        if workers <= 1:
+            recs = [_prior_job(j) for j in jobs]
+        else:
+            with ProcessPoolExecutor(workers) as pool:
+                recs = list(pool.map(_prior_job, jobs, chunksize=1))
+        raw[label] = recs
+        per_target = [f for r in recs for f in r["found_steps"] if f is not None]
+        missed = sum(f is None for r in recs for f in r["found_steps"])
+        done = [r["steps_to_all"] for r in recs if r["steps_to_all"] is not None]
+        rows.append((label, statistics.fmean(per_target), missed,
+                     statistics.fmean(done) if done else None, len(done), len(recs)))
+    lanes = next(r[1] for r in rows if r[0] == "`hexlanes`")
+    table = [f"| {label} | {mean:,.0f} | {lanes / mean:.2f}x | {missed} | "
+             f"{'-' if to_all is None else f'{to_all:,.0f}'} | {n}/{total} |"
+             for label, mean, missed, to_all, n, total in rows]
+    text = "\n".join([
+        f"The Table 3 mission and obstacles, seeds 0..{trials - 1}; per trial 15 targets, "
+        f"{PRIOR_INSIDE} drawn in the box {PRIOR_BOX[0]} .. {PRIOR_BOX[1]} (a fifth of the cube, "
+        "away from the start) and the rest outside it: 80 % of the targets in 20 % of the "
+        "volume. 'Told the prior': the mission carries `[[prior]]` with that box at weight 16 "
+        "((0.8 / 0.2) / (0.2 / 0.8)); the others fly the same worlds without it. 'Per-target "
+        "step': the mean step at which a target was confirmed, over every target found; "
+        "'better' is the lanes' mean over this row's.",
+        "",
+        "| strategy | per-target step (mean) | better than the lanes | targets missed | "
+        "steps to all (mean) | all found |",
+        "|---|---|---|---|---|---|",
+        *table])
+    return text, raw
+
+
 def realworld(ardusub: str | None) -> tuple[str, dict]:
     """ArduSub SITL (when its binary is given) and the lossy-link lockstep mission."""
     import subprocess
@@ -480,6 +545,7 @@ def speed(steps: int) -> tuple[str, dict]:
 TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "mismatch": "Model mismatch: the true sonar is not what the mission assumes",
           "stress": "Stress worlds: corners, dense obstacles, no targets, a worse sonar",
+          "prior": "A prior: targets where the mission says they are likely",
           "realworld": "Real autopilot and lossy link",
           "table5": "Table 5: attraction sources on and off, per target",
           "table6": "Table 6: total uncertainty every 600 steps",
@@ -499,8 +565,8 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"from the stored sections) on {platform.machine()} / Python "
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
-    for name in ("table3", "stress", "mismatch", "realworld", "resume", "soak", "pose_filter", "table5",
-                 "table6", "speed", "kernels", "campaign"):
+    for name in ("table3", "stress", "prior", "mismatch", "realworld", "resume", "soak",
+                 "pose_filter", "table5", "table6", "speed", "kernels", "campaign"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -529,7 +595,7 @@ def main() -> int:
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
     todo = args.only or ["speed", "kernels", "campaign", "pose_filter", "resume", "soak", "table6",
-                         "table5", "mismatch", "stress", "table3"]
+                         "table5", "mismatch", "stress", "prior", "table3"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -543,6 +609,7 @@ def main() -> int:
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
               "stress": lambda: stress(n_stress, args.workers),
+              "prior": lambda: prior(n_stress, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
               "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section}[name]

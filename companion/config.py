@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.params import param
+from companion.prior import PriorRegion
 
 __all__ = [
     "AreaParams",
@@ -392,6 +393,8 @@ class MissionConfig:
     planner: PlannerParams = field(default_factory=PlannerParams)
     mission: MissionParams = field(default_factory=MissionParams)
     name: str = "unnamed"
+    #: where targets are more likely (:mod:`companion.prior`); empty: nowhere in particular
+    prior: tuple[PriorRegion, ...] = ()
 
     @property
     def step_length(self) -> float:

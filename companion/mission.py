@@ -1,7 +1,8 @@
 """Mission files (TOML): what the vehicle knows before it starts.
 
-A mission file has one section per parameter table of :mod:`companion.config`
-plus an optional top-level ``name``. Ground truth (targets, obstacles) lives in
+A mission file has one section per parameter table of :mod:`companion.config`,
+an optional top-level ``name`` and optional ``[[prior]]`` regions
+(:mod:`companion.prior`). Ground truth (targets, obstacles) lives in
 a separate world file read only by the simulator (:mod:`sim_vehicle.world`).
 Every problem is reported as one :class:`~companion.params.ConfigError` line
 naming the file and the field: a missing or unreadable file, bytes that are
@@ -18,6 +19,7 @@ from typing import Any
 
 from companion.config import TABLES, MissionConfig
 from companion.params import ConfigError, from_mapping
+from companion.prior import parse_prior
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -67,6 +69,7 @@ def mission_from_dict(data: dict[str, Any], source: str = "mission") -> MissionC
     """Build a MissionConfig from parsed TOML; unknown sections are errors."""
     data = dict(data)
     name = data.pop("name", Path(source).stem)
+    prior = parse_prior(data.pop("prior", []), source)
     if not isinstance(name, str):
         raise ConfigError(source, "name", f"must be a string, got {name!r}")
     unknown = sorted(set(data) - set(TABLES))
@@ -78,7 +81,7 @@ def mission_from_dict(data: dict[str, Any], source: str = "mission") -> MissionC
         if not isinstance(section, dict):
             raise ConfigError(source, f"[{key}]", "must be a table")
         tables[key] = from_mapping(cls, section, f"{source} [{key}]")
-    cfg = MissionConfig(name=name, **tables)
+    cfg = MissionConfig(name=name, prior=prior, **tables)
     problem = cfg.problem()
     if problem is not None:
         raise ConfigError(source, *problem)

@@ -23,9 +23,11 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   it has been flown. At each decision the vehicle carries on along its lane
   while the next segment is not done; otherwise it goes to the entry of the
   run of not-done segments with the most probability left per metre
-  (``sum p`` of the run's unseen points, Eq. 16-17's map, over the distance to
-  its entry plus its length). With a uniform map that is the nearest long run;
-  with a prior (a map that starts uneven) the likely volume comes first. Once
+  (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
+  mission's prior density ``w``, :mod:`companion.prior`, over the distance to
+  its entry plus its length). Without a prior the next lane is the pattern's
+  next one with anything left (its nearer run); with one, the likely volume
+  comes first. Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most); the mission ends when every
@@ -40,6 +42,7 @@ from functools import lru_cache
 import numpy as np
 
 from companion.config import MissionConfig
+from companion.prior import density
 from companion.strategies.base import Searcher
 from companion.strategies.patterns import WaypointSearch
 
@@ -184,10 +187,12 @@ class TourSearch(Searcher):
         #: segment id (lane * n_seg + k) of every status-map sample point, in flat (cell, sample)
         self.segment_of = lane * self.n_seg + inner
         self.cell_of = np.repeat(cells, lattice.per_cell)
+        #: each sample point's weight in the probability left: the mission's prior density
+        self.weight = density(cfg.prior, points)
         self.size = np.bincount(self.segment_of, minlength=len(self.axes) * self.n_seg)
         self.flown = np.zeros(len(self.axes) * self.n_seg, dtype=bool)
-        #: the map started uneven (a prior): runs are chosen by probability per metre
-        self.prior = bool(np.ptp(self.maps.p) > 0)
+        #: with a prior, runs are chosen by probability per metre (else the pattern's order)
+        self.prior = bool(cfg.prior)
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
@@ -202,7 +207,7 @@ class TourSearch(Searcher):
         """(done, probability left) per segment, shaped (lanes, segments)."""
         unseen = ~self.maps.status.seen.reshape(-1)
         count = np.bincount(self.segment_of, weights=unseen, minlength=self.size.size)
-        mass = np.bincount(self.segment_of, weights=unseen * self.maps.p[self.cell_of],
+        mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
                            minlength=self.size.size)
         done = self.flown | (count <= (1.0 - DONE_FRACTION) * np.maximum(self.size, 1))
         shape = (len(self.axes), self.n_seg)
@@ -210,7 +215,8 @@ class TourSearch(Searcher):
 
     def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray, position: np.ndarray):
         """(score, lane, first segment, direction) of each way into each run of not-done
-        segments of ``lane``: probability left per metre of getting there and flying it."""
+        segments of ``lane``: probability left per metre of getting there and flying it with a
+        prior, else minus the metres (the nearer end of the run)."""
         row, k = done[lane], 0
         while k < self.n_seg:
             if row[k]:
@@ -219,11 +225,17 @@ class TourSearch(Searcher):
             end = k
             while end + 1 < self.n_seg and not row[end + 1]:
                 end += 1
-            length = float(self.bounds[end + 1] - self.bounds[k])
-            value = float(mass[lane, k:end + 1].sum())
-            for entry, first, direction in ((k, k, 1), (end + 1, end, -1)):
-                cost = float(np.linalg.norm(self._point(lane, entry) - position)) + length
-                yield (value / cost if self.prior else -cost, lane, first, direction)
+            # into the run at either end; with a prior also at any segment inside it, flying to
+            # the run's end from there (the likely part of a long run first)
+            starts = range(k, end + 1) if self.prior else (k,)
+            for j in starts:
+                for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
+                    lo, hi = min(first, last), max(first, last)
+                    entry = first if direction > 0 else first + 1
+                    cost = float(np.linalg.norm(self._point(lane, entry) - position)) + \
+                        float(self.bounds[hi + 1] - self.bounds[lo])
+                    value = float(mass[lane, lo:hi + 1].sum())
+                    yield (value / cost if self.prior else -cost, lane, first, direction)
             k = end + 1
 
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
