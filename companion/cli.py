@@ -106,6 +106,9 @@ def params_markdown() -> str:
         for name, default, units, rng, doc in describe(cls):
             out.append(f"| `{name}` | `{default}` | {units} | {rng} | {doc} |")
         out.append("")
+    from companion import prior
+
+    out += ["## [[prior]]", "", (prior.__doc__ or "").strip(), ""]
     return "\n".join(out)
 
 

@@ -1,7 +1,7 @@
 """Prior knowledge of where the targets are: weighted boxes and ellipsoids of a mission file.
 
-A mission file may carry any number of ``[[prior]]`` regions (at most
-:data:`MAX_REGIONS`), each a box (``lo``, ``hi``: NED m corners) or an
+A mission file may carry ``[[prior]]`` regions (at most 64,
+``MAX_REGIONS``), each a box (``lo``, ``hi``: NED m corners) or an
 ellipsoid (``centre``, ``radii``: NED m semi-axes) with a ``weight``: how much
 more likely a target is per unit volume there than in the rest of the area
 (weight 1). Where regions overlap the largest weight holds. Example, 80 % of
