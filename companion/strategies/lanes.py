@@ -245,26 +245,33 @@ class TourSearch(Searcher):
         detoured, self.detoured = self.detoured, False
         done, mass = self._left()
         lanes: list[int] = []
-        if self.course is not None:
+        open_lanes = [int(i) for i in np.flatnonzero(~done.all(axis=1))]
+        if self.prior:  # every way in is weighed at every segment end, going on along the lane too
+            lanes = open_lanes
+        elif self.course is not None:
             lane, k, direction = self.course
             nxt = k + direction
             if not detoured and 0 <= nxt < self.n_seg and not done[lane, nxt]:
                 self.course, self.entering = (lane, nxt, direction), False
                 return self._point(lane, nxt + (direction > 0))
-            lanes = [lane] if not done[lane].all() else []
-        if not lanes:
-            open_lanes = np.flatnonzero(~done.all(axis=1))
-            # no prior: the pattern's order (the next lane with something left); a prior: all
-            lanes = [int(i) for i in open_lanes] if self.prior else [int(i) for i in open_lanes[:1]]
+            # what is left of this lane, else the pattern's next lane with something left
+            lanes = [lane] if not done[lane].all() else open_lanes[:1]
+        else:
+            lanes = open_lanes[:1]
         best = max((e for lane in lanes for e in self._entries(lane, done, mass, position)),
                    default=None)
         if best is None:
             self.course = None
             return self._endgame(position)
         _, lane, first, direction = best
+        entry = self._point(lane, first + (direction < 0))
+        if self.prior and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
+            # going on along the lane, or next to its way in: no stop at the entry
+            self.course, self.entering = (lane, first, direction), False
+            return self._point(lane, first + (direction > 0))
         # the entry point first (nothing flown on the way there), then the segment's far end
         self.course, self.entering = (lane, first - direction, direction), True
-        return self._point(lane, first + (direction < 0))
+        return entry
 
     def _endgame(self, position: np.ndarray) -> np.ndarray | None:
         """Every segment done: the centre of the likeliest cell still at least as likely as the
