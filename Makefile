@@ -17,8 +17,10 @@ demo: $(STAMP)
 	$(PY) -m harness batch --mission missions/paper_7_1.mission.toml \
 	    --world missions/paper_7_1.world.toml --trials 1 --seed 1
 
+# two worker processes (pytest-xdist), a test module per worker at a time: most tests wait on
+# sockets and simulated time, so two run side by side on two cores
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadscope
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

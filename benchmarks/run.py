@@ -335,7 +335,7 @@ def mismatch(trials: int, workers: int) -> tuple[str, dict]:
 STRESS = [
     ("targets near all eight corners", "stress_corners.world.toml", 8, {}),
     ("dense obstacle field (27 spheres), 15 random targets", "stress_obstacles.world.toml", 15, {}),
-    ("no targets at all", "stress_empty.world.toml", 0, {}),
+    ("no targets at all", "stress_empty.world.toml", 0, {}),  # its mission: stress_empty
     ("Table 3, true pf 0.2 (believed 0.1)", "paper_table3.world.toml", 15,
      {"sonar": {"pf": 0.2}}),
     ("Table 3, true pd 0.7 (believed 0.9)", "paper_table3.world.toml", 15,

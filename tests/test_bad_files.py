@@ -31,7 +31,8 @@ MISSIONS = ROOT / "missions"
 SMALL = read_toml(MISSIONS / "small.mission.toml")
 SMALL_WORLD = MISSIONS / "small.world.toml"
 #: worlds whose mission has another name (the rest pair by name)
-PAIRS = {"fine_10m": "paper_7_1", "paper_table3_inner": "paper_table3"}
+PAIRS = {"fine_10m": "paper_7_1", "paper_table3_inner": "paper_table3",
+         "stress_corners": "paper_table3", "stress_obstacles": "paper_table3"}
 
 
 def _value(v: object) -> str:
