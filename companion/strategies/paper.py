@@ -35,7 +35,7 @@ __all__ = ["PaperSearch"]
 
 
 class PaperSearch(Searcher):
-    """Gain-function search (the paper's method, default strategy)."""
+    """Gain-function search (the paper's method, by name: ``--strategy paper``)."""
 
     name = "paper"
     #: how many gain decisions :attr:`decision_log` keeps (the oldest drop out)
