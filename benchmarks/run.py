@@ -506,17 +506,20 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
     return text, raw
 
 
-def _latency(mission: str, steps: int) -> dict:
+def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
     """Per-step latency of the core (map update + decision + planning) and runner speed."""
     cfg = _cfg(mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
-    searcher = STRATEGIES["paper"](cfg)
+    t0 = time.perf_counter()
+    searcher = STRATEGIES[strategy](cfg)
+    built = time.perf_counter() - t0
     t0 = time.perf_counter()
     rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
     wall = time.perf_counter() - t0
     core_ms = np.array(rec.core_seconds) * 1e3
     return {
         "cells": searcher.grid.n_cells,
+        "build_s": built,
         "steps": rec.steps,
         "core_p50_ms": float(np.percentile(core_ms, 50)),
         "core_p99_ms": float(np.percentile(core_ms, 99)),
@@ -526,15 +529,21 @@ def _latency(mission: str, steps: int) -> dict:
 
 
 def speed(steps: int) -> tuple[str, dict]:
-    raw = {"100 m": _latency("paper_7_1.mission.toml", steps),
-           "10 m": _latency("fine_10m.mission.toml", max(steps // 10, 300))}
-    lines = ["| cells | grid cells | steps timed | runner steps/s (sonar + core + kinematics) | "
-             "core p50 (ms) | core p99 (ms) | core max (ms) |", "|---|---|---|---|---|---|---|"]
+    raw = {f"{cells} `{strategy}`": _latency(mission, n, strategy)
+           for strategy in ("paper", "tour")
+           for cells, mission, n in (("100 m", "paper_7_1.mission.toml", steps),
+                                     ("10 m", "fine_10m.mission.toml", max(steps // 10, 300)))}
+    lines = ["| cells, strategy | grid cells | searcher built (s) | steps timed | runner steps/s "
+             "(sonar + core + kinematics) | core p50 (ms) | core p99 (ms) | core max (ms) |",
+             "|---|---|---|---|---|---|---|---|"]
     for k, v in raw.items():
-        lines.append(f"| {k} | {v['cells']:,} | {v['steps']} | {v['steps_per_s']:,.0f} | "
-                     f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
+        lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} | {v['steps']} | "
+                     f"{v['steps_per_s']:,.0f} | {v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | "
+                     f"{v['core_max_ms']:.1f} |")
     text = "\n".join([
-        "One core, section 7.1 world (seed 7), paper strategy. 'core' = map update + suspects + "
+        "One core, section 7.1 world (seed 7). 'searcher built': the strategy's set-up before the "
+        "first step (the tour's segment map: every sample point's lane and segment). "
+        "'core' = map update + suspects + "
         "decision + planning for one step (`Searcher.step`); runner = the whole in-process "
         "mission (mission executive, simulated sonar, autopilot and kinematics). Aim: >= 20,000 "
         "steps/s at 100 m cells, <= 10 ms per step at 10 m.",

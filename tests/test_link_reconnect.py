@@ -82,7 +82,8 @@ def test_the_search_goes_on_after_the_link_drops_and_comes_back(caplog, monkeypa
         on_step=on_step)
     out: list = []
     runner = threading.Thread(target=lambda: out.append(companion.run()), daemon=True)
-    with caplog.at_level(logging.INFO):
+    # the companion's loggers at INFO whatever an earlier test in this process set (a CLI's -q)
+    with caplog.at_level(logging.INFO, logger="companion"):
         runner.start()
         runner.join(timeout=60)
     for v in vehicles:
