@@ -66,7 +66,8 @@ def rig(tmp_path: Path) -> Iterator[tuple[Any, Any, subprocess.Popen]]:
 
 def test_scans_follow_the_external_autopilot(rig, tmp_path):
     ctl, sens, proc = rig
-    assert ctl.wait_heartbeat(timeout=15) is not None, "no autopilot through MAVProxy"
+    # MAVProxy takes seconds to start, more on a machine the other test worker keeps busy
+    assert ctl.wait_heartbeat(timeout=40) is not None, "no autopilot through MAVProxy"
     arm_guided(ctl)
     positions: dict[int, tuple[float, float, float]] = {}
     scans, heartbeats = [], []
