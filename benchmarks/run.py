@@ -41,6 +41,7 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -88,11 +89,11 @@ def _job(args: tuple) -> dict:
         return {"seed": seed, "strategy": strategy, "error": f"{type(exc).__name__}: {exc}"}
 
 
-def _run_many(jobs: list[tuple], workers: int) -> list[dict]:
+def _run_many(jobs: list[tuple], workers: int, job: Callable[[tuple], dict] = _job) -> list[dict]:
     if workers <= 1:
-        return [_job(j) for j in jobs]
+        return [job(j) for j in jobs]
     with ProcessPoolExecutor(workers) as pool:
-        return list(pool.map(_job, jobs, chunksize=1))
+        return list(pool.map(job, jobs, chunksize=1))
 
 
 def _ok(records: list[dict]) -> list[dict]:
@@ -410,12 +411,7 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
                                   ("`tour`, not told", "tour", False),
                                   ("`hexlanes`", "hexlanes", False),
                                   ("`paper`", "paper", False)):
-        jobs = [(s, strategy, told) for s in range(trials)]
-        if workers <= 1:
-            recs = [_prior_job(j) for j in jobs]
-        else:
-            with ProcessPoolExecutor(workers) as pool:
-                recs = list(pool.map(_prior_job, jobs, chunksize=1))
+        recs = _run_many([(s, strategy, told) for s in range(trials)], workers, _prior_job)
         raw[label] = recs
         per_target = [f for r in recs for f in r["found_steps"] if f is not None]
         missed = sum(f is None for r in recs for f in r["found_steps"])

@@ -271,12 +271,14 @@ class SampleLattice:
         """Number of sample points in one cell (``s**3``)."""
         return self.s**3
 
-    def sample_points(self, flat_cell: int) -> np.ndarray:
-        """NED positions (s**3, 3) of the sample points of one cell, in sample order."""
+    def sample_points(self, flat_cell: int | np.ndarray) -> np.ndarray:
+        """NED positions (s**3, 3) of the sample points of one cell, in sample order; of cells
+        ``flat_cell`` (n,), (n * s**3, 3) in flat (cell, sample) order, as the maps store them."""
         idx = self.grid.unflat(flat_cell)
         ax = (np.arange(self.s) + 0.5) * self.h
         sub = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
-        return self.grid.lo + idx * self.grid.cell + sub
+        corner = self.grid.lo + idx * self.grid.cell
+        return (corner[..., None, :] + sub).reshape(-1, 3)
 
     def _table(self, residue: tuple[int, int, int]) -> _Table:
         t = self._tables.get(residue)

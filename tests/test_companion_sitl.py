@@ -113,7 +113,7 @@ def _g32(v: float) -> float:
 def wire_model(strategy: str) -> type:
     """``strategy``'s searcher seeing and saying only what float32 MAVLink fields can carry."""
 
-    class WireModel(STRATEGIES[strategy]):  # type: ignore[valid-type,misc]
+    class WireModel(STRATEGIES[strategy]):
         name = f"{strategy}-wire"
 
         def __init__(self, cfg) -> None:

@@ -44,7 +44,7 @@ import numpy as np
 from companion.config import MissionConfig
 from companion.prior import density
 from companion.strategies.base import Searcher
-from companion.strategies.patterns import WaypointSearch
+from companion.strategies.patterns import WaypointSearch, layer_order
 
 __all__ = ["COVER_FRACTION", "covering_layout", "lane_rows", "HexLaneSearch", "TourSearch"]
 
@@ -136,8 +136,7 @@ def lane_order(cfg: MissionConfig, grid) -> list[np.ndarray]:
     rows = lane_rows(cfg, grid)
     start = np.asarray(cfg.area.start, dtype=float)
     first = int(np.argmin([abs(row[0][2] - start[2]) for row in rows]))
-    order = list(range(first, len(rows))) + list(range(first - 1, -1, -1))
-    return [lane for j, r in enumerate(order)
+    return [lane for j, r in enumerate(layer_order(len(rows), first))
             for lane in sorted(rows[r], key=lambda p: p[0], reverse=j % 2 == 1)]
 
 
@@ -175,10 +174,7 @@ class TourSearch(Searcher):
         self.bounds = np.linspace(e0, e1, self.n_seg + 1)
         lattice = self.sonar.lattice
         cells = np.arange(self.grid.n_cells)
-        ax = (np.arange(lattice.s) + 0.5) * lattice.h
-        sub = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
-        points = (self.grid.lo + self.grid.unflat(cells)[:, None, :] * self.grid.cell
-                  + sub[None, :, :]).reshape(-1, 3)
+        points = lattice.sample_points(cells)
         lane = np.empty(len(points), dtype=np.int64)
         for i in range(0, len(points), 65536):  # bounded memory on fine grids
             d2 = ((points[i:i + 65536, None, :][..., [0, 2]] - self.axes[None, :, :]) ** 2).sum(-1)
@@ -189,8 +185,10 @@ class TourSearch(Searcher):
         self.cell_of = np.repeat(cells, lattice.per_cell)
         #: each sample point's weight in the probability left: the mission's prior density
         self.weight = density(cfg.prior, points)
-        self.size = np.bincount(self.segment_of, minlength=len(self.axes) * self.n_seg)
-        self.flown = np.zeros(len(self.axes) * self.n_seg, dtype=bool)
+        size = np.bincount(self.segment_of, minlength=len(self.axes) * self.n_seg)
+        #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`)
+        self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
+        self.flown = np.zeros(size.size, dtype=bool)
         #: with a prior, runs are chosen by probability per metre (else the pattern's order)
         self.prior = bool(cfg.prior)
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
@@ -203,20 +201,24 @@ class TourSearch(Searcher):
         n, d = self.axes[lane]
         return np.array([n, self.bounds[boundary], d])
 
-    def _left(self) -> tuple[np.ndarray, np.ndarray]:
-        """(done, probability left) per segment, shaped (lanes, segments)."""
+    def _left(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(done, probability left) per segment, shaped (lanes, segments); the probability left
+        (cumulative along each lane, a leading 0) only with a prior, which alone weighs it."""
         unseen = ~self.maps.status.seen.reshape(-1)
-        count = np.bincount(self.segment_of, weights=unseen, minlength=self.size.size)
+        count = np.bincount(self.segment_of, weights=unseen, minlength=self.flown.size)
+        done = (self.flown | (count <= self.allowed)).reshape(len(self.axes), self.n_seg)
+        if not self.prior:
+            return done, None
         mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
-                           minlength=self.size.size)
-        done = self.flown | (count <= (1.0 - DONE_FRACTION) * np.maximum(self.size, 1))
-        shape = (len(self.axes), self.n_seg)
-        return done.reshape(shape), mass.reshape(shape)
+                           minlength=self.flown.size).reshape(done.shape)
+        return done, np.concatenate([np.zeros((len(mass), 1)), np.cumsum(mass, axis=1)], axis=1)
 
-    def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray, position: np.ndarray):
+    def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray | None,
+                 position: np.ndarray):
         """(score, lane, first segment, direction) of each way into each run of not-done
         segments of ``lane``: probability left per metre of getting there and flying it with a
-        prior, else minus the metres (the nearer end of the run)."""
+        prior (``mass``: cumulative, :meth:`_left`), else minus the metres (the nearer end of
+        the run)."""
         row, k = done[lane], 0
         while k < self.n_seg:
             if row[k]:
@@ -232,10 +234,10 @@ class TourSearch(Searcher):
                 for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
                     lo, hi = min(first, last), max(first, last)
                     entry = first if direction > 0 else first + 1
-                    cost = float(np.linalg.norm(self._point(lane, entry) - position)) + \
+                    cost = math.dist(self._point(lane, entry), position) + \
                         float(self.bounds[hi + 1] - self.bounds[lo])
-                    value = float(mass[lane, lo:hi + 1].sum())
-                    yield (value / cost if self.prior else -cost, lane, first, direction)
+                    score = -cost if mass is None else (mass[lane, hi + 1] - mass[lane, lo]) / cost
+                    yield (float(score), lane, first, direction)
             k = end + 1
 
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:

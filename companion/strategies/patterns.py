@@ -37,7 +37,7 @@ def _serpentine(rows: list[list[np.ndarray]]) -> list[np.ndarray]:
     return out
 
 
-def _layer_order(n: int, first: int) -> list[int]:
+def layer_order(n: int, first: int) -> list[int]:
     """Layers from the start's layer outwards: first..n-1 then first-1..0."""
     return list(range(first, n)) + list(range(first - 1, -1, -1))
 
@@ -47,7 +47,7 @@ def coverage_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
     m, n, k = grid.shape
     k0 = int(grid.ned_to_index(cfg.area.start)[2])
     pts: list[np.ndarray] = []
-    for j, layer in enumerate(_layer_order(k, k0)):
+    for j, layer in enumerate(layer_order(k, k0)):
         rows = [[grid.centre((a, b, layer)) for b in range(n)] for a in range(m)]
         if j % 2:
             rows = rows[::-1]
@@ -70,7 +70,7 @@ def lawnmower_waypoints(cfg: MissionConfig, grid, lane_end_margin: float = 20.0)
     start = np.asarray(cfg.area.start, dtype=float)
     first = int(np.argmin([abs(d - start[2]) for d in downs]))
     pts: list[np.ndarray] = []
-    for j, layer in enumerate(_layer_order(len(downs), first)):
+    for j, layer in enumerate(layer_order(len(downs), first)):
         order = norths if j % 2 == 0 else norths[::-1]
         rows = [[np.array([nn, e, downs[layer]]) for e in east] for nn in order]
         pts.extend(_serpentine(rows))
