@@ -11,6 +11,7 @@ from companion.config import MissionConfig
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
+    ENDGAME_VISITS,
     LANE_END_MARGIN,
     covering_layout,
     hexlane_waypoints,
@@ -79,3 +80,38 @@ def test_the_tour_ends_by_itself_in_an_empty_world_no_longer_than_the_lanes():
     assert tour.maps.coverage == 1.0
     # the same lanes, cut at segment ends (a step more at a segment end, at most)
     assert steps <= 1.01 * _fly(lanes, cfg, 5000, cfg.area.start)
+
+
+def test_once_every_segment_is_done_the_tour_goes_to_see_what_no_scan_saw():
+    cfg = _small()
+    t = TourSearch(cfg)
+    seen = t.maps.status.seen.reshape(-1)
+    seen[:] = True
+    t.face_seen[:] = True
+    gaps = np.array([0, len(seen) - 1])  # a point at each end of the volume never seen
+    seen[gaps] = False
+    t.flown[:] = True  # every segment flown
+    t.endgame_visits[:] = ENDGAME_VISITS  # and no cell left as likely as the prior unvisited
+    here = t.points[gaps[0]] + np.array([0.0, 0.0, 1.0])
+    goal = t.next_goal(0, here)
+    assert goal.tolist() == t.points[gaps[0]].tolist()  # the nearer gap first
+    t.goal = goal
+    far = np.asarray(cfg.area.start, dtype=float) + 150.0
+    assert not t.goal_reached(far)
+    seen[gaps[0]] = True  # seen from afar: reached without going there
+    assert t.goal_reached(far)
+    t.goal = t.next_goal(1, far)
+    assert t.goal.tolist() == t.points[gaps[1]].tolist()
+    assert t.next_goal(2, far) is None  # each gap is gone for once: then the maps are sure
+
+
+def test_a_face_point_is_seen_only_once_a_scan_had_the_face_beyond_it_in_range():
+    cfg = _small()
+    t = TourSearch(cfg)
+    t.maps.status.seen[:] = True  # every sample point in view of some scan...
+    t.flown[:] = True
+    t.endgame_visits[:] = ENDGAME_VISITS
+    goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
+    # ... but no scan reached the faces: the tour goes to see a point of the outer layer
+    assert goal is not None and t.seeking in set(t.face.tolist())
+    assert goal[1] in (t.points[:, 1].min(), t.points[:, 1].max())

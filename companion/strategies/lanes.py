@@ -25,13 +25,18 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   run of not-done segments with the most probability left per metre
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
-  its entry plus its length). Without a prior the next lane is the pattern's
-  next one with anything left (its nearer run); with one, the likely volume
-  comes first. Once
-  every segment is done, the cells still at least as likely as the prior (seen
-  too briefly for a suspect to form: a small area seen whole by the first scan)
-  are visited (``ENDGAME_VISITS`` times at most); the mission ends when every
-  target is confirmed or nothing likely is left.
+  its entry plus its length), among the segments the prior makes likelier,
+  while any of them is not done; then (and always without a prior) the next lane is the
+  pattern's next one with anything left (its nearer run). Lanes end
+  ``TOUR_END_MARGIN`` inside the east/west faces: the turns between lanes see
+  most of the face beyond. Once every segment is done, the end game: first the
+  cells still at least as likely as the prior (seen too briefly for a suspect to
+  form: a small area seen whole by the first scan), each visited
+  ``ENDGAME_VISITS`` times at most; then the sample points no scan has seen
+  (the gaps the done fraction and the short lane ends let through), each gone
+  for once, the one with the most unseen points within sonar range per metre
+  of getting there first, until it is seen. The mission ends when every target
+  is confirmed or nothing is left to see.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import numpy as np
 
 from companion.config import MissionConfig
 from companion.prior import density
-from companion.strategies.base import Searcher
+from companion.strategies.base import Searcher, StepInput, StepOutput
 from companion.strategies.patterns import WaypointSearch, layer_order
 
 __all__ = ["COVER_FRACTION", "covering_layout", "lane_rows", "HexLaneSearch", "TourSearch"]
@@ -52,7 +57,12 @@ COVER_FRACTION = 0.95
 """The coverage radius as a fraction of the sonar range R (see the module docstring)."""
 
 LANE_END_MARGIN = 20.0
-"""m: lanes end this far inside the east faces (the sonar sees the rest)."""
+"""m: the fixed pattern's lanes end this far inside the east/west faces (the sonar sees the
+rest from the lane end: sqrt(R^2 - 20^2) = 98 m of a 100 m sonar is beyond the coverage radius)."""
+
+TOUR_END_MARGIN = 50.0
+"""m: the tour's lanes end this far inside the east/west faces; the turns see most of the face
+beyond and the end game the rest (chosen on Table 3 seeds 0-9: 20, 40, 50, 60, 70, 80 m)."""
 
 DONE_FRACTION = 0.9
 """A tour segment is done once this fraction of its sample points has been seen."""
@@ -61,6 +71,7 @@ ENDGAME_VISITS = 2
 """Once every segment is done, cells still at least as likely as the prior are visited, each
 at most this often, before the tour gives up on the targets it has not found."""
 
+_SWEEP_CANDIDATES = 512  # unseen points the end game weighs as its next goal at most
 _LATTICE = 81  # points per side of the cross-section lattice the worst distance is measured on
 
 
@@ -124,9 +135,9 @@ def lane_rows(cfg: MissionConfig, grid) -> list[list[np.ndarray]]:
     return [[np.array([lo[0] + n, 0.0, lo[2] + d]) for n, d in row] for row in layout]
 
 
-def _lane_ends(grid) -> tuple[float, float]:
+def _lane_ends(grid, margin: float) -> tuple[float, float]:
     lo, hi = float(grid.lo[1]), float(grid.hi[1])
-    margin = min(LANE_END_MARGIN, (hi - lo) / 2)
+    margin = min(margin, (hi - lo) / 2)
     return lo + margin, hi - margin
 
 
@@ -142,7 +153,7 @@ def lane_order(cfg: MissionConfig, grid) -> list[np.ndarray]:
 
 def hexlane_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
     """Lane ends of the covering layout in :func:`lane_order`, each lane the other way."""
-    east = _lane_ends(grid)
+    east = _lane_ends(grid, LANE_END_MARGIN)
     pts: list[np.ndarray] = []
     for i, lane in enumerate(lane_order(cfg, grid)):
         pts.extend(np.array([lane[0], e, lane[2]]) for e in (east[::-1] if i % 2 else east))
@@ -168,7 +179,7 @@ class TourSearch(Searcher):
     def __init__(self, cfg: MissionConfig) -> None:
         super().__init__(cfg)
         self.axes = np.array([[a[0], a[2]] for a in lane_order(cfg, self.grid)])  # north, down
-        e0, e1 = _lane_ends(self.grid)
+        e0, e1 = _lane_ends(self.grid, TOUR_END_MARGIN)
         self.n_seg = max(1, math.ceil((e1 - e0) / cfg.area.cell))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
         self.bounds = np.linspace(e0, e1, self.n_seg + 1)
@@ -189,28 +200,68 @@ class TourSearch(Searcher):
         #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
         self.flown = np.zeros(size.size, dtype=bool)
-        #: with a prior, runs are chosen by probability per metre (else the pattern's order)
-        self.prior = bool(cfg.prior)
+        #: sample points a prior makes likelier than the least likely (see :meth:`_left`)
+        self.raised = self.weight > self.weight.min()
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
         self.entering = False
         self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
+        self.points = points
+        # the outermost east/west layer of points stands for the volume out to its face, which
+        # short lane ends do not always see: such a point counts as seen once a scan was in
+        # range of its foot on the face
+        east = points[:, 1]
+        outer = np.isclose(east, east.min()) | np.isclose(east, east.max())
+        self.face = np.flatnonzero(outer)
+        self.feet = points[self.face].copy()
+        middle = (self.grid.lo[1] + self.grid.hi[1]) / 2
+        self.feet[:, 1] = np.where(east[self.face] < middle, self.grid.lo[1], self.grid.hi[1])
+        self.face_seen = np.zeros(len(self.face), dtype=bool)
+        #: sample points the end game has gone to see (each once); the one it is going to
+        self.sought = np.zeros(len(points), dtype=bool)
+        self.seeking: int | None = None
+
+    def step(self, inp: StepInput) -> StepOutput:
+        out = super().step(inp)  # validates the input before anything changes
+        scan, r = inp.scan, self.sonar.range
+        if scan is not None and min(scan.position[1] - self.grid.lo[1],
+                                    self.grid.hi[1] - scan.position[1]) <= r:  # a face in range
+            left = np.flatnonzero(~self.face_seen)
+            self.face_seen[left[np.linalg.norm(self.feet[left] - scan.position, axis=1) <= r]] = True
+        return out
+
+    def _unseen_points(self) -> np.ndarray:
+        """(n,) bool: the status map's unseen sample points, and face points whose foot no scan
+        has had in range."""
+        unseen = ~self.maps.status.seen.reshape(-1)
+        unseen[self.face[~self.face_seen]] = True
+        return unseen
 
     def _point(self, lane: int, boundary: int) -> np.ndarray:
         n, d = self.axes[lane]
         return np.array([n, self.bounds[boundary], d])
 
     def _left(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """(done, probability left) per segment, shaped (lanes, segments); the probability left
-        (cumulative along each lane, a leading 0) only with a prior, which alone weighs it."""
-        unseen = ~self.maps.status.seen.reshape(-1)
+        """(done, probability left) per segment, shaped (lanes, segments).
+
+        While some segment not done keeps more than its allowance of unseen points the prior
+        makes likelier than the least likely (:attr:`raised`), only such segments count as
+        not done and the probability left (cumulative along each lane, a leading 0) weighs
+        the runs: the likely volume first. Otherwise (always without a prior) the probability
+        left is None and the rest is flown in the pattern's order."""
+        unseen = self._unseen_points()
         count = np.bincount(self.segment_of, weights=unseen, minlength=self.flown.size)
-        done = (self.flown | (count <= self.allowed)).reshape(len(self.axes), self.n_seg)
-        if not self.prior:
-            return done, None
+        done = self.flown | (count <= self.allowed)
+        if not self.raised.any():
+            return done.reshape(len(self.axes), self.n_seg), None
+        likely = np.bincount(self.segment_of, weights=unseen & self.raised,
+                             minlength=self.flown.size) > self.allowed
+        if not (likely & ~done).any():
+            return done.reshape(len(self.axes), self.n_seg), None
         mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
-                           minlength=self.flown.size).reshape(done.shape)
+                           minlength=self.flown.size).reshape(len(self.axes), self.n_seg)
+        done = (done | ~likely).reshape(mass.shape)
         return done, np.concatenate([np.zeros((len(mass), 1)), np.cumsum(mass, axis=1)], axis=1)
 
     def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray | None,
@@ -229,7 +280,7 @@ class TourSearch(Searcher):
                 end += 1
             # into the run at either end; with a prior also at any segment inside it, flying to
             # the run's end from there (the likely part of a long run first)
-            starts = range(k, end + 1) if self.prior else (k,)
+            starts = (k,) if mass is None else range(k, end + 1)
             for j in starts:
                 for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
                     lo, hi = min(first, last), max(first, last)
@@ -248,7 +299,7 @@ class TourSearch(Searcher):
         done, mass = self._left()
         lanes: list[int] = []
         open_lanes = [int(i) for i in np.flatnonzero(~done.all(axis=1))]
-        if self.prior:  # every way in is weighed at every segment end, going on along the lane too
+        if mass is not None:  # every way in is weighed at every segment end, going on along it too
             lanes = open_lanes
         elif self.course is not None:
             lane, k, direction = self.course
@@ -267,7 +318,7 @@ class TourSearch(Searcher):
             return self._endgame(position)
         _, lane, first, direction = best
         entry = self._point(lane, first + (direction < 0))
-        if self.prior and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
+        if mass is not None and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
             # going on along the lane, or next to its way in: no stop at the entry
             self.course, self.entering = (lane, first, direction), False
             return self._point(lane, first + (direction > 0))
@@ -275,18 +326,48 @@ class TourSearch(Searcher):
         self.course, self.entering = (lane, first - direction, direction), True
         return entry
 
+    def goal_reached(self, position: np.ndarray) -> bool:
+        """Reached as usual, or, going to see an unseen sample point, once it has been seen
+        (a face point: once a scan had its foot in range too)."""
+        k = self.seeking
+        if k is not None and self.maps.status.seen.reshape(-1)[k]:
+            i = int(np.searchsorted(self.face, k))
+            if i == len(self.face) or self.face[i] != k or self.face_seen[i]:
+                return True
+        return super().goal_reached(position)
+
     def _endgame(self, position: np.ndarray) -> np.ndarray | None:
         """Every segment done: the centre of the likeliest cell still at least as likely as the
         prior (contacts raised it, no suspect formed yet), discounted by distance as the paper
-        strategy's watchdog does; None when there is none (the maps are sure)."""
+        strategy's watchdog does; then each sample point never seen (the gaps the done fraction
+        let through), nearest first, until it is seen; None when there is none (the maps are
+        sure)."""
+        self.seeking = None
         p = self.maps.p
         likely = (p >= self.cfg.probability.p0) & (self.endgame_visits < ENDGAME_VISITS)
         likely &= ~self.maps.confirmed
         if not likely.any():
-            return None
+            return self._unseen(position)
         cells = np.flatnonzero(likely)
         centres = self.grid.centre(self.grid.unflat(cells))
         d = np.linalg.norm(centres - position, axis=1)
         k = int(np.argmax(p[cells] / (1.0 + d / (2.0 * self.sonar.range))))
         self.endgame_visits[cells[k]] += 1
         return centres[k]
+
+    def _unseen(self, position: np.ndarray) -> np.ndarray | None:
+        """The unseen sample point (not yet gone for) with the most unseen points within sonar
+        range of it per metre of getting there (at most ``_SWEEP_CANDIDATES`` weighed, against
+        at most eight times as many)."""
+        left = np.flatnonzero(self._unseen_points() & ~self.sought & ~self.maps.confirmed[self.cell_of])
+        if not left.size:
+            return None
+        cand = left[::-(-left.size // _SWEEP_CANDIDATES)]
+        pool = left[::-(-left.size // (8 * _SWEEP_CANDIDATES))]
+        r = self.sonar.range
+        near = np.count_nonzero(np.linalg.norm(self.points[cand, None, :] - self.points[None, pool, :],
+                                               axis=2) <= r, axis=1)
+        score = near / (np.linalg.norm(self.points[cand] - position, axis=1) + r)
+        k = int(cand[np.argmax(score)])
+        self.sought[k], self.seeking = True, k
+        return self.points[k]
