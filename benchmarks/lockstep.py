@@ -1,0 +1,305 @@
+"""Lockstep speed of the two processes over loopback UDP, and the command lines' start-up.
+
+    python benchmarks/lockstep.py            # prints both results sections (markdown)
+    python benchmarks/lockstep.py lockstep   # one of them
+
+``lockstep``: ``python -m companion run --lockstep`` against ``python -m sim_vehicle
+--lockstep`` on ``missions/small`` (300 m cube, 100 m cells; vehicle seed fixed), clean
+loopback UDP, the processes started as ``harness up`` starts them. Steps/s is the
+mission's steps over the wall time between the first and the last sonar scan in the
+companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
+it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
+step each way, by type. One more mission runs both processes under ``cProfile`` for the
+breakdown of each one's loop per step: waiting for the other (in ``select``), reading and
+decoding, acting on what was read, encoding and sending, and, of the companion, the
+search core (``Searcher.step``), of the vehicle, the sonar and the safety checks. The
+profiler slows both (its figures are per step, for the shares, not the speed). Each
+mission's result (steps, end, targets, path, the vehicle's final position) is kept, so a
+change of the link can be checked not to change the mission.
+
+``startup``: wall time and peak RSS (``os.wait4`` of the child) of each command of
+:data:`COMMANDS`, best of ``STARTS`` runs, after one run that writes the byte-code cache
+(into a scratch ``PYTHONPYCACHEPREFIX``: this machine's environment may forbid writing
+``__pycache__``, and a fresh compile of the 34,000-line dialect module is not what a user
+waits for once installed).
+"""
+
+from __future__ import annotations
+
+import cProfile  # noqa: F401  (run as ``python -m cProfile``; imported to fail early without it)
+import os
+import pstats
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+MISSIONS = ROOT / "missions"
+MISSION = "small"
+SEED = 1
+ROUNDS = 3
+STARTS = 5
+COMPANION_COMPONENT = 191
+#: the commands timed by ``startup`` (after ``python``)
+COMMANDS: dict[str, tuple[str, ...]] = {
+    "python -m companion --help": ("-m", "companion", "--help"),
+    "python -m companion run --help": ("-m", "companion", "run", "--help"),
+    "python -m sim_vehicle --help": ("-m", "sim_vehicle", "--help"),
+    "python -m harness --help": ("-m", "harness", "--help"),
+    'python -c "import companion.cli"': ("-c", "import companion.cli"),
+}
+
+
+# --- the telemetry log --------------------------------------------------------------------
+
+def read_tlog(path: Path) -> list[tuple[int, int, int]]:
+    """(unix µs, source component, message id) of every frame of the ``.tlog`` at ``path``."""
+    data = path.read_bytes()
+    out, i = [], 0
+    while i + 8 < len(data):
+        (stamp,) = struct.unpack_from(">Q", data, i)
+        magic, n = data[i + 8], data[i + 9]
+        if magic == 0xFD:  # MAVLink 2: 10-byte header, CRC, optional 13-byte signature
+            comp = data[i + 14]
+            msgid = data[i + 15] | data[i + 16] << 8 | data[i + 17] << 16
+            size = 12 + n + (13 if data[i + 10] & 1 else 0)
+        else:  # MAVLink 1: 6-byte header, CRC
+            comp, msgid, size = data[i + 12], data[i + 13], 8 + n
+        out.append((stamp, comp, msgid))
+        i += 8 + size
+    return out
+
+
+def _names() -> dict[int, str]:
+    from companion.dialect import mavlink
+
+    return {i: c.msgname for i, c in mavlink.mavlink_map.items()}
+
+
+def log_figures(path: Path) -> dict:
+    """Steps/s of the loop and the messages per step each way (see the module docstring)."""
+    frames = read_tlog(path)
+    names = _names()
+    scan_id = next(i for i, n in names.items() if n == "AUV_SONAR_SCAN")
+    scans = [t for t, c, m in frames if m == scan_id and c != COMPANION_COMPONENT]
+    steps = len(scans) - 1
+    span = (scans[-1] - scans[0]) / 1e6
+    first, last = scans[0], scans[-1]
+    inside = [(c, m) for t, c, m in frames if first <= t < last]
+    sent = Counter(names.get(m, str(m)) for c, m in inside if c == COMPANION_COMPONENT)
+    got = Counter(names.get(m, str(m)) for c, m in inside if c != COMPANION_COMPONENT)
+    per = max(steps, 1)
+    return {"scans": steps + 1, "loop_s": round(span, 3), "steps_per_s": round(steps / span, 1),
+            "to_vehicle_per_step": round(sum(sent.values()) / per, 2),
+            "to_companion_per_step": round(sum(got.values()) / per, 2),
+            "to_vehicle": {k: round(v / per, 2) for k, v in sent.most_common()},
+            "to_companion": {k: round(v / per, 2) for k, v in got.most_common()}}
+
+
+# --- one mission --------------------------------------------------------------------------
+
+def _free_port() -> int:
+    from harness.links import free_udp_port
+
+    return free_udp_port()
+
+
+def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
+            seed: int = SEED, timeout: float = 600.0) -> dict:
+    """One lockstep mission of the two processes; its figures (module docstring)."""
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    port = _free_port()
+    prof = (lambda name: ("-m", "cProfile", "-o", str(out / f"{name}.prof"))) if profile \
+        else (lambda name: ())
+    files = MISSIONS / f"{mission_name}.mission.toml", MISSIONS / f"{mission_name}.world.toml"
+    companion = [sys.executable, *prof("companion"), "-m", "companion", "run",
+                 "--mission", str(files[0]), "--connect", f"udpin:127.0.0.1:{port}", "--lockstep",
+                 "--tlog", str(out / "companion.tlog"), "--json", str(out / "companion.json"),
+                 "--timeout", "20", "--quiet"]
+    vehicle = [sys.executable, *prof("vehicle"), "-m", "sim_vehicle", "--mission", str(files[0]),
+               "--world", str(files[1]), "--seed", str(seed), "--lockstep",
+               "--connect", f"udpout:127.0.0.1:{port}", "--report", str(out / "vehicle.json")]
+    t0 = time.monotonic()
+    with (out / "companion.err").open("w") as c_err, (out / "vehicle.err").open("w") as v_err:
+        comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=c_err)
+        veh = subprocess.Popen(vehicle, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=v_err)
+        try:
+            comp.wait(timeout)
+        finally:
+            wall = time.monotonic() - t0
+            for p in (comp, veh):
+                if p.poll() is None:
+                    p.terminate()  # the vehicle writes its report (and its profile)
+                    p.wait(30)
+    c = json.loads((out / "companion.json").read_text())
+    v = json.loads((out / "vehicle.json").read_text())
+    result = {"steps": c["steps"], "end": c["end"], "targets": c["targets_confirmed"],
+              "path_m": c["path_m"], "vehicle_steps": v["steps"],
+              "final_position": [round(x, 3) for x in v["final_position"]],
+              "collisions": v["collisions"], "wall_s": round(wall, 2)}
+    result |= log_figures(out / "companion.tlog")
+    if profile:
+        result["profile"] = {"companion": breakdown(out / "companion.prof", COMPANION_PARTS),
+                             "vehicle": breakdown(out / "vehicle.prof", VEHICLE_PARTS)}
+        for k in result["profile"].values():
+            for part in k:
+                k[part] = round(k[part] * 1e3 / max(c["steps"], 1), 3)  # ms per step
+    return result
+
+
+# --- profiles -----------------------------------------------------------------------------
+
+#: (part, file suffix, function name, how): "cum" counts the function's cumulative time, "tot"
+#: its own; the loop is the first row, each later row is taken out of "other" (the loop's rest)
+COMPANION_PARTS = (
+    ("loop", "companion/executive/executive.py", "run", "cum"),
+    ("waiting (select)", "~", "<built-in method select.select>", "tot"),
+    ("search core", "companion/strategies/base.py", "step", "cum"),
+    ("read + decode", "companion/link/transport.py", "drain", "cum"),
+    ("act on messages", "companion/executive/mavlink.py", "_on_message", "cum"),
+    ("encode + send", "pymavlink/mavutil.py", "write", "cum"),
+)
+VEHICLE_PARTS = (
+    ("loop", "sim_vehicle/mavlink/runner.py", "run_vehicle", "cum"),
+    ("waiting (select)", "~", "<built-in method select.select>", "tot"),
+    ("sonar scan", "sim_vehicle/mavlink/sensors.py", "scan", "cum"),
+    ("read + decode", "companion/link/transport.py", "drain", "cum"),
+    ("act on messages", "sim_vehicle/mavlink/nodes.py", "handle", "cum"),
+    ("encode + send", "pymavlink/mavutil.py", "write", "cum"),
+    ("safety checks", "sim_vehicle/mavlink/simulation.py", "check_safety", "cum"),
+)
+
+
+def breakdown(path: Path, parts: tuple[tuple[str, str, str, str], ...]) -> dict[str, float]:
+    """Seconds of each part of ``parts`` in the profile at ``path``, and ``other``.
+
+    "read + decode" counts the select inside it as waiting, not reading."""
+    stats = pstats.Stats(str(path)).stats  # type: ignore[attr-defined]
+    found: dict[str, float] = {}
+    for name, suffix, func, how in parts:
+        total = 0.0
+        for (file, _line, fn), (_cc, _nc, tt, ct, _callers) in stats.items():
+            if fn == func and file.endswith(suffix):
+                total += tt if how == "tot" else ct
+        found[name] = total
+    if "read + decode" in found:  # less the select calls inside it (the vehicle's wait)
+        for (_file, _line, fn), (_cc, _nc, _tt, _ct, callers) in stats.items():
+            if fn == "<built-in method select.select>":
+                found["read + decode"] -= sum(
+                    call[3] for (cf, _cl, cfn), call in callers.items()
+                    if cfn == "drain" and cf.endswith("transport.py"))
+    found["other"] = found["loop"] - sum(v for k, v in found.items() if k != "loop")
+    return found
+
+
+def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
+    """The ``lockstep`` results section (markdown) and its raw figures."""
+    raw: dict = {"runs": [], "load": [os.getloadavg()[0]]}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            raw["runs"].append(mission(Path(tmp) / f"run{r}"))
+        raw["profiled"] = mission(Path(tmp) / "profiled", profile=True)
+    raw["load"].append(os.getloadavg()[0])
+    best = max(raw["runs"], key=lambda r: r["steps_per_s"])
+    same = all(_outcome(r) == _outcome(best) for r in [*raw["runs"], raw["profiled"]])
+    raw["best"] = best
+    prof = raw["profiled"]["profile"]
+    rows = []
+    for proc in ("companion", "vehicle"):
+        p = prof[proc]
+        rows.append(f"| {proc} | {p['loop']:.2f} | " + " | ".join(
+            f"{p[k]:.2f}" if k in p else "-" for k in (
+                "waiting (select)", "read + decode", "act on messages", "encode + send")) +
+            f" | {p.get('search core', p.get('sonar scan', 0.0)):.2f} | "
+            f"{p.get('safety checks', 0.0):.2f} | {p['other']:.2f} |")
+    types = ", ".join(f"{k} {v:g}" for k, v in best["to_companion"].items())
+    back = ", ".join(f"{k} {v:g}" for k, v in best["to_vehicle"].items())
+    text = "\n".join([
+        f"`python -m companion run --lockstep` against `python -m sim_vehicle --lockstep`, "
+        f"`missions/{MISSION}` (300 m cube, 100 m cells, 3 targets), vehicle seed {SEED}, clean "
+        "loopback UDP, the two processes taking turns. Steps/s: the mission's steps over the wall "
+        "time from its first to its last sonar scan in the companion's telemetry log (start-up "
+        f"and engaging excluded); best of {rounds} missions (load average "
+        f"{raw['load'][0]:.1f} at the start, {raw['load'][1]:.1f} at the end, on "
+        f"{os.cpu_count()} cores shared with other processes). "
+        f"Every mission {'ended the same' if same else 'did NOT end the same'}: "
+        f"{best['steps']} steps, {best['end']}, {best['targets']}/3 targets, path "
+        f"{best['path_m']} m.",
+        "",
+        "| lockstep steps/s | loop wall (s) | whole run wall, start-up included (s) | "
+        "messages per step to the companion | to the vehicle |",
+        "|---|---|---|---|---|",
+        f"| {best['steps_per_s']:,.0f} | {best['loop_s']:.2f} | {best['wall_s']:.1f} | "
+        f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
+        "",
+        f"Per step, to the companion: {types}. To the vehicle: {back}.",
+        "",
+        "Where each process's loop spends a step (ms per step under `cProfile`, which slows "
+        "both; one more mission): waiting is the other process's turn (and the wake-ups).",
+        "",
+        "| process | loop | waiting (select) | read + decode | act on messages | "
+        "encode + send | search core / sonar | safety checks | other |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *rows])
+    return text, raw
+
+
+def _outcome(r: dict) -> tuple:
+    return r["steps"], r["end"], r["targets"], r["path_m"], r["final_position"]
+
+
+# --- start-up -----------------------------------------------------------------------------
+
+def _start(args: tuple[str, ...], env: dict[str, str]) -> tuple[float, float]:
+    """Wall s and peak RSS (MiB) of one run of ``python ARGS``."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _pid, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"python {' '.join(args)} exited {proc.returncode}")
+    return wall, usage.ru_maxrss / 1024.0  # KiB on Linux
+
+
+def startup_section(starts: int = STARTS) -> tuple[str, dict]:
+    """The ``startup`` results section (markdown) and its raw figures."""
+    raw: dict = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = cache
+        for label, args in COMMANDS.items():
+            _start(args, env)  # writes the byte-code cache
+            runs = [_start(args, env) for _ in range(starts)]
+            raw[label] = {"wall_s": round(min(w for w, _ in runs), 3),
+                          "wall_median_s": round(statistics.median(w for w, _ in runs), 3),
+                          "rss_mib": round(min(m for _, m in runs), 1)}
+    rows = [f"| `{label}` | {r['wall_s']:.3f} | {r['wall_median_s']:.3f} | {r['rss_mib']:.0f} |"
+            for label, r in raw.items()]
+    text = "\n".join([
+        f"Each command run {starts} times after one run that wrote its byte-code cache; wall "
+        "time from start to exit and the peak resident set of the process (`os.wait4`). "
+        f"Load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} shared cores.",
+        "",
+        "| command | best wall (s) | median wall (s) | peak RSS (MiB) |",
+        "|---|---|---|---|",
+        *rows])
+    return text, raw
+
+
+SECTIONS = {"lockstep": lockstep_section, "startup": startup_section}
+
+if __name__ == "__main__":
+    for name in sys.argv[1:] or list(SECTIONS):
+        print(SECTIONS[name]()[0])
+        print()
