@@ -86,6 +86,18 @@ flown — as long as the vehicle is tracking: its position within
 stopped it, a command was not flown) it plans from the position itself. In
 lockstep the vehicle waits for each answer, so there is no latency.
 
+**Streams in lockstep.** A lockstep vehicle sends its telemetry in one burst
+per step, after the answer; nothing of it can be acted on before the next
+scan. So a lockstep companion asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, once
+connected) for the position, attitude and global position streams
+(:data:`LOCKSTEP_STREAMS`) once per planner step instead of the software
+vehicle's 4 Hz: each step then carries about half the messages (measured on
+``missions/small``: 18.4 -> 9.7 to the companion). The search does not
+change: the planner and the map use the scan's own pose, the step's yaw is
+the same in every report of a step, and the watchdog's pose age stays
+below a step. A vehicle that refuses (or does not stream one) keeps its
+rates; that is said in the log.
+
 **Setpoints** carry velocity feed-forward (type_mask 0x0DC0): the planned
 position at the end of the coming step, with the step's planned velocity
 (``(setpoint - position) / [planner] step``). A real ArduSub then follows one
@@ -192,6 +204,9 @@ FEED_FORWARD_HORIZON = 3.0
 #: wall s: in lockstep, a step the vehicle keeps asking for (its scan comes again and again) that
 #: yields no observation this long is a stuck exchange: said, and the scan assembly resynced
 LOCKSTEP_STUCK = 3.0
+#: the streams a lockstep companion asks for once per planner step (see the module docstring)
+LOCKSTEP_STREAMS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,
+                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
 #: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
 #: one that never answers does not hear us: a signing key or a one-way link)
 ENGAGE_UNANSWERED = 3
@@ -482,6 +497,8 @@ class MavlinkBackend:
         cmd.heartbeat()
         for name, value in o.params:
             cmd.param_set(name=name, value=value, timeout=o.timeout)
+        if o.lockstep:
+            self._step_streams(cmd)
         self._position_deadline = time.monotonic() + o.timeout
         try:
             self.link.wait_for(lambda _m: self.position_ready, o.timeout, "position estimate")
@@ -489,6 +506,15 @@ class MavlinkBackend:
             self.say("companion: no position estimate from the vehicle yet", Severity.INFO)
         self._engage()
         self._last_rx = time.monotonic()
+
+    def _step_streams(self, cmd: Commands) -> None:
+        """Lockstep: :data:`LOCKSTEP_STREAMS` once per planner step (see the module docstring)."""
+        for msg_id in LOCKSTEP_STREAMS:
+            try:
+                cmd.set_message_interval(message_id=msg_id, interval=self.cfg.planner.step,
+                                         timeout=self.opts.timeout)
+            except (CommandDenied, LinkTimeout) as exc:
+                log.warning("vehicle keeps its rate of message %d: %s", msg_id, exc)
 
     def _engage(self) -> None:
         """GUIDED and armed, when the vehicle can take them (see the module docstring)."""
@@ -542,6 +568,8 @@ class MavlinkBackend:
             if self.scans:
                 return self._observation(self.scans.popleft())
             msgs = self.link.pump(0.05)
+            if self.opts.lockstep:
+                self.link.cork()  # until this step is answered (Transport: corked output)
             self.rejections.flush()
             self._carry_out()
             if msgs:
@@ -601,6 +629,7 @@ class MavlinkBackend:
         """Send a step's answer and keep it: in lockstep it is sent again when the vehicle asks
         again (its scan comes a second time: our answer was lost) or the link goes quiet."""
         send()
+        self.link.flush()
         self._last_answer, self._answered_ms = send, time_ms
         self._asked = None
         self._answered_wall = time.monotonic()
@@ -709,6 +738,7 @@ class MavlinkBackend:
         the next step's scan.
         """
         self._commands().step_done(time_ms=self.cache.now_ms or 0)
+        self.link.flush()
 
     def _flush_stale_scan(self, quiet: bool) -> None:
         """Finish scans whose contacts are overdue (see the module docstring)."""

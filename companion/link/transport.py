@@ -7,6 +7,16 @@ receives with :meth:`Transport.pump`, which routes what it hears onwards and
 hands each decoded message addressed to us to the registered listeners (the
 cache, the process) before returning them.
 
+**Corked output.** After :meth:`Transport.cork`, what is sent is held, per
+link, and written in as few writes as will carry it (each at most
+:data:`BURST_BYTES`: one UDP datagram within a 1500-byte MTU) at the next
+:meth:`Transport.flush` or :meth:`Transport.pump`, whichever comes first;
+nothing waits longer than until the transport next looks for input. A
+lockstep companion corks from the moment it has heard a step's scan until it
+has answered it, so the step's heartbeat, status values and answer reach the
+vehicle as one datagram and wake it once (a MAVLink receiver reads a datagram
+as a byte stream of frames).
+
 The ``.tlog`` is the standard telemetry-log format that ``mavlogdump.py``,
 MAVExplorer and MAVProxy read: per packet an 8-byte big-endian timestamp in
 microseconds, then the raw MAVLink packet. The timestamp is the companion's
@@ -55,7 +65,8 @@ from companion.dialect import connect, mavlink
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
-__all__ = ["Transport", "Listener", "drain", "split_url", "keep_old_log", "REOPEN_BACKOFF"]
+__all__ = ["Transport", "Listener", "drain", "split_url", "keep_old_log", "REOPEN_BACKOFF",
+           "BURST_BYTES"]
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +75,8 @@ _NETWORK = ("udp", "tcp", "uds:", "unix:", "ws")
 #: wall s before reopening a dead link: the first delay, doubled after each failed attempt up
 #: to the second
 REOPEN_BACKOFF = (0.5, 30.0)
+#: bytes: the most one write of corked output carries (a UDP payload within a 1500-byte MTU)
+BURST_BYTES = 1472
 
 
 def drain(conn: Any, timeout: float) -> list[Any]:
@@ -197,6 +210,7 @@ class Transport:
         self.routes: dict[tuple[int, int], int] = {}
         self.sent = self.received = self.forwarded = 0
         self.reopened = 0
+        self._held: dict[int, bytearray] | None = None  # corked: the frames held per link
 
     def _open(self, url: str, **kwargs: Any) -> Any:
         """One pymavlink connection to ``url`` as our system and component, signing as set; a
@@ -294,8 +308,28 @@ class Transport:
             self._write(i, frame)
 
     def _write(self, i: int, frame: bytes) -> None:
-        if i not in self.down:
+        if i in self.down:
+            return
+        if self._held is None:
             self.links[i].write(frame)
+            return
+        held = self._held.setdefault(i, bytearray())
+        if len(held) + len(frame) > BURST_BYTES:
+            self.links[i].write(bytes(held))
+            held.clear()
+        held += frame
+
+    def cork(self) -> None:
+        """Hold what is sent from now on until :meth:`flush` or :meth:`pump` (module docstring)."""
+        if self._held is None:
+            self._held = {}
+
+    def flush(self) -> None:
+        """Write everything held since :meth:`cork` and stop holding."""
+        held, self._held = self._held, None
+        for i, frames in (held or {}).items():
+            if frames and i not in self.down:
+                self.links[i].write(bytes(frames))
 
     def _for_us(self, msg: Any) -> bool:
         system, component = _target(msg)
@@ -320,7 +354,8 @@ class Transport:
     def pump(self, timeout: float) -> list[Any]:
         """Wait at most ``timeout`` wall seconds for data on any link; route everything heard;
         dispatch and return the messages for us. Dead links are reopened when due and closed
-        when found dead (see the module docstring)."""
+        when found dead (see the module docstring). Anything held is written first."""
+        self.flush()
         self._reopen_due()
         live = [(i, link) for i, link in enumerate(self.links) if i not in self.down]
         if timeout > 0:
@@ -358,7 +393,8 @@ class Transport:
         raise LinkTimeout(f"no {what} within {timeout:g} s on {self.url}")
 
     def close(self) -> None:
-        """Close the connections and the log."""
+        """Write anything held, close the connections and the log."""
+        self.flush()
         for i, link in enumerate(self.links):
             if i not in self.down:
                 link.close()

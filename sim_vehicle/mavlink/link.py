@@ -2,10 +2,20 @@
 
 Each component (autopilot, sensors) gets its own encoder
 (:meth:`Link.encoder`) with its own component id and sequence numbers, writing
-to its link's connection, or through a :class:`DelayedWriter` that holds the
-frames back on a :class:`~.delay.DelayLine`. :meth:`Link.poll` waits (at most
-``timeout`` s of wall time) for incoming data and returns every message
-decoded; :func:`poll_links` does the same for several links at once.
+to its link, or through a :class:`DelayedWriter` that holds the frames back
+on a :class:`~.delay.DelayLine`. :meth:`Link.poll` waits (at most ``timeout``
+s of wall time) for incoming data and returns every message decoded;
+:func:`poll_links` does the same for several links at once.
+
+**Frames go out in bursts.** What the components send between two looks at
+the link (a step's telemetry, its scan and contacts) is packed into as few
+writes as will carry it, each at most :data:`BURST_BYTES` (one UDP datagram
+below the usual 1500-byte MTU, never fragmented), and written when the link is
+next polled (:meth:`Link.flush`, before any wait) or closed. A MAVLink
+receiver reads a datagram as a byte stream of frames (pymavlink, MAVProxy,
+ArduPilot, QGroundControl do), so nothing changes for it but the number of
+datagrams: in lockstep one or two a step instead of one per message, and the
+companion is woken once a step instead of once per message.
 """
 
 from __future__ import annotations
@@ -20,7 +30,10 @@ from companion.link.signing import sign
 from companion.link.transport import drain
 from sim_vehicle.mavlink.delay import DelayLine
 
-__all__ = ["Link", "DelayedWriter", "poll_links"]
+__all__ = ["Link", "DelayedWriter", "poll_links", "BURST_BYTES"]
+
+#: bytes: the most one write of a burst carries (a UDP payload that fits a 1500-byte MTU)
+BURST_BYTES = 1472
 
 
 class Link:
@@ -37,25 +50,37 @@ class Link:
         self.conn = connect(url, source_system=sysid, source_component=component)
         if signing_key is not None:
             sign(self.conn.mav, signing_key)
+        self._burst = bytearray()
 
     def encoder(self, component: int, out: Any = None) -> mavlink.MAVLink:
-        """An encoder sending as ``component`` of this system over this connection, or through
+        """An encoder sending as ``component`` of this system over this link, or through
         ``out`` (a file-like object with ``write``, e.g. a :class:`DelayedWriter`)."""
-        enc = mavlink.MAVLink(self.conn if out is None else out, srcSystem=self.sysid,
+        enc = mavlink.MAVLink(self if out is None else out, srcSystem=self.sysid,
                               srcComponent=component)
         if self.signing_key is not None:
             sign(enc, self.signing_key)
         return enc
 
     def write(self, frame: bytes) -> None:
-        """Send one packed frame as it is (a forwarded message)."""
-        self.conn.write(frame)
+        """Send one packed frame as it is, with the burst (see the module docstring)."""
+        if len(self._burst) + len(frame) > BURST_BYTES:
+            self.flush()
+        self._burst += frame
+
+    def flush(self) -> None:
+        """Write the frames of the burst so far."""
+        if self._burst:
+            self.conn.write(bytes(self._burst))
+            self._burst.clear()
 
     def poll(self, timeout: float) -> list[Any]:
-        """Messages received within ``timeout`` s (returns as soon as something arrived)."""
+        """Messages received within ``timeout`` s (returns as soon as something arrived); the
+        burst sent so far is written first."""
+        self.flush()
         return drain(self.conn, timeout)
 
     def close(self) -> None:
+        self.flush()
         self.conn.close()
 
 
@@ -64,6 +89,8 @@ def poll_links(links: Sequence[Link], timeout: float) -> list[tuple[int, Any]]:
     (returns as soon as something arrived on any of them)."""
     if len(links) == 1:
         return [(0, m) for m in links[0].poll(timeout)]
+    for link in links:
+        link.flush()
     if timeout > 0:
         fds = [fd for link in links if (fd := getattr(link.conn, "fd", None)) is not None]
         if fds:
