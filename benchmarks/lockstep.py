@@ -26,7 +26,6 @@ waits for once installed).
 
 from __future__ import annotations
 
-import cProfile  # noqa: F401  (run as ``python -m cProfile``; imported to fail early without it)
 import os
 import pstats
 import statistics
@@ -45,6 +44,8 @@ MISSIONS = ROOT / "missions"
 MISSION = "small"
 SEED = 1
 ROUNDS = 3
+#: steps of the short mission whose CPU time is taken as the processes' fixed cost
+SHORT = 100
 STARTS = 5
 COMPANION_COMPONENT = 191
 #: the commands timed by ``startup`` (after ``python``)
@@ -112,8 +113,9 @@ def _free_port() -> int:
 
 
 def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
-            seed: int = SEED, timeout: float = 600.0) -> dict:
-    """One lockstep mission of the two processes; its figures (module docstring)."""
+            seed: int = SEED, max_steps: int | None = None, timeout: float = 600.0) -> dict:
+    """One lockstep mission of the two processes (the companion stopping after ``max_steps``
+    when given); its figures (module docstring) and each process's CPU seconds."""
     import json
 
     out.mkdir(parents=True, exist_ok=True)
@@ -124,7 +126,8 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
     companion = [sys.executable, *prof("companion"), "-m", "companion", "run",
                  "--mission", str(files[0]), "--connect", f"udpin:127.0.0.1:{port}", "--lockstep",
                  "--tlog", str(out / "companion.tlog"), "--json", str(out / "companion.json"),
-                 "--timeout", "20", "--quiet"]
+                 "--timeout", "20", "--quiet",
+                 *(("--max-steps", str(max_steps)) if max_steps else ())]
     vehicle = [sys.executable, *prof("vehicle"), "-m", "sim_vehicle", "--mission", str(files[0]),
                "--world", str(files[1]), "--seed", str(seed), "--lockstep",
                "--connect", f"udpout:127.0.0.1:{port}", "--report", str(out / "vehicle.json")]
@@ -133,19 +136,22 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
         comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=c_err)
         veh = subprocess.Popen(vehicle, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=v_err)
         try:
-            comp.wait(timeout)
+            c_cpu = _reap(comp, timeout)
         finally:
             wall = time.monotonic() - t0
             for p in (comp, veh):
-                if p.poll() is None:
+                if p.returncode is None:
                     p.terminate()  # the vehicle writes its report (and its profile)
-                    p.wait(30)
+            v_cpu = _reap(veh, 30.0)
+            if comp.returncode is None:
+                _reap(comp, 30.0)
     c = json.loads((out / "companion.json").read_text())
     v = json.loads((out / "vehicle.json").read_text())
     result = {"steps": c["steps"], "end": c["end"], "targets": c["targets_confirmed"],
               "path_m": c["path_m"], "vehicle_steps": v["steps"],
               "final_position": [round(x, 3) for x in v["final_position"]],
-              "collisions": v["collisions"], "wall_s": round(wall, 2)}
+              "collisions": v["collisions"], "wall_s": round(wall, 2),
+              "cpu_s": {"companion": round(c_cpu, 3), "vehicle": round(v_cpu, 3)}}
     result |= log_figures(out / "companion.tlog")
     if profile:
         result["profile"] = {"companion": breakdown(out / "companion.prof", COMPANION_PARTS),
@@ -154,6 +160,20 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
             for part in k:
                 k[part] = round(k[part] * 1e3 / max(c["steps"], 1), 3)  # ms per step
     return result
+
+
+def _reap(proc: subprocess.Popen, timeout: float) -> float:
+    """Wait at most ``timeout`` s for ``proc`` to end (``subprocess.TimeoutExpired``); the CPU
+    seconds (user + system) it used."""
+    end = time.monotonic() + timeout
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return usage.ru_utime + usage.ru_stime
+        if time.monotonic() > end:
+            raise subprocess.TimeoutExpired(proc.args, timeout)
+        time.sleep(0.01)
 
 
 # --- profiles -----------------------------------------------------------------------------
@@ -207,9 +227,15 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
             raw["runs"].append(mission(Path(tmp) / f"run{r}"))
+        raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT)
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
+    short = raw["short"]
+    raw["cpu_ms_per_step"] = {
+        proc: round(1e3 * (min(r["cpu_s"][proc] for r in raw["runs"]) - short["cpu_s"][proc])
+                    / (best["steps"] - short["steps"]), 3) for proc in ("companion", "vehicle")}
+    cpu = raw["cpu_ms_per_step"]
     same = all(_outcome(r) == _outcome(best) for r in [*raw["runs"], raw["profiled"]])
     raw["best"] = best
     prof = raw["profiled"]["profile"]
@@ -236,10 +262,16 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"{best['path_m']} m.",
         "",
         "| lockstep steps/s | loop wall (s) | whole run wall, start-up included (s) | "
-        "messages per step to the companion | to the vehicle |",
-        "|---|---|---|---|---|",
+        "CPU per step: companion / vehicle (ms) | messages per step to the companion | "
+        "to the vehicle |",
+        "|---|---|---|---|---|---|",
         f"| {best['steps_per_s']:,.0f} | {best['loop_s']:.2f} | {best['wall_s']:.1f} | "
+        f"{cpu['companion']:.2f} / {cpu['vehicle']:.2f} | "
         f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
+        "",
+        f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
+        f"of a {SHORT}-step run (start-up, connecting), per further step; with both at 100 % "
+        "of one core each, taking turns, the ceiling is 1000 / (companion + vehicle) steps/s.",
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",
         "",

@@ -19,7 +19,8 @@ Every trial is the companion's mission executive over the simulator's models
    of map update + decision for 100 m and 10 m cells (512 and 512,000 cells).
    The compiled per-scan kernels against the numpy reference (``benchmarks/kernels.py``).
    Campaign throughput (trials per minute) with 1, 2 and all local workers and on a Dask
-   LocalCluster (``benchmarks/campaign.py``).
+   LocalCluster (``benchmarks/campaign.py``). Lockstep steps/s of the companion and the software
+   vehicle as processes over MAVLink, and the command lines' start-up (``benchmarks/lockstep.py``).
 4. Robustness: the pose filter over noise, outliers and dropouts
    (``benchmarks/pose_filter.py``), a companion killed mid-mission and resumed
    (``benchmarks/resume.py``), a mission under fuzz frames at both processes
@@ -50,7 +51,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import campaign, kernels, pose_filter, resume, soak  # noqa: E402
+from benchmarks import campaign, kernels, lockstep, pose_filter, resume, soak  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
 from companion.prior import PriorRegion  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
@@ -559,7 +560,9 @@ TITLES = {"table3": "Table 3 protocol: steps to find all 15 targets",
           "resume": "Crash and resume",
           "soak": "Hostile input: a mission under 100,000 fuzz frames at each process",
           "kernels": "Compiled per-scan kernels (numba) against the numpy reference",
-          "campaign": "Campaign throughput: local workers and a Dask cluster"}
+          "campaign": "Campaign throughput: local workers and a Dask cluster",
+          "lockstep": "Lockstep over MAVLink: the companion and the software vehicle as processes",
+          "startup": "Start-up: the command lines' wall time and memory"}
 
 
 def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
@@ -571,7 +574,8 @@ def render(saved: dict, out: Path, store_name: str, quick: bool) -> None:
             f"{platform.python_version()} / numpy {np.__version__}. Raw records: "
             f"`benchmarks/{store_name}`.", ""]
     for name in ("table3", "stress", "prior", "mismatch", "realworld", "resume", "soak",
-                 "pose_filter", "table5", "table6", "speed", "kernels", "campaign"):
+                 "pose_filter", "table5", "table6", "speed", "kernels", "campaign", "lockstep",
+                 "startup"):
         if name in saved:
             page += [f"## {TITLES[name]}", "",
                      f"_Measured {saved[name]['date']}, {saved[name]['seconds']} s._", "",
@@ -600,7 +604,7 @@ def main() -> int:
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
     todo = args.only or ["speed", "kernels", "campaign", "pose_filter", "resume", "soak", "table6",
-                         "table5", "mismatch", "stress", "prior", "table3"]
+                         "table5", "mismatch", "stress", "prior", "table3", "lockstep", "startup"]
     store = args.out.parent / ("results-quick.json" if args.quick else "results.json")
     saved = json.loads(store.read_text()) if store.exists() and (args.only or args.render) else {}
     if args.render:
@@ -617,7 +621,8 @@ def main() -> int:
               "prior": lambda: prior(n_stress, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
-              "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section}[name]
+              "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section,
+              "lockstep": lockstep.lockstep_section, "startup": lockstep.startup_section}[name]
         text, raw = fn()
         saved[name] = {"text": text, "raw": raw, "date": time.strftime("%Y-%m-%d %H:%M"),
                        "seconds": round(time.perf_counter() - t0)}

@@ -19,6 +19,10 @@ field the command line sets (``[mission] expected_targets`` from the world,
 ``max_steps`` with ``--max-steps``, ``enabled`` of ``[attraction]``/``[revisit]`` with
 ``--no-attraction``/``--no-revisit``) cannot also be swept. ``--no-attraction`` and
 ``--no-revisit`` turn a table off; without them the mission file's ``enabled`` holds.
+
+Start-up stays small: what only ``batch`` runs (the campaign runner and with it the executive,
+the simulator and the MAVLink dialect) is imported when a campaign starts, so ``--help`` and
+``up``/``proxy`` do not load it.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import statistics
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,11 +55,13 @@ from companion.params import ConfigError, from_mapping
 from companion.progress import Progress, SearchBar
 from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 from harness import proxy, up
-from harness.campaign import Trial, connect, records
 from harness.results import ResultsFile, digest, trial_key
-from harness.runner import TrialResult
 from harness.sweep import configurations, parse_sweep
 from sim_vehicle.world import RandomTargets, World, empty_world_warning, load_world
+
+if TYPE_CHECKING:
+    from harness.campaign import Trial
+    from harness.runner import TrialResult
 
 __all__ = ["main", "build_parser", "configure", "campaign_header", "summarise"]
 
@@ -133,6 +139,8 @@ def _set_by_options(args: argparse.Namespace) -> dict[str, str]:
 def configure(args: argparse.Namespace) -> list[Trial]:
     """Every trial of a ``batch`` invocation, configuration by configuration (raises
     ConfigError or ValueError before anything runs)."""
+    from harness.campaign import Trial
+
     sweeps = [parse_sweep(text) for text in args.sweep]
     set_by = _set_by_options(args)
     for sw in sweeps:
@@ -249,6 +257,9 @@ def _run_campaign(args: argparse.Namespace, trials: list[Trial],
     """Run the trials ``store`` does not hold yet under the progress bar (over the steps when
     the campaign is one mission in this process, else over the trials); each configuration's
     results, in the order planned."""
+    from harness.campaign import connect, records
+    from harness.runner import TrialResult
+
     planned = {trial_key(t.config, t.seed) for t in trials}
     found = {k: r for k, r in (store.done if store else {}).items() if k in planned}
     todo = [t for t in trials if trial_key(t.config, t.seed) not in found]

@@ -4,7 +4,9 @@ The software vehicle runs as its own process (``python -m sim_vehicle --lockstep
 the companion in this one (:class:`companion.process.Companion`), and, when an
 :class:`~harness.proxy.Impairment` is given, every datagram between them goes
 through a :class:`~harness.proxy.LossyProxy` impaired the same way in both
-directions. Used by the lossy-link test and the benchmarks.
+directions. Used by the lossy-link test and the benchmarks. The companion's and
+the proxy's modules are imported by the functions that run them, so that
+:func:`free_udp_port` (``harness up``) costs no more than the socket module.
 """
 
 from __future__ import annotations
@@ -16,10 +18,11 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from companion.mission import load_mission
-from companion.process import Companion, CompanionOptions, CompanionResult
-from harness.proxy import Impairment, LossyProxy
+if TYPE_CHECKING:
+    from companion.process import CompanionResult
+    from harness.proxy import Impairment
 
 __all__ = ["lockstep_mission", "interrupted_mission", "checkpoint_steps", "free_udp_port"]
 
@@ -41,6 +44,10 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
 
     TimeoutError when the mission has not ended after ``wall_timeout`` s (a lockstep exchange
     that stalled for good: the vehicle and the companion both resend, so it should not)."""
+    from companion.mission import load_mission
+    from companion.process import Companion, CompanionOptions
+    from harness.proxy import LossyProxy
+
     out.mkdir(parents=True, exist_ok=True)
     port, report = free_udp_port(), out / "vehicle.json"
     companion = Companion(load_mission(mission),

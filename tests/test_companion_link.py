@@ -211,3 +211,50 @@ def test_a_late_duplicate_is_not_a_reboot_three_old_messages_in_a_row_are():
     finally:
         backend.close()
         vehicle.close()
+
+
+def _datagrams(sock) -> list[bytes]:
+    """Every datagram waiting on the non-blocking socket ``sock``."""
+    out = []
+    while True:
+        try:
+            out.append(sock.recv(65535))
+        except BlockingIOError:
+            return out
+
+
+def test_corked_output_is_held_until_flushed_then_goes_as_one_datagram():
+    import socket
+
+    from companion.link.transport import BURST_BYTES, Transport
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+        peer.bind(("127.0.0.1", 0))
+        peer.setblocking(False)
+        t = Transport(f"udpout:127.0.0.1:{peer.getsockname()[1]}", system=1, component=191)
+        try:
+            t.mav.heartbeat_send(18, 8, 0, 0, 4)
+            time.sleep(0.05)
+            assert len(_datagrams(peer)) == 1  # not corked: at once
+            t.cork()
+            for i in range(3):
+                t.mav.named_value_float_send(i, b"AUV_COV", 0.5)
+            time.sleep(0.05)
+            assert _datagrams(peer) == []
+            t.flush()
+            time.sleep(0.05)
+            got = _datagrams(peer)
+            assert len(got) == 1
+            msgs = mavlink.MAVLink(None).parse_buffer(got[0])
+            assert [m.time_boot_ms for m in msgs] == [0, 1, 2] and t.sent == 4
+            t.cork()  # more than a datagram's worth: split at BURST_BYTES, nothing lost
+            for i in range(100):
+                t.mav.named_value_float_send(i, b"AUV_COV", 0.5)
+            t.pump(0.0)  # a pump writes what is held, like a flush
+            time.sleep(0.05)
+            got = _datagrams(peer)
+            assert len(got) > 1 and all(len(d) <= BURST_BYTES for d in got)
+            msgs = mavlink.MAVLink(None).parse_buffer(b"".join(got))
+            assert [m.time_boot_ms for m in msgs] == list(range(100))
+        finally:
+            t.close()

@@ -88,7 +88,8 @@ def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, t
 
     dump = subprocess.run(
         [str(Path(sys.executable).parent / "mavlogdump.py"), "--show-source",
-         "--types", "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT,COMMAND_ACK", str(tlog)],
+         "--types", "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT,COMMAND_ACK,LOCAL_POSITION_NED,"
+         "GLOBAL_POSITION_INT", str(tlog)],
         capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
     setpoints = [ln for ln in dump if "SET_POSITION_TARGET_LOCAL_NED" in ln]
     assert len(setpoints) == STEPS
@@ -100,6 +101,12 @@ def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, t
     assert sum("COMMAND_ACK" in ln and "result : 0" in ln for ln in dump) >= 2  # GUIDED, arm
     vehicle_beats = [ln for ln in dump if "HEARTBEAT" in ln and "type : 12" in ln]
     assert any("custom_mode : 4" in ln for ln in vehicle_beats)  # GUIDED
+    # in lockstep the companion asked for positions once a step (not 4 Hz), the global position
+    # every 10 steps (a few position fixes are dropouts: no message)
+    count = {k: sum(f"{k} {{" in ln for ln in dump)
+             for k in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")}
+    assert 0.9 * STEPS <= count["LOCAL_POSITION_NED"] <= STEPS + 5
+    assert 0.8 * STEPS // 10 <= count["GLOBAL_POSITION_INT"] <= STEPS // 10 + 5
 
 
 def _f32(a: np.ndarray) -> np.ndarray:

@@ -332,3 +332,40 @@ def test_failsafe_in_mid_step_stops_the_vehicle_there():
     assert sim.true_position(2.9).tolist() == stop_at.tolist() and not sim.velocity.any()
     sim.begin_step(3.0)
     assert sim.true_position(3.5).tolist() == stop_at.tolist()
+
+
+def _parse_all(datagrams: list[bytes]) -> list:
+    parser = mavlink.MAVLink(None)
+    return [m for d in datagrams for m in parser.parse_buffer(d) or ()]
+
+
+def test_the_vehicle_writes_a_burst_of_frames_as_few_datagrams_when_it_polls():
+    import socket
+
+    from sim_vehicle.mavlink.link import BURST_BYTES, Link
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+        peer.bind(("127.0.0.1", 0))
+        peer.settimeout(0.1)
+        link = Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", 1, 1)
+        enc = link.encoder(1)
+        try:
+            for t in range(30):  # 30 frames of 28 bytes: one datagram's worth
+                enc.local_position_ned_send(t, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+            with pytest.raises(TimeoutError):
+                peer.recv(65535)  # nothing before the link is polled
+            assert link.poll(0.0) == []
+            assert [m.time_boot_ms for m in _parse_all([peer.recv(65535)])] == list(range(30))
+            with pytest.raises(TimeoutError):
+                peer.recv(65535)  # and all of it in that one
+            for t in range(200):  # more than a datagram carries: split, nothing lost
+                enc.local_position_ned_send(t, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+            link.poll(0.0)
+            got = []
+            with pytest.raises(TimeoutError):
+                while True:
+                    got.append(peer.recv(65535))
+            assert len(got) < 200 / 30 and all(len(d) <= BURST_BYTES for d in got)
+            assert [m.time_boot_ms for m in _parse_all(got)] == list(range(200))
+        finally:
+            link.close()

@@ -3,7 +3,7 @@
 **Set-up** (:meth:`MavlinkBackend.connect`): wait for the autopilot's
 HEARTBEAT and take its system id (we are component 191, heartbeats
 ``MAV_TYPE_ONBOARD_CONTROLLER`` / ``MAV_AUTOPILOT_INVALID`` at 1 Hz of vehicle
-time); apply any ``PARAM_SET``; then engage.
+time, in lockstep at most 10 Hz of wall time); apply any ``PARAM_SET``; then engage.
 
 **Engaging** is a small state machine driven by what the vehicle says, never
 a one-shot request: GUIDED is asked for only once the vehicle has a position
@@ -88,15 +88,21 @@ lockstep the vehicle waits for each answer, so there is no latency.
 
 **Streams in lockstep.** A lockstep vehicle sends its telemetry in one burst
 per step, after the answer; nothing of it can be acted on before the next
-scan. So a lockstep companion asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, once
-connected) for the position, attitude and global position streams
-(:data:`LOCKSTEP_STREAMS`) once per planner step instead of the software
-vehicle's 4 Hz: each step then carries about half the messages (measured on
-``missions/small``: 18.4 -> 9.7 to the companion). The search does not
-change: the planner and the map use the scan's own pose, the step's yaw is
-the same in every report of a step, and the watchdog's pose age stays
-below a step. A vehicle that refuses (or does not stream one) keeps its
-rates; that is said in the log.
+scan, and a vehicle second passes in a few wall milliseconds. So a lockstep
+companion asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, whenever it engages the
+vehicle: a rebooted vehicle starts with its own rates) for the position and
+attitude once per planner step instead of the software vehicle's 4 Hz, and
+for the streams it does not use (global position, system status and time)
+every :data:`LOCKSTEP_SLOW_STEPS` steps (still tens of times per wall second
+for a ground station); and it sends its own heartbeat and live values once
+per vehicle second but at most every :data:`LOCKSTEP_BEAT_WALL` wall s (ten
+times a second: ground stations time links out in wall seconds). Each step
+then carries well under half the messages (measured on ``missions/small``:
+18.4 -> 7.0 to the companion, 6.0 -> 1.1 to the vehicle). The search does not
+change: the planner and the map use the scan's own pose, the step's yaw is the
+same in every report of a step, and the watchdog's pose age stays below a
+step. A vehicle that refuses a rate (or does not stream that message) keeps
+its own; that is said in the log.
 
 **Setpoints** carry velocity feed-forward (type_mask 0x0DC0): the planned
 position at the end of the coming step, with the step's planned velocity
@@ -204,9 +210,15 @@ FEED_FORWARD_HORIZON = 3.0
 #: wall s: in lockstep, a step the vehicle keeps asking for (its scan comes again and again) that
 #: yields no observation this long is a stuck exchange: said, and the scan assembly resynced
 LOCKSTEP_STUCK = 3.0
-#: the streams a lockstep companion asks for once per planner step (see the module docstring)
-LOCKSTEP_STREAMS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,
-                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+#: planner steps between two messages of the streams a lockstep companion does not use
+LOCKSTEP_SLOW_STEPS = 10
+#: lockstep: the interval (planner steps) asked for each stream (see the module docstring)
+LOCKSTEP_STREAMS = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1, mavlink.MAVLINK_MSG_ID_ATTITUDE: 1,
+                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: LOCKSTEP_SLOW_STEPS,
+                    mavlink.MAVLINK_MSG_ID_SYS_STATUS: LOCKSTEP_SLOW_STEPS,
+                    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: LOCKSTEP_SLOW_STEPS}
+#: wall s: in lockstep, our heartbeat and live values go at most this often
+LOCKSTEP_BEAT_WALL = 0.1
 #: engage requests in a row left unanswered before giving up (a vehicle that refuses says so;
 #: one that never answers does not hear us: a signing key or a one-way link)
 ENGAGE_UNANSWERED = 3
@@ -340,6 +352,7 @@ class MavlinkBackend:
         self._boot_unsure = False  # silent since the autopilot's clock was last believed
         self._last_stale_s = -1
         self._last_beat_s = -1
+        self._beat_wall = -math.inf  # wall s of our last heartbeat
 
     # --- incoming --------------------------------------------------------------------------
 
@@ -497,8 +510,6 @@ class MavlinkBackend:
         cmd.heartbeat()
         for name, value in o.params:
             cmd.param_set(name=name, value=value, timeout=o.timeout)
-        if o.lockstep:
-            self._step_streams(cmd)
         self._position_deadline = time.monotonic() + o.timeout
         try:
             self.link.wait_for(lambda _m: self.position_ready, o.timeout, "position estimate")
@@ -507,13 +518,14 @@ class MavlinkBackend:
         self._engage()
         self._last_rx = time.monotonic()
 
-    def _step_streams(self, cmd: Commands) -> None:
-        """Lockstep: :data:`LOCKSTEP_STREAMS` once per planner step (see the module docstring)."""
-        for msg_id in LOCKSTEP_STREAMS:
+    def _step_streams(self) -> None:
+        """Lockstep: the intervals of :data:`LOCKSTEP_STREAMS` (see the module docstring)."""
+        cmd = self._commands()
+        for msg_id, steps in LOCKSTEP_STREAMS.items():
             try:
-                cmd.set_message_interval(message_id=msg_id, interval=self.cfg.planner.step,
+                cmd.set_message_interval(message_id=msg_id, interval=steps * self.cfg.planner.step,
                                          timeout=self.opts.timeout)
-            except (CommandDenied, LinkTimeout) as exc:
+            except CommandDenied as exc:
                 log.warning("vehicle keeps its rate of message %d: %s", msg_id, exc)
 
     def _engage(self) -> None:
@@ -529,6 +541,8 @@ class MavlinkBackend:
         if now < self._engage_at and wall < self._engage_wall:
             return
         try:
+            if self.opts.lockstep:
+                self._step_streams()
             self.cmd.set_mode("GUIDED", timeout=self.opts.timeout)
             self.cmd.arm(timeout=self.opts.timeout)
         except (CommandDenied, LinkTimeout) as exc:
@@ -723,11 +737,15 @@ class MavlinkBackend:
                 raise MissionAborted("aborted by a ground station")
 
     def _heartbeat(self) -> None:
-        """Our HEARTBEAT and the live values once per vehicle second."""
+        """Our HEARTBEAT and the live values once per vehicle second (in lockstep at most every
+        :data:`LOCKSTEP_BEAT_WALL` wall s)."""
         now = self.cache.now
         sec = -1 if now is None else int(now)
+        wall = time.monotonic()
+        if self.opts.lockstep and wall - self._beat_wall < LOCKSTEP_BEAT_WALL:
+            return
         if self.cmd is not None and sec > self._last_beat_s:
-            self._last_beat_s = sec
+            self._last_beat_s, self._beat_wall = sec, wall
             self.cmd.heartbeat()
             self.control.telemetry(self.cache.now_ms or 0)
 

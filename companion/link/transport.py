@@ -61,7 +61,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from companion.dialect import connect, mavlink
+from companion.dialect import connect, mavlink, mavutil
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
@@ -81,7 +81,12 @@ BURST_BYTES = 1472
 
 def drain(conn: Any, timeout: float) -> list[Any]:
     """Every message ``conn`` holds after waiting at most ``timeout`` s for data to arrive
-    (returns as soon as something did); BAD_DATA is dropped."""
+    (returns as soon as something did); BAD_DATA is dropped.
+
+    A UDP link is read a datagram at a time, every frame of it decoded at once (a sender may
+    pack several: :data:`BURST_BYTES`); pymavlink's own per-message bookkeeping of what it
+    received (its table of last messages, loss counts by sequence) is then not kept, as
+    nothing here reads it. Other links go through pymavlink's ``recv_msg``."""
     fd = getattr(conn, "fd", None)
     if timeout > 0:
         if fd is not None:
@@ -89,10 +94,16 @@ def drain(conn: Any, timeout: float) -> list[Any]:
         else:  # pragma: no cover - transports without a selectable descriptor
             time.sleep(timeout)
     out = []
+    if isinstance(conn, mavutil.mavudp):
+        parse = conn.mav.parse_buffer
+        while data := conn.recv():
+            out += [m for m in parse(data) or () if m.get_type() != "BAD_DATA"]
+        return out
     while (msg := conn.recv_msg()) is not None:
         if msg.get_type() != "BAD_DATA":
             out.append(msg)
     return out
+
 
 def split_url(url: str, baud: int) -> tuple[str, int]:
     """A serial device may carry its baud rate: ``/dev/ttyACM0,115200`` -> (device, 115200)."""
