@@ -44,6 +44,7 @@ class StreamSchedule:
         self.tick = tick
         self.intervals = dict(DEFAULT_INTERVALS)
         self._next = {m: 0.0 for m in self.intervals}
+        self._soonest = 0.0  # the earliest next send time of a stream that is on
 
     def supports(self, msg_id: int) -> bool:
         return msg_id in self.intervals
@@ -64,6 +65,7 @@ class StreamSchedule:
         else:
             return False
         self._next[msg_id] = now
+        self._soonest = min(self._soonest, now)
         return True
 
     def request_stream(self, stream_id: int, rate_hz: int, start: bool, now: float) -> bool:
@@ -78,6 +80,8 @@ class StreamSchedule:
 
     def due(self, now: float) -> list[int]:
         """Messages due at ``now`` (s); each is then scheduled one interval later."""
+        if now + 1e-9 < self._soonest:  # most ticks: nothing is due
+            return []
         out = []
         for m, interval in self.intervals.items():
             if interval is None or now + 1e-9 < self._next[m]:
@@ -85,4 +89,6 @@ class StreamSchedule:
             out.append(m)
             step = max(interval, self.tick)
             self._next[m] = max(self._next[m] + step, now + step - self.tick / 2)
+        self._soonest = min((t for m, t in self._next.items() if self.intervals[m] is not None),
+                            default=math.inf)
         return out
