@@ -136,13 +136,13 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
         comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=c_err)
         veh = subprocess.Popen(vehicle, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=v_err)
         try:
-            c_cpu = _reap(comp, timeout)
+            c_use = _reap(comp, timeout)
         finally:
             wall = time.monotonic() - t0
             for p in (comp, veh):
                 if p.returncode is None:
                     p.terminate()  # the vehicle writes its report (and its profile)
-            v_cpu = _reap(veh, 30.0)
+            v_use = _reap(veh, 30.0)
             if comp.returncode is None:
                 _reap(comp, 30.0)
     c = json.loads((out / "companion.json").read_text())
@@ -151,7 +151,8 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
               "path_m": c["path_m"], "vehicle_steps": v["steps"],
               "final_position": [round(x, 3) for x in v["final_position"]],
               "collisions": v["collisions"], "wall_s": round(wall, 2),
-              "cpu_s": {"companion": round(c_cpu, 3), "vehicle": round(v_cpu, 3)}}
+              "cpu_s": {"companion": round(c_use[0], 3), "vehicle": round(v_use[0], 3)},
+              "rss_mib": {"companion": round(c_use[1], 1), "vehicle": round(v_use[1], 1)}}
     result |= log_figures(out / "companion.tlog")
     if profile:
         result["profile"] = {"companion": breakdown(out / "companion.prof", COMPANION_PARTS),
@@ -162,15 +163,15 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
     return result
 
 
-def _reap(proc: subprocess.Popen, timeout: float) -> float:
+def _reap(proc: subprocess.Popen, timeout: float) -> tuple[float, float]:
     """Wait at most ``timeout`` s for ``proc`` to end (``subprocess.TimeoutExpired``); the CPU
-    seconds (user + system) it used."""
+    seconds (user + system) it used and its peak RSS (MiB)."""
     end = time.monotonic() + timeout
     while True:
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             proc.returncode = os.waitstatus_to_exitcode(status)
-            return usage.ru_utime + usage.ru_stime
+            return usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024.0  # KiB on Linux
         if time.monotonic() > end:
             raise subprocess.TimeoutExpired(proc.args, timeout)
         time.sleep(0.01)
@@ -262,11 +263,12 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"{best['path_m']} m.",
         "",
         "| lockstep steps/s | loop wall (s) | whole run wall, start-up included (s) | "
-        "CPU per step: companion / vehicle (ms) | messages per step to the companion | "
-        "to the vehicle |",
-        "|---|---|---|---|---|---|",
+        "CPU per step: companion / vehicle (ms) | peak RSS: companion / vehicle (MiB) | "
+        "messages per step to the companion | to the vehicle |",
+        "|---|---|---|---|---|---|---|",
         f"| {best['steps_per_s']:,.0f} | {best['loop_s']:.2f} | {best['wall_s']:.1f} | "
         f"{cpu['companion']:.2f} / {cpu['vehicle']:.2f} | "
+        f"{best['rss_mib']['companion']:.0f} / {best['rss_mib']['vehicle']:.0f} | "
         f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
         "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -288,6 +289,30 @@ def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
     scans = [dict(m) for m in first if m[0] == ("mavpackettype", "AUV_SONAR_SCAN")]
     assert max(math.hypot(m["x"], m["y"]) for m in scans) > 40.0  # the setpoints were flown
     assert lockstep_run(4, steps) != first  # the seed matters
+
+
+def test_lockstep_counts_a_collision_between_step_starts(tmp_path):
+    """In lockstep the ticks of a step are safety-checked at the next step's start (its scan
+    out first): flying into Obj2 is still one collision, reported and told."""
+    report = tmp_path / "vehicle.json"
+    proc, gcs = start_vehicle("--lockstep", "--param", "SIM_WP_ACCEL=0", "--report", str(report))
+    texts = []
+    try:
+        for k in range(80):  # Obj2's centre is 120 m away: 60 steps and the turn
+            while (m := wait(gcs, ["AUV_SONAR_SCAN", "STATUSTEXT"])).get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            if k == 0:
+                gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          1, 0, 0, 0, 0, 0, 0)
+                gcs.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                      SubMode.GUIDED)
+            send_setpoint(gcs, (52.0, 100.0, 40.0), t_ms=m.time_boot_ms)
+            gcs.mav.auv_step_done_send(m.time_boot_ms, 1, 1)
+    finally:
+        stop(proc)
+        gcs.close()
+    assert json.loads(report.read_text())["collisions"] == 1
+    assert sum(t.startswith("COLLISION #1") for t in texts) == 1
 
 
 # --- the plain cores ---------------------------------------------------------------------------

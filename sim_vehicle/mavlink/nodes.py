@@ -180,6 +180,14 @@ class VehicleNode:
         for text in self.sim.check_safety(now):
             self.text(text, M.MAV_SEVERITY_CRITICAL)
 
+    def check_safety_at(self, positions: list[np.ndarray]) -> None:
+        """Fold in true positions taken earlier, in order (lockstep: a step's ticks, checked
+        once the next step's scan is out); ``positions`` is emptied."""
+        for p in positions:
+            for text in self.sim.safety.check(p):
+                self.text(text, M.MAV_SEVERITY_CRITICAL)
+        positions.clear()
+
     # --- incoming ----------------------------------------------------------------------------
 
     def handle(self, msg: Any, now: float) -> None:

@@ -16,6 +16,12 @@ through a :class:`~.delay.DelayLine` (``SIM_SNS_LAT``, ``SIM_SNS_JIT``) on a
 clock of wall seconds times ``speedup``, i.e. vehicle seconds; in lockstep,
 where vehicle time stands still while the vehicle waits for the answer that
 the delayed scan is needed for, on plain wall seconds.
+
+In lockstep the safety checks (ground-truth bookkeeping: collisions, area
+exits) of a step's ticks are made at the next step's start, on the true
+positions of those ticks, once that step's telemetry and scan have gone out:
+the companion plans meanwhile, instead of waiting for them. The counts are
+the same; only a collision's STATUSTEXT comes after the next scan.
 """
 
 from __future__ import annotations
@@ -178,6 +184,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         sensors.heartbeat()
 
     last_beat = time.monotonic()
+    unchecked: list[np.ndarray] = []  # lockstep: true positions of ticks not safety-checked yet
     try:
         while opts.duration is None or clock.now <= opts.duration + 1e-9:
             if not opts.lockstep:  # in lockstep messages are handled at step starts only
@@ -190,7 +197,8 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                     sensors.heartbeat()
                 vehicle.gate.expect(vehicle.stamp(now))
                 if opts.lockstep:
-                    dispatch(0.0)
+                    dispatch(0.0)  # the step's burst goes out
+                    vehicle.check_safety_at(unchecked)  # while the companion plans
                 asked = time.monotonic()
                 while opts.lockstep and not vehicle.gate.answered:
                     dispatch(0.05)
@@ -203,10 +211,14 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                         writer.flush()
                         asked = wall
                 vehicle.begin_step(now)
+                vehicle.check_safety(now)
             else:
                 vehicle.check_setpoints(now)
                 vehicle.send_due(now)
-            vehicle.check_safety(now)
+                if opts.lockstep:
+                    unchecked.append(sim.true_position(now))
+                else:
+                    vehicle.check_safety(now)
             writer.flush()
             clock.t_ms += clock.tick_ms
             while (left := clock.wall_left()) > 0:
@@ -214,6 +226,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     except KeyboardInterrupt:
         pass
     finally:
+        vehicle.check_safety_at(unchecked)
         for each in links:
             each.close()
     return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed,
