@@ -9,16 +9,21 @@ loopback UDP, the processes started as ``harness up`` starts them. Steps/s is th
 mission's steps over the wall time between the first and the last sonar scan in the
 companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
 it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
-step each way, by type. One more mission runs both processes under ``cProfile`` for the
-breakdown of each one's loop per step: waiting for the other (in ``select``), reading and
-decoding, acting on what was read, encoding and sending, and, of the companion, the
-search core (``Searcher.step``), of the vehicle, the sonar and the safety checks. The
-profiler slows both (its figures are per step, for the shares, not the speed). Each
-mission's result (steps, end, targets, path, the vehicle's final position) is kept, so a
-change of the link can be checked not to change the mission.
+step each way, by type. Each process's CPU time (``os.wait4``) less that of a
+``SHORT``-step mission, per further step, is its CPU per step (start-up and connecting
+cancel out). Two more missions, whole and short, run both processes under ``cProfile``
+for the breakdown of each one's loop per step (again the difference of the two):
+waiting for the other (in ``select``), reading and decoding, acting on what was read,
+encoding and sending, and, of the companion, the search core (``Searcher.step``), of the
+vehicle, the sonar and the safety checks. The profiler slows both (its figures are for
+the shares, not the speed). Each mission's result (steps, end, targets, path, the
+vehicle's final position) is kept, so a change of the link can be checked not to change
+the mission.
 
-``startup``: wall time and peak RSS (``os.wait4`` of the child) of each command of
-:data:`COMMANDS`, best of ``STARTS`` runs, after one run that writes the byte-code cache
+``startup``: wall time and peak RSS of each command of :data:`COMMANDS`, best of ``STARTS``
+runs, measured by a small Python process that starts it (:data:`TIMER`: a peak RSS counts
+the memory of the process a child was forked from, so not from this big one), after one
+run that writes the byte-code cache
 (into a scratch ``PYTHONPYCACHEPREFIX``: this machine's environment may forbid writing
 ``__pycache__``, and a fresh compile of the 34,000-line dialect module is not what a user
 waits for once installed).
@@ -120,15 +125,18 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
 
     out.mkdir(parents=True, exist_ok=True)
     port = _free_port()
-    prof = (lambda name: ("-m", "cProfile", "-o", str(out / f"{name}.prof"))) if profile \
-        else (lambda name: ())
+
+    def run(module: str, name: str) -> list[str]:  # ``python -m module``, profiled or not
+        return [sys.executable, *(("-c", PROFILED, str(out / f"{name}.prof"), module) if profile
+                                  else ("-m", module))]
+
     files = MISSIONS / f"{mission_name}.mission.toml", MISSIONS / f"{mission_name}.world.toml"
-    companion = [sys.executable, *prof("companion"), "-m", "companion", "run",
+    companion = [*run("companion", "companion"), "run",
                  "--mission", str(files[0]), "--connect", f"udpin:127.0.0.1:{port}", "--lockstep",
                  "--tlog", str(out / "companion.tlog"), "--json", str(out / "companion.json"),
                  "--timeout", "20", "--quiet",
                  *(("--max-steps", str(max_steps)) if max_steps else ())]
-    vehicle = [sys.executable, *prof("vehicle"), "-m", "sim_vehicle", "--mission", str(files[0]),
+    vehicle = [*run("sim_vehicle", "vehicle"), "--mission", str(files[0]),
                "--world", str(files[1]), "--seed", str(seed), "--lockstep",
                "--connect", f"udpout:127.0.0.1:{port}", "--report", str(out / "vehicle.json")]
     t0 = time.monotonic()
@@ -155,11 +163,8 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
               "rss_mib": {"companion": round(c_use[1], 1), "vehicle": round(v_use[1], 1)}}
     result |= log_figures(out / "companion.tlog")
     if profile:
-        result["profile"] = {"companion": breakdown(out / "companion.prof", COMPANION_PARTS),
-                             "vehicle": breakdown(out / "vehicle.prof", VEHICLE_PARTS)}
-        for k in result["profile"].values():
-            for part in k:
-                k[part] = round(k[part] * 1e3 / max(c["steps"], 1), 3)  # ms per step
+        result["profile_s"] = {"companion": breakdown(out / "companion.prof", COMPANION_PARTS),
+                               "vehicle": breakdown(out / "vehicle.prof", VEHICLE_PARTS)}
     return result
 
 
@@ -179,11 +184,29 @@ def _reap(proc: subprocess.Popen, timeout: float) -> tuple[float, float]:
 
 # --- profiles -----------------------------------------------------------------------------
 
+#: ``python -c PROFILED OUT MODULE ARGS``: ``python -m MODULE ARGS`` under ``cProfile`` timing
+#: CPU time (not wall time: a wait for the other process costs nothing), the profile in OUT
+PROFILED = """
+import cProfile, runpy, sys, time
+out, module = sys.argv[1:3]
+sys.argv = [module, *sys.argv[3:]]
+profile = cProfile.Profile(time.process_time)
+profile.enable()
+try:
+    runpy.run_module(module, run_name="__main__", alter_sys=True)
+    code = 0
+except SystemExit as exc:
+    code = exc.code
+finally:
+    profile.disable()
+    profile.dump_stats(out)
+sys.exit(code)
+"""
+
 #: (part, file suffix, function name, how): "cum" counts the function's cumulative time, "tot"
 #: its own; the loop is the first row, each later row is taken out of "other" (the loop's rest)
 COMPANION_PARTS = (
     ("loop", "companion/executive/executive.py", "run", "cum"),
-    ("waiting (select)", "~", "<built-in method select.select>", "tot"),
     ("search core", "companion/strategies/base.py", "step", "cum"),
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "companion/executive/mavlink.py", "_on_message", "cum"),
@@ -191,33 +214,22 @@ COMPANION_PARTS = (
 )
 VEHICLE_PARTS = (
     ("loop", "sim_vehicle/mavlink/runner.py", "run_vehicle", "cum"),
-    ("waiting (select)", "~", "<built-in method select.select>", "tot"),
     ("sonar scan", "sim_vehicle/mavlink/sensors.py", "scan", "cum"),
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "sim_vehicle/mavlink/nodes.py", "handle", "cum"),
     ("encode + send", "pymavlink/mavutil.py", "write", "cum"),
-    ("safety checks", "sim_vehicle/mavlink/simulation.py", "check_safety", "cum"),
+    ("safety checks", "sim_vehicle/safety.py", "check", "cum"),
 )
 
 
 def breakdown(path: Path, parts: tuple[tuple[str, str, str, str], ...]) -> dict[str, float]:
-    """Seconds of each part of ``parts`` in the profile at ``path``, and ``other``.
-
-    "read + decode" counts the select inside it as waiting, not reading."""
+    """CPU seconds of each part of ``parts`` in the profile at ``path``, and ``other``."""
     stats = pstats.Stats(str(path)).stats  # type: ignore[attr-defined]
     found: dict[str, float] = {}
     for name, suffix, func, how in parts:
-        total = 0.0
-        for (file, _line, fn), (_cc, _nc, tt, ct, _callers) in stats.items():
-            if fn == func and file.endswith(suffix):
-                total += tt if how == "tot" else ct
-        found[name] = total
-    if "read + decode" in found:  # less the select calls inside it (the vehicle's wait)
-        for (_file, _line, fn), (_cc, _nc, _tt, _ct, callers) in stats.items():
-            if fn == "<built-in method select.select>":
-                found["read + decode"] -= sum(
-                    call[3] for (cf, _cl, cfn), call in callers.items()
-                    if cfn == "drain" and cf.endswith("transport.py"))
+        found[name] = sum(tt if how == "tot" else ct
+                          for (file, _line, fn), (_cc, _nc, tt, ct, _callers) in stats.items()
+                          if fn == func and file.endswith(suffix))
     found["other"] = found["loop"] - sum(v for k, v in found.items() if k != "loop")
     return found
 
@@ -230,6 +242,8 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
             raw["runs"].append(mission(Path(tmp) / f"run{r}"))
         raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT)
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True)
+        raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
+                                        max_steps=SHORT)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
     short = raw["short"]
@@ -239,13 +253,16 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
     cpu = raw["cpu_ms_per_step"]
     same = all(_outcome(r) == _outcome(best) for r in [*raw["runs"], raw["profiled"]])
     raw["best"] = best
-    prof = raw["profiled"]["profile"]
+    whole, part = raw["profiled"], raw["profiled_short"]
+    prof = raw["profile_ms_per_step"] = {
+        proc: {k: round(1e3 * (v - part["profile_s"][proc][k]) / (whole["steps"] - part["steps"]),
+                        3) for k, v in whole["profile_s"][proc].items()}
+        for proc in ("companion", "vehicle")}
     rows = []
     for proc in ("companion", "vehicle"):
         p = prof[proc]
         rows.append(f"| {proc} | {p['loop']:.2f} | " + " | ".join(
-            f"{p[k]:.2f}" if k in p else "-" for k in (
-                "waiting (select)", "read + decode", "act on messages", "encode + send")) +
+            f"{p[k]:.2f}" for k in ("read + decode", "act on messages", "encode + send")) +
             f" | {p.get('search core', p.get('sonar scan', 0.0)):.2f} | "
             f"{p.get('safety checks', 0.0):.2f} | {p['other']:.2f} |")
     types = ", ".join(f"{k} {v:g}" for k, v in best["to_companion"].items())
@@ -277,12 +294,12 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",
         "",
-        "Where each process's loop spends a step (ms per step under `cProfile`, which slows "
-        "both; one more mission): waiting is the other process's turn (and the wake-ups).",
+        "Where each process's CPU goes in a step (CPU ms per step under `cProfile`, its "
+        f"overhead included: a whole and a {SHORT}-step mission, per further step).",
         "",
-        "| process | loop | waiting (select) | read + decode | act on messages | "
-        "encode + send | search core / sonar | safety checks | other |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| process | loop | read + decode | act on messages | encode + send | "
+        "search core / sonar | safety checks | other |",
+        "|---|---|---|---|---|---|---|---|",
         *rows])
     return text, raw
 
@@ -293,17 +310,27 @@ def _outcome(r: dict) -> tuple:
 
 # --- start-up -----------------------------------------------------------------------------
 
+#: runs ``python ARGS`` (its output to /dev/null) and prints its wall s, peak RSS (KiB) and exit
+#: status
+TIMER = """
+import os, sys, time
+null = os.open(os.devnull, os.O_WRONLY)
+t0 = time.perf_counter()
+pid = os.posix_spawn(sys.executable, [sys.executable, *sys.argv[1:]], os.environ,
+                     file_actions=[(os.POSIX_SPAWN_DUP2, null, 1), (os.POSIX_SPAWN_DUP2, null, 2)])
+_, status, usage = os.wait4(pid, 0)
+print(time.perf_counter() - t0, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+"""
+
+
 def _start(args: tuple[str, ...], env: dict[str, str]) -> tuple[float, float]:
-    """Wall s and peak RSS (MiB) of one run of ``python ARGS``."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _pid, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise RuntimeError(f"python {' '.join(args)} exited {proc.returncode}")
-    return wall, usage.ru_maxrss / 1024.0  # KiB on Linux
+    """Wall s and peak RSS (MiB) of one run of ``python ARGS`` (see :data:`TIMER`)."""
+    out = subprocess.run([sys.executable, "-c", TIMER, *args], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=True).stdout.split()
+    wall, rss, status = float(out[0]), float(out[1]), int(out[2])
+    if status != 0:
+        raise RuntimeError(f"python {' '.join(args)} exited {status}")
+    return wall, rss / 1024.0  # KiB on Linux
 
 
 def startup_section(starts: int = STARTS) -> tuple[str, dict]:
@@ -322,7 +349,8 @@ def startup_section(starts: int = STARTS) -> tuple[str, dict]:
             for label, r in raw.items()]
     text = "\n".join([
         f"Each command run {starts} times after one run that wrote its byte-code cache; wall "
-        "time from start to exit and the peak resident set of the process (`os.wait4`). "
+        "time from start to exit and the peak resident set of the process (`os.wait4` in a "
+        "small parent). "
         f"Load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} shared cores.",
         "",
         "| command | best wall (s) | median wall (s) | peak RSS (MiB) |",
