@@ -20,6 +20,8 @@ the shares, not the speed). Each mission's result (steps, end, targets, path, th
 vehicle's final position) is kept, so a change of the link can be checked not to change
 the mission.
 
+All of them run with a byte-code cache written by a first run (as the start-up's).
+
 ``startup``: wall time and peak RSS of each command of :data:`COMMANDS`, best of ``STARTS``
 runs, measured by a small Python process that starts it (:data:`TIMER`: a peak RSS counts
 the memory of the process a child was forked from, so not from this big one), after one
@@ -117,18 +119,46 @@ def _free_port() -> int:
     return free_udp_port()
 
 
+#: ``python -c MEASURED ARGS`` runs ``python ARGS`` (its stdout to /dev/null; a SIGTERM passed
+#: on) and prints its wall s, CPU s (user + system), peak RSS (KiB) and exit status. A small
+#: parent, since a child's peak RSS counts the memory of the process it was forked from.
+MEASURED = """
+import os, signal, sys, time
+child = []
+signal.signal(signal.SIGTERM, lambda *_: child and os.kill(child[0], signal.SIGTERM))
+null = os.open(os.devnull, os.O_WRONLY)
+t0 = time.perf_counter()
+child.append(os.posix_spawn(sys.executable, [sys.executable, *sys.argv[1:]], os.environ,
+                            file_actions=[(os.POSIX_SPAWN_DUP2, null, 1)]))
+_, status, usage = os.wait4(child[0], 0)
+print(time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, usage.ru_maxrss,
+      os.waitstatus_to_exitcode(status))
+"""
+
+
+def bytecode_env(cache: str) -> dict[str, str]:
+    """This environment with the byte-code cache in ``cache`` and written (see the module
+    docstring)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = cache
+    return env
+
+
 def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
-            seed: int = SEED, max_steps: int | None = None, timeout: float = 600.0) -> dict:
+            seed: int = SEED, max_steps: int | None = None, timeout: float = 600.0,
+            env: dict[str, str] | None = None) -> dict:
     """One lockstep mission of the two processes (the companion stopping after ``max_steps``
-    when given); its figures (module docstring) and each process's CPU seconds."""
+    when given; ``env``: their environment); its figures (module docstring), each process's
+    CPU seconds and peak RSS."""
     import json
 
     out.mkdir(parents=True, exist_ok=True)
     port = _free_port()
 
     def run(module: str, name: str) -> list[str]:  # ``python -m module``, profiled or not
-        return [sys.executable, *(("-c", PROFILED, str(out / f"{name}.prof"), module) if profile
-                                  else ("-m", module))]
+        return [sys.executable, "-c", MEASURED,
+                *(("-c", PROFILED, str(out / f"{name}.prof"), module) if profile
+                  else ("-m", module))]
 
     files = MISSIONS / f"{mission_name}.mission.toml", MISSIONS / f"{mission_name}.world.toml"
     companion = [*run("companion", "companion"), "run",
@@ -141,8 +171,10 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
                "--connect", f"udpout:127.0.0.1:{port}", "--report", str(out / "vehicle.json")]
     t0 = time.monotonic()
     with (out / "companion.err").open("w") as c_err, (out / "vehicle.err").open("w") as v_err:
-        comp = subprocess.Popen(companion, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=c_err)
-        veh = subprocess.Popen(vehicle, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=v_err)
+        comp = subprocess.Popen(companion, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                stderr=c_err, text=True)
+        veh = subprocess.Popen(vehicle, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                               stderr=v_err, text=True)
         try:
             c_use = _reap(comp, timeout)
         finally:
@@ -169,17 +201,11 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
 
 
 def _reap(proc: subprocess.Popen, timeout: float) -> tuple[float, float]:
-    """Wait at most ``timeout`` s for ``proc`` to end (``subprocess.TimeoutExpired``); the CPU
-    seconds (user + system) it used and its peak RSS (MiB)."""
-    end = time.monotonic() + timeout
-    while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-        if pid:
-            proc.returncode = os.waitstatus_to_exitcode(status)
-            return usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024.0  # KiB on Linux
-        if time.monotonic() > end:
-            raise subprocess.TimeoutExpired(proc.args, timeout)
-        time.sleep(0.01)
+    """Wait at most ``timeout`` s for ``proc`` (run by :data:`MEASURED`) to end; the CPU s
+    and peak RSS (MiB) of the process it ran."""
+    out, _ = proc.communicate(timeout=timeout)
+    fields = out.split()
+    return float(fields[1]), float(fields[2]) / 1024.0  # KiB on Linux
 
 
 # --- profiles -----------------------------------------------------------------------------
@@ -238,12 +264,14 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
     """The ``lockstep`` results section (markdown) and its raw figures."""
     raw: dict = {"runs": [], "load": [os.getloadavg()[0]]}
     with tempfile.TemporaryDirectory() as tmp:
+        env = bytecode_env(str(Path(tmp) / "pycache"))
+        mission(Path(tmp) / "warm-up", max_steps=1, env=env)  # writes the byte-code cache
         for r in range(rounds):
-            raw["runs"].append(mission(Path(tmp) / f"run{r}"))
-        raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT)
-        raw["profiled"] = mission(Path(tmp) / "profiled", profile=True)
+            raw["runs"].append(mission(Path(tmp) / f"run{r}", env=env))
+        raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT, env=env)
+        raw["profiled"] = mission(Path(tmp) / "profiled", profile=True, env=env)
         raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
-                                        max_steps=SHORT)
+                                        max_steps=SHORT, env=env)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
     short = raw["short"]
@@ -310,35 +338,20 @@ def _outcome(r: dict) -> tuple:
 
 # --- start-up -----------------------------------------------------------------------------
 
-#: runs ``python ARGS`` (its output to /dev/null) and prints its wall s, peak RSS (KiB) and exit
-#: status
-TIMER = """
-import os, sys, time
-null = os.open(os.devnull, os.O_WRONLY)
-t0 = time.perf_counter()
-pid = os.posix_spawn(sys.executable, [sys.executable, *sys.argv[1:]], os.environ,
-                     file_actions=[(os.POSIX_SPAWN_DUP2, null, 1), (os.POSIX_SPAWN_DUP2, null, 2)])
-_, status, usage = os.wait4(pid, 0)
-print(time.perf_counter() - t0, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
-"""
-
-
 def _start(args: tuple[str, ...], env: dict[str, str]) -> tuple[float, float]:
-    """Wall s and peak RSS (MiB) of one run of ``python ARGS`` (see :data:`TIMER`)."""
-    out = subprocess.run([sys.executable, "-c", TIMER, *args], cwd=ROOT, env=env,
+    """Wall s and peak RSS (MiB) of one run of ``python ARGS`` (see :data:`MEASURED`)."""
+    out = subprocess.run([sys.executable, "-c", MEASURED, *args], cwd=ROOT, env=env,
                          capture_output=True, text=True, check=True).stdout.split()
-    wall, rss, status = float(out[0]), float(out[1]), int(out[2])
-    if status != 0:
-        raise RuntimeError(f"python {' '.join(args)} exited {status}")
-    return wall, rss / 1024.0  # KiB on Linux
+    if int(out[3]) != 0:
+        raise RuntimeError(f"python {' '.join(args)} exited {out[3]}")
+    return float(out[0]), float(out[2]) / 1024.0  # KiB on Linux
 
 
 def startup_section(starts: int = STARTS) -> tuple[str, dict]:
     """The ``startup`` results section (markdown) and its raw figures."""
     raw: dict = {}
     with tempfile.TemporaryDirectory() as cache:
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-        env["PYTHONPYCACHEPREFIX"] = cache
+        env = bytecode_env(cache)
         for label, args in COMMANDS.items():
             _start(args, env)  # writes the byte-code cache
             runs = [_start(args, env) for _ in range(starts)]
