@@ -367,7 +367,8 @@ def _parse_all(datagrams: list[bytes]) -> list:
 def test_the_vehicle_writes_a_burst_of_frames_as_few_datagrams_when_it_polls():
     import socket
 
-    from sim_vehicle.mavlink.link import BURST_BYTES, Link
+    from companion.link.transport import BURST_BYTES
+    from sim_vehicle.mavlink.link import Link
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
         peer.bind(("127.0.0.1", 0))

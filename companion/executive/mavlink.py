@@ -98,7 +98,7 @@ for a ground station); and it sends its own heartbeat and live values once
 per vehicle second but at most every :data:`LOCKSTEP_BEAT_WALL` wall s (ten
 times a second: ground stations time links out in wall seconds). Each step
 then carries well under half the messages (measured on ``missions/small``:
-18.4 -> 7.0 to the companion, 6.0 -> 1.1 to the vehicle). The search does not
+18.3 -> 6.9 to the companion, 6.0 -> 1.1 to the vehicle). The search does not
 change: the planner and the map use the scan's own pose, the step's yaw is the
 same in every report of a step, and the watchdog's pose age stays below a
 step. A vehicle that refuses a rate (or does not stream that message) keeps

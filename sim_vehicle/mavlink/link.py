@@ -9,9 +9,10 @@ s of wall time) for incoming data and returns every message decoded;
 
 **Frames go out in bursts.** What the components send between two looks at
 the link (a step's telemetry, its scan and contacts) is packed into as few
-writes as will carry it, each at most :data:`BURST_BYTES` (one UDP datagram
-below the usual 1500-byte MTU, never fragmented), and written when the link is
-next polled (:meth:`Link.flush`, before any wait) or closed. A MAVLink
+writes as will carry it, each at most the companion transport's
+``BURST_BYTES`` (one UDP datagram within the usual 1500-byte MTU, never
+fragmented), and written when the link is next polled (:meth:`Link.flush`,
+before any wait) or closed. A MAVLink
 receiver reads a datagram as a byte stream of frames (pymavlink, MAVProxy,
 ArduPilot, QGroundControl do), so nothing changes for it but the number of
 datagrams: in lockstep one or two a step instead of one per message, and the
@@ -27,13 +28,10 @@ from typing import Any
 
 from companion.dialect import connect, mavlink
 from companion.link.signing import sign
-from companion.link.transport import drain
+from companion.link.transport import BURST_BYTES, drain
 from sim_vehicle.mavlink.delay import DelayLine
 
-__all__ = ["Link", "DelayedWriter", "poll_links", "BURST_BYTES"]
-
-#: bytes: the most one write of a burst carries (a UDP payload that fits a 1500-byte MTU)
-BURST_BYTES = 1472
+__all__ = ["Link", "DelayedWriter", "poll_links"]
 
 
 class Link:
