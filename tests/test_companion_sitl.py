@@ -180,7 +180,8 @@ def test_the_same_executive_on_two_backends_gives_the_same_mission(lockstep_vehi
     moves = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     assert moves.max() <= 2.0 + 1e-3 and moves.mean() > 1.5
     # with the noise off every position report passes the gate and the estimate is the truth
-    assert res.pose_rejected == 0 and res.pose_accepted >= 4 * (STEPS - 1)
+    # (a lockstep companion asks for one report a step)
+    assert res.pose_rejected == 0 and res.pose_accepted >= STEPS - 1
     np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time),
                                pos[-1], atol=0.05)
 
