@@ -88,7 +88,8 @@ def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, t
 
     dump = subprocess.run(
         [str(Path(sys.executable).parent / "mavlogdump.py"), "--show-source",
-         "--types", "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT,COMMAND_ACK", str(tlog)],
+         "--types", "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT,COMMAND_ACK,LOCAL_POSITION_NED,"
+         "GLOBAL_POSITION_INT", str(tlog)],
         capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
     setpoints = [ln for ln in dump if "SET_POSITION_TARGET_LOCAL_NED" in ln]
     assert len(setpoints) == STEPS
@@ -100,6 +101,12 @@ def test_cli_flies_300_steps_safely_and_logs_a_readable_tlog(lockstep_vehicle, t
     assert sum("COMMAND_ACK" in ln and "result : 0" in ln for ln in dump) >= 2  # GUIDED, arm
     vehicle_beats = [ln for ln in dump if "HEARTBEAT" in ln and "type : 12" in ln]
     assert any("custom_mode : 4" in ln for ln in vehicle_beats)  # GUIDED
+    # in lockstep the companion asked for positions once a step (not 4 Hz), the global position
+    # every 10 steps (a few position fixes are dropouts: no message)
+    count = {k: sum(f"{k} {{" in ln for ln in dump)
+             for k in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")}
+    assert 0.9 * STEPS <= count["LOCAL_POSITION_NED"] <= STEPS + 5
+    assert 0.8 * STEPS // 10 <= count["GLOBAL_POSITION_INT"] <= STEPS // 10 + 5
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
@@ -173,7 +180,8 @@ def test_the_same_executive_on_two_backends_gives_the_same_mission(lockstep_vehi
     moves = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     assert moves.max() <= 2.0 + 1e-3 and moves.mean() > 1.5
     # with the noise off every position report passes the gate and the estimate is the truth
-    assert res.pose_rejected == 0 and res.pose_accepted >= 4 * (STEPS - 1)
+    # (a lockstep companion asks for one report a step)
+    assert res.pose_rejected == 0 and res.pose_accepted >= STEPS - 1
     np.testing.assert_allclose(companion.filter.position_at(res.records[-1].time),
                                pos[-1], atol=0.05)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -290,6 +291,30 @@ def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
     assert lockstep_run(4, steps) != first  # the seed matters
 
 
+def test_lockstep_counts_a_collision_between_step_starts(tmp_path):
+    """In lockstep the ticks of a step are safety-checked at the next step's start (its scan
+    out first): flying into Obj2 is still one collision, reported and told."""
+    report = tmp_path / "vehicle.json"
+    proc, gcs = start_vehicle("--lockstep", "--param", "SIM_WP_ACCEL=0", "--report", str(report))
+    texts = []
+    try:
+        for k in range(80):  # Obj2's centre is 120 m away: 60 steps and the turn
+            while (m := wait(gcs, ["AUV_SONAR_SCAN", "STATUSTEXT"])).get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            if k == 0:
+                gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          1, 0, 0, 0, 0, 0, 0)
+                gcs.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                      SubMode.GUIDED)
+            send_setpoint(gcs, (52.0, 100.0, 40.0), t_ms=m.time_boot_ms)
+            gcs.mav.auv_step_done_send(m.time_boot_ms, 1, 1)
+    finally:
+        stop(proc)
+        gcs.close()
+    assert json.loads(report.read_text())["collisions"] == 1
+    assert sum(t.startswith("COLLISION #1") for t in texts) == 1
+
+
 # --- the plain cores ---------------------------------------------------------------------------
 
 def test_param_store_rejects_out_of_range_and_keeps_value():
@@ -332,3 +357,41 @@ def test_failsafe_in_mid_step_stops_the_vehicle_there():
     assert sim.true_position(2.9).tolist() == stop_at.tolist() and not sim.velocity.any()
     sim.begin_step(3.0)
     assert sim.true_position(3.5).tolist() == stop_at.tolist()
+
+
+def _parse_all(datagrams: list[bytes]) -> list:
+    parser = mavlink.MAVLink(None)
+    return [m for d in datagrams for m in parser.parse_buffer(d) or ()]
+
+
+def test_the_vehicle_writes_a_burst_of_frames_as_few_datagrams_when_it_polls():
+    import socket
+
+    from companion.link.transport import BURST_BYTES
+    from sim_vehicle.mavlink.link import Link
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+        peer.bind(("127.0.0.1", 0))
+        peer.settimeout(0.1)
+        link = Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", 1, 1)
+        enc = link.encoder(1)
+        try:
+            for t in range(30):  # 30 frames of 28 bytes: one datagram's worth
+                enc.local_position_ned_send(t, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+            with pytest.raises(TimeoutError):
+                peer.recv(65535)  # nothing before the link is polled
+            assert link.poll(0.0) == []
+            assert [m.time_boot_ms for m in _parse_all([peer.recv(65535)])] == list(range(30))
+            with pytest.raises(TimeoutError):
+                peer.recv(65535)  # and all of it in that one
+            for t in range(200):  # more than a datagram carries: split, nothing lost
+                enc.local_position_ned_send(t, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+            link.poll(0.0)
+            got = []
+            with pytest.raises(TimeoutError):
+                while True:
+                    got.append(peer.recv(65535))
+            assert len(got) < 200 / 30 and all(len(d) <= BURST_BYTES for d in got)
+            assert [m.time_boot_ms for m in _parse_all(got)] == list(range(200))
+        finally:
+            link.close()
