@@ -34,6 +34,8 @@ from typing import TypeAlias
 
 import numpy as np
 
+from companion import kernels
+
 __all__ = [
     "VectorLike",
     "finite_ned",
@@ -257,6 +259,7 @@ class SampleLattice:
         self.h = grid.cell / self.s
         self.range = float(sensor_range)
         self.shape = tuple(n * self.s for n in grid.shape)
+        self._shape = np.asarray(self.shape, dtype=np.int64)
         r = int(np.ceil(self.range / self.h)) + 1
         ax = np.arange(-r, r + 2)
         off = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -314,15 +317,24 @@ class SampleLattice:
         c0, c1, c2 = b0 // s, b1 // s, b2 // s
         t = self._table((b0 - c0 * s, b1 - c1 * s, b2 - c2 * s))
         origin = lo + (base + 0.5) * self.h
-        delta = origin - p
-        d2 = t.oo + 2.0 * (t.oh @ delta) + float(delta @ delta)
-        sel = d2 <= self.range**2
         r0, r1 = self._reach
         g0, g1, g2 = self.shape
-        if min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2:
-            sel &= np.all((t.off >= -base) & (t.off < np.asarray(self.shape) - base), axis=1)
-        idx = np.flatnonzero(sel)
+        edge = min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2
         _, n, k = self.grid.shape
         # cells of points below the base cell get negative dflat; flat(bc) + dflat stays valid
-        cells = (c0 * n + c1) * k + c2 + t.dflat[idx]
-        return View(cells=cells, samples=t.sample[idx], points=origin + t.oh[idx])
+        flat = (c0 * n + c1) * k + c2
+        kern = kernels.compiled()
+        if kern is not None:
+            cells, samples, points = kern.in_view(t.oo, t.oh, t.off, t.dflat, t.sample, origin, p,
+                                                  self.range**2, base, self._shape, edge, flat)
+            return View(cells=cells, samples=samples, points=points)
+        d0, d1, d2 = origin - p
+        # the squared distances term by term, in the compiled kernel's order (a matrix product
+        # would round some of them differently)
+        dd = t.oo + 2.0 * (t.oh[:, 0] * d0 + t.oh[:, 1] * d1 + t.oh[:, 2] * d2) \
+            + (d0 * d0 + d1 * d1 + d2 * d2)
+        sel = dd <= self.range**2
+        if edge:
+            sel &= np.all((t.off >= -base) & (t.off < self._shape - base), axis=1)
+        idx = np.flatnonzero(sel)
+        return View(cells=flat + t.dflat[idx], samples=t.sample[idx], points=origin + t.oh[idx])

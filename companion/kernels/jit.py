@@ -8,6 +8,8 @@ is the reference for what it computes:
   (Eq. 16/17 per in-view sample point, the Eq. 14 clip, then Q, p and mu of the
   cells in view, Eq. 15/18);
 * :func:`status_update` — :meth:`companion.maps.status.StatusMap.update` (Eq. 24);
+* :func:`in_view` — :meth:`companion.geometry.SampleLattice.in_view` (the points within
+  range of a scan, used by the maps and by the simulated sonar alike);
 * :func:`target_cells` — :func:`companion.maps.probability.target_cells`;
 * :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`.
 
@@ -29,7 +31,7 @@ import numba  # type: ignore[import-untyped,import-not-found]
 import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED",
-           "probability_update", "status_update", "target_cells", "tracker_observe"]
+           "in_view", "probability_update", "status_update", "target_cells", "tracker_observe"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -102,6 +104,7 @@ def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarr
         if d < 0 or d >= n:
             return BAD_DETECTED, cells[:0], 0.0
     m = cells.shape[0]
+    det = np.sort(detected)  # looked up by bisection: O(m log d), not O(m d)
     touched = np.empty(m, dtype=np.int64)
     n_touched = 0
     d_mu = 0.0
@@ -112,10 +115,7 @@ def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarr
         while j < m and cells[j] == c:
             j += 1
         if not confirmed[c]:
-            step = l_miss
-            for d in detected:
-                if d == c:
-                    step = l_hit
+            step = l_hit if _count_in(det, c) > 0 else l_miss
             for t in range(i, j):
                 s = samples[t]
                 L[c, s] = min(L[c, s] + step, l_max)
@@ -170,6 +170,45 @@ def status_update(seen: np.ndarray, counts: np.ndarray, searched: np.ndarray,
 
 
 @_compile
+def in_view(oo: np.ndarray, oh: np.ndarray, off: np.ndarray, dflat: np.ndarray,
+            sample: np.ndarray, origin: np.ndarray, p: np.ndarray, r2: float, base: np.ndarray,
+            shape: np.ndarray, edge: bool, flat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The in-view points of one scan from a lattice offset table: ``(cells, samples, points)``.
+
+    A candidate (row of ``oh``, its offset from ``origin`` in m) is in view when its
+    squared distance from ``p`` is at most ``r2`` and, near the lattice's faces
+    (``edge``), its lattice index ``base + off`` lies inside ``shape``.
+    """
+    d0, d1, d2 = origin[0] - p[0], origin[1] - p[1], origin[2] - p[2]
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    m = oo.shape[0]
+    idx = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        if oo[i] + 2.0 * (oh[i, 0] * d0 + oh[i, 1] * d1 + oh[i, 2] * d2) + dd > r2:
+            continue
+        if edge:
+            out = False
+            for a in range(3):
+                if off[i, a] < -base[a] or off[i, a] >= shape[a] - base[a]:
+                    out = True
+            if out:
+                continue
+        idx[n] = i
+        n += 1
+    cells = np.empty(n, dtype=np.int64)
+    samples = np.empty(n, dtype=sample.dtype)
+    points = np.empty((n, 3))
+    for t in range(n):
+        i = idx[t]
+        cells[t] = flat + dflat[i]
+        samples[t] = sample[i]
+        for a in range(3):
+            points[t, a] = origin[a] + oh[i, a]
+    return cells, samples, points
+
+
+@_compile
 def target_cells(P: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell: float, shape: np.ndarray,
                  view_cells: np.ndarray) -> np.ndarray:
     """Sorted unique flat cells of the points ``P`` (n, 3) inside the area and in view."""
@@ -194,6 +233,70 @@ def _false_rate(p: np.ndarray, view_cells: np.ndarray, lo: np.ndarray, cell: flo
                 shape: np.ndarray, pf: float, v_sphere: float, h3: float) -> float:
     seen = max(_count_in(view_cells, _flat_of(p, lo, cell, shape)), 1) * h3
     return min(pf * v_sphere / seen, 0.5)
+
+
+@_compile
+def _d2(P: np.ndarray, i: int, C: np.ndarray, j: int) -> float:
+    d0, d1, d2 = P[i, 0] - C[j, 0], P[i, 1] - C[j, 1], P[i, 2] - C[j, 2]
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
+@_compile
+def _nearest_within(P: np.ndarray, C: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of ``P``: the row of ``C`` nearest to it (ties to the lower row) and the
+    squared distance, where that distance is at most ``reach``; (-1, inf) where no row is.
+
+    Few pairs: every pair. Many (at 10 m cells ~400 contacts a scan against
+    ~2,000 clusters): the rows of ``C`` sorted into buckets a little wider than
+    ``reach``, so that a point within ``reach`` lies in the same or a
+    neighbouring bucket, and each contact looks at those 27 only.
+    """
+    k, n = P.shape[0], C.shape[0]
+    near = np.full(k, -1, dtype=np.int64)
+    near_d2 = np.full(k, np.inf)
+    r2 = reach * reach
+    b = reach * (1.0 + 1e-6)
+    lo = np.empty(3)
+    dims = np.empty(3, dtype=np.int64)
+    span = 1.0
+    for a in range(3):
+        lo[a] = min(P[:, a].min(), C[:, a].min())
+        top = max(P[:, a].max(), C[:, a].max())
+        dims[a] = int(math.floor((top - lo[a]) / b)) + 3 if b > 0 else 0
+        span *= dims[a]
+    if k * n <= 4096 or not b > 0 or span > 2.0**62:
+        for i in range(k):
+            for j in range(n):
+                dd = _d2(P, i, C, j)
+                if dd < near_d2[i]:
+                    near[i], near_d2[i] = j, dd
+            if near_d2[i] > r2:
+                near[i], near_d2[i] = -1, np.inf
+        return near, near_d2
+    keys = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        key = 0
+        for a in range(3):
+            key = key * dims[a] + int(math.floor((C[j, a] - lo[a]) / b)) + 1
+        keys[j] = key
+    order = np.argsort(keys, kind="mergesort")  # stable: a bucket's rows in row order
+    sorted_keys = keys[order]
+    for i in range(k):
+        c0 = int(math.floor((P[i, 0] - lo[0]) / b)) + 1
+        c1 = int(math.floor((P[i, 1] - lo[1]) / b)) + 1
+        c2 = int(math.floor((P[i, 2] - lo[2]) / b)) + 1
+        for o0 in range(-1, 2):
+            for o1 in range(-1, 2):
+                for o2 in range(-1, 2):
+                    key = ((c0 + o0) * dims[1] + c1 + o1) * dims[2] + c2 + o2
+                    at = np.searchsorted(sorted_keys, key)
+                    while at < n and sorted_keys[at] == key:
+                        j = order[at]
+                        dd = _d2(P, i, C, j)
+                        if dd <= r2 and (dd < near_d2[i] or (dd == near_d2[i] and j < near[i])):
+                            near[i], near_d2[i] = j, dd
+                        at += 1
+    return near, near_d2
 
 
 @_compile
@@ -222,15 +325,13 @@ def tracker_observe(pos: np.ndarray, hits: np.ndarray, log_odds: np.ndarray,
         for j in range(n):
             if confirmed[j]:
                 reach = max(radius, confirmed_radius)
+        near, near_d2 = _nearest_within(P, pos, reach)
         for i in range(k):
-            best, best_d2 = -1, np.inf
-            for j in range(n):
-                d0, d1, d2 = P[i, 0] - pos[j, 0], P[i, 1] - pos[j, 1], P[i, 2] - pos[j, 2]
-                dd = d0 * d0 + d1 * d1 + d2 * d2
-                if dd < best_d2:
-                    best, best_d2 = j, dd
+            best, best_d2 = near[i], near_d2[i]
+            if best < 0:
+                continue
             r = max(radius, confirmed_radius) if confirmed[best] else radius
-            if best_d2 <= reach * reach and best_d2 <= r * r:
+            if best_d2 <= r * r:
                 joined[i] = True
                 if first[best] < 0:
                     first[best] = i
