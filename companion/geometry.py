@@ -27,6 +27,7 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -55,6 +56,11 @@ NEIGHBOUR_OFFSETS: np.ndarray = np.array(
     [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
     dtype=np.int64,
 )
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def finite_ned(v: object, what: str, many: bool = False) -> np.ndarray:
@@ -117,13 +123,15 @@ class Grid:
         m, n, k = self.shape
         return m * n * k
 
-    @property
+    @cached_property
     def lo(self) -> np.ndarray:
-        return np.asarray(self.origin, dtype=float)
+        """The area's low corner (NED m), read-only."""
+        return _frozen(np.asarray(self.origin, dtype=float))
 
-    @property
+    @cached_property
     def hi(self) -> np.ndarray:
-        return self.lo + np.asarray(self.size, dtype=float)
+        """The area's high corner (NED m), read-only."""
+        return _frozen(self.lo + np.asarray(self.size, dtype=float))
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Boolean mask (...,): which NED points (..., 3) (m) lie inside the area, faces included
@@ -134,7 +142,12 @@ class Grid:
 
     def contains(self, pos: np.ndarray) -> bool:
         """True when the NED point ``pos`` (m) lies inside the area (faces included)."""
-        return bool(self.inside(pos))
+        a = np.asarray(pos, dtype=float)
+        if a.shape != (3,):
+            return bool(self.inside(a))
+        eps = 1e-9  # one point: the comparisons of inside() on plain floats
+        return all(lo - eps <= x <= hi + eps
+                   for x, lo, hi in zip(a.tolist(), self.lo.tolist(), self.hi.tolist(), strict=True))
 
     def ned_to_index(self, points: np.ndarray) -> np.ndarray:
         """Cell indices (n, 3) (int64) of NED points (n, 3) (m), or (3,) of one point (3,).
@@ -146,6 +159,10 @@ class Grid:
         """
         a = np.asarray(points, dtype=float)
         a = finite_ned(a, "points", many=a.ndim != 1)
+        if a.ndim == 1:  # one point: the same arithmetic on plain floats
+            return np.array([min(max(math.floor((x - lo) / self.cell), 0), m - 1)
+                             for x, lo, m in zip(a.tolist(), self.lo.tolist(), self.shape, strict=True)],
+                            dtype=np.int64)
         i = np.floor((a - self.lo) / self.cell)
         return np.clip(i, 0, np.asarray(self.shape) - 1).astype(np.int64)
 
@@ -215,6 +232,9 @@ class View:
         if len(c) == 0:
             e = np.zeros(0, dtype=np.int64)
             return e, e, e
+        kern = kernels.compiled()
+        if kern is not None:
+            return kern.groups(c)  # type: ignore[no-any-return]
         start = np.concatenate(([0], np.flatnonzero(c[1:] != c[:-1]) + 1))
         count = np.diff(np.concatenate((start, [len(c)])))
         return c[start], start, count

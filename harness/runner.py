@@ -105,9 +105,10 @@ class SimBackend:
             self.refused += 1
         sim.begin_step(time)
         end = sim.motion.position
-        if not np.array_equal(end, position):
+        if not (end == position).all():
             self.infeasible += 1  # the kinematics could not fly the planner's step exactly
-        self.path += float(np.linalg.norm(end - start))
+        d = end - start
+        self.path += math.sqrt(d.dot(d))  # np.linalg.norm's arithmetic, without its checks
         sim.safety.check(end)
         self.step += 1
 

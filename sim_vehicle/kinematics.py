@@ -125,37 +125,39 @@ def step_toward(
         raise ValueError(f"dt must be a finite number > 0 s, got {dt!r}")
     target = as_point(setpoint, "setpoint")
     d = target - state.position
-    horiz = d[:2]
-    h = float(np.hypot(*horiz))
+    # scalars from here on (the same IEEE operations as on the arrays); np.hypot is the C
+    # library's, which math.hypot is not
+    dn, de, dz = d.tolist()
+    h = float(np.hypot(dn, de))
     feasible = True
 
     # heading: psi+ = psi + r dt with |r| <= yaw_rate_limit (Eq. 2, psi' = r)
     psi = state.psi
     steer = h > STEER_MIN
     if steer:
-        turn = _wrap(math.atan2(horiz[1], horiz[0]) - state.psi)
+        turn = _wrap(math.atan2(de, dn) - state.psi)
         max_turn = yaw_rate_limit(limits) * dt
         if abs(turn) > max_turn + _EPS:
             feasible = False
             psi = state.psi + math.copysign(max_turn, turn)
             e = np.array([math.cos(psi), math.sin(psi)])
-            horiz = max(0.0, float(horiz @ e)) * e
-            h = float(np.hypot(*horiz))
+            horiz = max(0.0, float(np.array([dn, de]) @ e)) * e
+            dn, de = horiz.tolist()
+            h = float(np.hypot(dn, de))
         else:
             psi = state.psi + turn
 
     # climb: |gamma| <= max_climb, or a purely vertical move (section 5.1)
-    dz = float(d[2])
     if limits.max_climb < 90.0 and steer:
         allowed = h * math.tan(math.radians(limits.max_climb))
         if abs(dz) > allowed * (1.0 + _EPS):
             feasible = False
             dz = math.copysign(abs(dz) - allowed, dz)
-            horiz, h = np.zeros(2), 0.0
+            dn, de, h = 0.0, 0.0, 0.0
 
     # speed: |(u, w)| dt <= speed dt; scaling keeps heading and climb angle
-    move = np.array([horiz[0], horiz[1], dz])
-    length = float(np.linalg.norm(move))
+    move = np.array([dn, de, dz])
+    length = math.sqrt(move.dot(move))  # np.linalg.norm's arithmetic
     reach = (limits.speed if max_speed is None else min(max_speed, limits.speed)) * dt
     if length > reach * (1.0 + _EPS):
         feasible = False

@@ -41,14 +41,16 @@ state of the ``rng`` passed in: the same state gives the same scan.
 from __future__ import annotations
 
 import math
+from types import ModuleType
 
 import numpy as np
 
+from companion import kernels
 from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
 from companion.observations import Contact, ContactKind, Scan
 from sim_vehicle.truth import SonarTruth
-from sim_vehicle.world import World, as_point
+from sim_vehicle.world import World, as_point, distances
 
 __all__ = ["SimSonar", "MIN_OBSTACLE_RADIUS"]
 
@@ -81,20 +83,21 @@ class SimSonar:
             raise ValueError(f"scan time must be a finite number of seconds, got {time!r}")
         sp = self.params
         R = sp.range
+        kern = kernels.compiled()
 
         # Eq. 3 + Eq. 7: each target within R is detected with probability pd
-        in_range = np.linalg.norm(self.world.targets - p, axis=1) <= R
+        in_range = distances(self.world.targets, p, kern) <= R
         seen = self.world.targets[in_range]
         hit = rng.random(len(seen)) < sp.pd
         real = seen[hit] + rng.normal(0.0, sp.position_sigma, size=(int(hit.sum()), 3))
 
-        false = self._false_contacts(p, self._target_cells[in_range], rng)
+        false = self._false_contacts(p, self._target_cells[in_range], rng, kern)
         targets = np.concatenate([real, false])[rng.permutation(len(real) + len(false))]
-        contacts = [Contact(position=t, sigma=sp.position_sigma) for t in targets]
+        contacts = [Contact(t, sp.position_sigma) for t in targets]
 
         # obstacles whose surface is within R, each detected with probability pd
         w = self.world
-        near = np.linalg.norm(w.obstacle_centres - p, axis=1) - w.obstacle_radii <= R
+        near = distances(w.obstacle_centres, p, kern) - w.obstacle_radii <= R
         centres, radii = w.obstacle_centres[near], w.obstacle_radii[near]
         hit = rng.random(len(centres)) < sp.pd
         n = int(hit.sum())
@@ -108,28 +111,41 @@ class SimSonar:
         return Scan(time=float(time), position=p, range=R, contacts=tuple(contacts))
 
     def _false_contacts(
-        self, p: np.ndarray, held: np.ndarray, rng: np.random.Generator
+        self, p: np.ndarray, held: np.ndarray, rng: np.random.Generator, kern: ModuleType | None
     ) -> np.ndarray:
-        """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids)."""
+        """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids).
+
+        With the compiled kernels (``kern``) the arithmetic between the random
+        draws is compiled; the draws, and so the contacts, are the same.
+        """
         view = self.lattice.in_view(p)
         cells, start, count = view.groups  # points are grouped by cell, cells sorted
-        fire = rng.random(len(cells)) < self.params.pf
-        if len(held):
-            fire &= ~np.isin(cells, held)
-        # a uniformly chosen in-view sample point of each firing cell
-        pick = start[fire] + np.minimum(
-            (rng.random(int(fire.sum())) * count[fire]).astype(np.int64), count[fire] - 1
-        )
-        centre = view.points[pick]
+        draw = rng.random(len(cells))
+        pf = self.params.pf
+        if kern is not None:
+            fire = kern.firing(cells, draw, pf, held)
+            # a uniformly chosen in-view sample point of each firing cell
+            centre = kern.pick_points(view.points, start, count, fire, rng.random(len(fire)))
+        else:
+            fire = np.flatnonzero((draw < pf) & ~np.isin(cells, held) if len(held) else draw < pf)
+            pick = start[fire] + np.minimum(
+                (rng.random(len(fire)) * count[fire]).astype(np.int64), count[fire] - 1
+            )
+            centre = view.points[pick]
         half = self.lattice.h / 2.0
         out = centre + rng.uniform(-half, half, size=centre.shape)
         for _ in range(_REDRAWS):
-            bad = np.linalg.norm(out - p, axis=1) > self.params.range
+            bad = distances(out, p, kern) > self.params.range
             if not bad.any():
                 break
             out[bad] = centre[bad] + rng.uniform(-half, half, size=(int(bad.sum()), 3))
         else:
-            bad = np.linalg.norm(out - p, axis=1) > self.params.range
+            bad = distances(out, p, kern) > self.params.range
             out[bad] = centre[bad]
-        lo = self.grid.lo + self.grid.unflat(cells[fire]) * self.grid.cell
-        return np.clip(out, lo, np.nextafter(lo + self.grid.cell, -np.inf))
+        g = self.grid
+        if kern is not None:
+            return kern.clip_to_cells(out, cells[fire], g.lo, float(g.cell),  # type: ignore[no-any-return]
+                                      np.asarray(g.shape, dtype=np.int64))
+        lo = g.lo + g.unflat(cells[fire]) * g.cell
+        return np.clip(out, lo, np.nextafter(lo + g.cell, -np.inf))
+

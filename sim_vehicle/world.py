@@ -44,10 +44,12 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+from companion import kernels
 from companion.config import MAX_COORDINATE, MAX_TARGETS, AreaParams
 from companion.mission import read_toml
 from companion.params import ConfigError, from_mapping, param
@@ -61,6 +63,7 @@ __all__ = [
     "collision",
     "clearance",
     "as_point",
+    "distances",
     "empty_world_warning",
     "MAX_OBSTACLES",
 ]
@@ -78,7 +81,7 @@ def as_point(value: Any, what: str = "position") -> np.ndarray:
         p = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{what} must be 3 numbers, got {value!r}") from None
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not np.isfinite(p).all():
         raise ValueError(f"{what} must be 3 finite numbers, got {value!r}")
     return p
 
@@ -164,10 +167,18 @@ class World:
         return self.with_targets(targets)
 
 
+def distances(points: np.ndarray, p: np.ndarray, kern: ModuleType | None = None) -> np.ndarray:
+    """Distance (m) of each NED point (n, 3) from ``p``; compiled with the kernels ``kern``
+    (:func:`companion.kernels.compiled`), the same values (the squares summed in numpy's order)."""
+    if kern is not None:
+        return kern.distances(points, p)  # type: ignore[no-any-return]
+    return np.linalg.norm(points - p, axis=1)
+
+
 def _surface_distances(position: np.ndarray, world: World) -> np.ndarray:
     """Signed distance (m) from ``position`` to every obstacle surface (< 0 inside)."""
     p = as_point(position)
-    return np.linalg.norm(world.obstacle_centres - p, axis=1) - world.obstacle_radii
+    return distances(world.obstacle_centres, p, kernels.compiled()) - world.obstacle_radii
 
 
 def clearance(position: np.ndarray, world: World) -> float:

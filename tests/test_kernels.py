@@ -30,6 +30,8 @@ from companion.mission import load_mission
 from companion.observations import Contact, ContactKind, Scan
 from companion.sonar_model import SonarModel
 from harness.runner import run_trial
+from sim_vehicle.sonar import SimSonar
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import load_world
 
 pytest.importorskip("numba")
@@ -154,6 +156,77 @@ def test_suspects_identical_contact_for_contact():
     assert a.n_confirmed == b.n_confirmed > 0 and a._next_id == b._next_id
 
 
+@pytest.mark.parametrize("spacing", [12.5, 100.0])
+def test_views_identical_anywhere(spacing):
+    """The lattice view (and its cell groups) of positions inside the area, on lattice
+    points and cell faces (exact squared distances at the range), and outside it."""
+    lattice = SonarModel.from_config(_cfg(spacing)).lattice
+    rng = np.random.default_rng(11)
+    spots = [rng.uniform(-20.0, 820.0, 3) for _ in range(60)]
+    spots += [np.round(rng.uniform(0.0, 800.0, 3) / lattice.h) * lattice.h + lattice.h / 2
+              for _ in range(20)]
+    spots += [np.array([0.0, 0.0, 0.0]), np.array([800.0, 400.0, 100.0])]
+    for pos in spots:
+        views = {}
+        for b in kernels.BACKENDS:
+            kernels.set_backend(b)
+            views[b] = lattice.in_view(pos)
+        a, b = views["numba"], views["numpy"]
+        for name in ("cells", "samples", "points"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        for x, y in zip(a.groups, b.groups, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("mission", ["paper_7_1.mission.toml", "fine_10m.mission.toml"])
+def test_sonar_identical_draw_for_draw(mission):
+    """The simulated sonar's scans, contact for contact, from the same random state (its
+    compiled arithmetic between the draws changes neither the draws nor the contacts)."""
+    cfg = load_mission(MISSIONS / mission)
+    world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
+    sonar = SimSonar(Truth.of(cfg).sonar, cfg.area, world)
+    rng = np.random.default_rng(2)
+    spots = [rng.uniform(-10.0, 810.0, 3) for _ in range(25)]
+    spots += [t + rng.normal(0.0, 30.0, 3) for t in world.targets[:10]]
+    kinds = set()
+    for i, pos in enumerate(spots):
+        scans = {}
+        for b in kernels.BACKENDS:
+            kernels.set_backend(b)
+            scans[b] = sonar.scan(pos, float(i), np.random.default_rng(i))
+        a, b = scans["numba"], scans["numpy"]
+        assert len(a.contacts) == len(b.contacts)
+        for x, y in zip(a.contacts, b.contacts, strict=True):
+            np.testing.assert_array_equal(x.position, y.position)
+            assert (x.kind, x.radius, x.sigma) == (y.kind, y.radius, y.sigma)
+            kinds.add(x.kind)
+    assert kinds == {ContactKind.TARGET, ContactKind.OBSTACLE}
+
+
+def test_suspects_identical_with_hundreds_of_contacts_a_scan():
+    """The 10 m regime: hundreds of contacts a scan against thousands of clusters, where
+    the kernel looks for each contact's cluster in buckets instead of over every pair."""
+    cfg = load_mission(MISSIONS / "fine_10m.mission.toml")
+    sonar = SonarModel.from_config(cfg)
+    trackers = {b: SuspectTracker(cfg, sonar) for b in kernels.BACKENDS}
+    rng = np.random.default_rng(4)
+    fixed = rng.uniform(300.0, 500.0, (40, 3))  # contacts seen again and again: clusters join
+    for step in range(30):
+        pos = np.array([400.0, 400.0, 400.0]) + rng.normal(0.0, 20.0, 3)
+        pts = np.vstack([fixed + rng.normal(0.0, 1.0, fixed.shape),
+                         pos + rng.uniform(-60.0, 60.0, (300, 3))])
+        contacts = tuple(Contact(p, 1.0) for p in pts)
+        view = sonar.lattice.in_view(pos)
+        for b, tr in trackers.items():
+            kernels.set_backend(b)
+            tr.observe(contacts, view, step, pos, 100.0)
+        a, b = trackers["numba"], trackers["numpy"]
+        for name in ("pos", "hits", "last_hit", "confirmed", "ids"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        np.testing.assert_allclose(a.log_odds, b.log_odds, **TIGHT)
+    assert len(a) * 340 > 4096 and a.hits.max() > 10  # the bucketed search ran, and joined
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_missions_identical(seed):
     cfg = load_mission(MISSIONS / "small.mission.toml")
@@ -190,6 +263,8 @@ import sys
 from companion import kernels
 from companion.mission import load_mission
 from harness.runner import run_trial
+from sim_vehicle.sonar import SimSonar
+from sim_vehicle.truth import Truth
 from sim_vehicle.world import load_world
 cfg = load_mission("missions/small.mission.toml")
 r = run_trial(cfg, load_world("missions/small.world.toml", cfg.area), seed=0, max_steps=30)

@@ -88,10 +88,19 @@ def set_backend(name: str) -> str:
     return previous
 
 
-def compiled() -> ModuleType | None:
-    """The compiled kernels (:mod:`companion.kernels.jit`), or None with the numpy backend."""
-    if backend() == "numpy":
-        return None
-    from companion.kernels import jit
+_jit: ModuleType | None = None
 
-    return jit
+
+def compiled() -> ModuleType | None:
+    """The compiled kernels (:mod:`companion.kernels.jit`), or None with the numpy backend.
+
+    Called several times a step, so the module is looked up once.
+    """
+    global _jit
+    if (_chosen or backend()) == "numpy":
+        return None
+    if _jit is None:
+        from companion.kernels import jit
+
+        _jit = jit
+    return _jit

@@ -9,9 +9,14 @@ is the reference for what it computes:
   cells in view, Eq. 15/18);
 * :func:`status_update` — :meth:`companion.maps.status.StatusMap.update` (Eq. 24);
 * :func:`in_view` — :meth:`companion.geometry.SampleLattice.in_view` (the points within
-  range of a scan, used by the maps and by the simulated sonar alike);
+  range of a scan, used by the maps and by the simulated sonar alike) and :func:`groups` —
+  :attr:`companion.geometry.View.groups`;
 * :func:`target_cells` — :func:`companion.maps.probability.target_cells`;
-* :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`.
+* :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`;
+* :func:`distances`, :func:`firing`, :func:`pick_points`, :func:`clip_to_cells` — the
+  arithmetic of :class:`sim_vehicle.sonar.SimSonar` between its random draws;
+* :func:`count_false` — the unseen points per lane segment of
+  :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``).
 
 The map kernels check every index before they write anything and return an
 error code instead (the caller raises the numpy path's ValueError), so bad
@@ -30,8 +35,9 @@ from typing import Any
 import numba  # type: ignore[import-untyped,import-not-found]
 import numpy as np
 
-__all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED",
-           "in_view", "probability_update", "status_update", "target_cells", "tracker_observe"]
+__all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
+           "count_false", "distances", "firing", "groups", "in_view", "pick_points",
+           "probability_update", "status_update", "target_cells", "tracker_observe"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -54,11 +60,22 @@ def _compile(fn: Callable[..., Any]) -> Any:
 
 
 @_compile
+def _first_not_below(a: np.ndarray, x: int, right: bool) -> int:
+    """``np.searchsorted(a, x, side)`` for one value (numba's allocates an array per call)."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x or (right and a[mid] == x):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@_compile
 def _count_in(sorted_cells: np.ndarray, cell: int) -> int:
     """How many times ``cell`` occurs in the sorted ``sorted_cells`` (View.seen_count)."""
-    lo = np.searchsorted(sorted_cells, cell, side="left")
-    hi = np.searchsorted(sorted_cells, cell, side="right")
-    return int(hi - lo)
+    return _first_not_below(sorted_cells, cell, True) - _first_not_below(sorted_cells, cell, False)
 
 
 @_compile
@@ -120,12 +137,15 @@ def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarr
                 s = samples[t]
                 L[c, s] = min(L[c, s] + step, l_max)
             top = L[c, 0]
-            for s in range(1, per):
-                top = max(top, L[c, s])
-            acc = 0.0
-            for s in range(per):
-                acc += math.exp(L[c, s] - top)
-            qc = q0 - (top + math.log(acc / per))
+            if per == 1:  # one point: exp(0) = 1 and log(1) = 0 exactly
+                qc = q0 - (top + 0.0)
+            else:
+                for s in range(1, per):
+                    top = max(top, L[c, s])
+                acc = 0.0
+                for s in range(per):
+                    acc += math.exp(L[c, s] - top)
+                qc = q0 - (top + math.log(acc / per))
             old = mu[c]
             q[c] = qc
             p[c] = 1.0 / (1.0 + math.exp(qc))
@@ -167,6 +187,87 @@ def status_update(seen: np.ndarray, counts: np.ndarray, searched: np.ndarray,
             gained[n_gained] = c
             n_gained += 1
     return OK, gained[:n_gained], d_searched
+
+
+@_compile
+def groups(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(cells, start, count)`` of the runs of equal values in ``cells`` (View.groups)."""
+    m = cells.shape[0]
+    start = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        if i == 0 or cells[i] != cells[i - 1]:
+            start[n] = i
+            n += 1
+    count = np.empty(n, dtype=np.int64)
+    for g in range(n):
+        count[g] = (start[g + 1] if g + 1 < n else m) - start[g]
+    return cells[start[:n]], start[:n], count
+
+
+@_compile
+def distances(points: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(points - p, axis=1)``: the squares summed in numpy's order."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        d0, d1, d2 = points[i, 0] - p[0], points[i, 1] - p[1], points[i, 2] - p[2]
+        out[i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return out
+
+
+@_compile
+def firing(cells: np.ndarray, draw: np.ndarray, pf: float, held: np.ndarray) -> np.ndarray:
+    """Indices of the cells whose ``draw`` is below ``pf`` and that are not in ``held``."""
+    out = np.empty(cells.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(cells.shape[0]):
+        if draw[i] < pf:
+            for h in held:
+                if h == cells[i]:
+                    break
+            else:
+                out[n] = i
+                n += 1
+    return out[:n]
+
+
+@_compile
+def pick_points(points: np.ndarray, start: np.ndarray, count: np.ndarray, groups: np.ndarray,
+                draw: np.ndarray) -> np.ndarray:
+    """Of each group ``g`` in ``groups``, its point ``start[g] + floor(draw * count[g])``
+    (at most its last one)."""
+    out = np.empty((groups.shape[0], 3))
+    for t in range(groups.shape[0]):
+        g = groups[t]
+        j = start[g] + min(int(draw[t] * count[g]), count[g] - 1)
+        out[t] = points[j]
+    return out
+
+
+@_compile
+def clip_to_cells(out: np.ndarray, cells: np.ndarray, lo: np.ndarray, cell: float,
+                  shape: np.ndarray) -> np.ndarray:
+    """Each point of ``out`` (n, 3) clipped into its flat cell of ``cells`` (n,): from the
+    cell's low corner to just below its high one."""
+    res = np.empty_like(out)
+    for i in range(out.shape[0]):
+        rest = cells[i]
+        for a in range(2, -1, -1):
+            low = lo[a] + (rest % shape[a]) * cell
+            rest //= shape[a]
+            res[i, a] = min(max(out[i, a], low), np.nextafter(low + cell, -np.inf))
+    return res
+
+
+@_compile
+def count_false(flags: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """How many entries of each label 0..n-1 have ``flags`` False:
+    ``np.bincount(labels, weights=~flags, minlength=n)`` in one pass, as integers."""
+    out = np.zeros(n, dtype=np.int64)
+    for i in range(flags.shape[0]):
+        if not flags[i]:
+            out[labels[i]] += 1
+    return out
 
 
 @_compile
@@ -248,8 +349,10 @@ def _nearest_within(P: np.ndarray, C: np.ndarray, reach: float) -> tuple[np.ndar
 
     Few pairs: every pair. Many (at 10 m cells ~400 contacts a scan against
     ~2,000 clusters): the rows of ``C`` sorted into buckets a little wider than
-    ``reach``, so that a point within ``reach`` lies in the same or a
-    neighbouring bucket, and each contact looks at those 27 only.
+    ``reach`` (so that a point within ``reach`` lies in the same or a
+    neighbouring bucket), by column (north, east) and then by down; each
+    contact looks at its 9 neighbouring columns, and there at the 3
+    neighbouring buckets.
     """
     k, n = P.shape[0], C.shape[0]
     near = np.full(k, -1, dtype=np.int64)
@@ -257,14 +360,14 @@ def _nearest_within(P: np.ndarray, C: np.ndarray, reach: float) -> tuple[np.ndar
     r2 = reach * reach
     b = reach * (1.0 + 1e-6)
     lo = np.empty(3)
-    dims = np.empty(3, dtype=np.int64)
-    span = 1.0
+    dims = np.zeros(3, dtype=np.int64)
     for a in range(3):
         lo[a] = min(P[:, a].min(), C[:, a].min())
-        top = max(P[:, a].max(), C[:, a].max())
-        dims[a] = int(math.floor((top - lo[a]) / b)) + 3 if b > 0 else 0
-        span *= dims[a]
-    if k * n <= 4096 or not b > 0 or span > 2.0**62:
+        if b > 0:
+            top = max(P[:, a].max(), C[:, a].max())
+            dims[a] = min(int(math.floor((top - lo[a]) / b)), 1 << 30) + 3
+    n_cols = dims[0] * dims[1]
+    if k * n <= 4096 or not b > 0 or n_cols > 4 * (n + k) + (1 << 16):
         for i in range(k):
             for j in range(n):
                 dd = _d2(P, i, C, j)
@@ -273,29 +376,36 @@ def _nearest_within(P: np.ndarray, C: np.ndarray, reach: float) -> tuple[np.ndar
             if near_d2[i] > r2:
                 near[i], near_d2[i] = -1, np.inf
         return near, near_d2
-    keys = np.empty(n, dtype=np.int64)
+    col = np.empty(n, dtype=np.int64)
+    down = np.empty(n, dtype=np.int64)
+    start = np.zeros(n_cols + 1, dtype=np.int64)
     for j in range(n):
-        key = 0
-        for a in range(3):
-            key = key * dims[a] + int(math.floor((C[j, a] - lo[a]) / b)) + 1
-        keys[j] = key
-    order = np.argsort(keys, kind="mergesort")  # stable: a bucket's rows in row order
-    sorted_keys = keys[order]
+        b0 = int(math.floor((C[j, 0] - lo[0]) / b)) + 1
+        b1 = int(math.floor((C[j, 1] - lo[1]) / b)) + 1
+        col[j] = b0 * dims[1] + b1
+        down[j] = int(math.floor((C[j, 2] - lo[2]) / b)) + 1
+        start[col[j] + 1] += 1
+    for c in range(n_cols):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        order[fill[col[j]]] = j
+        fill[col[j]] += 1
     for i in range(k):
         c0 = int(math.floor((P[i, 0] - lo[0]) / b)) + 1
         c1 = int(math.floor((P[i, 1] - lo[1]) / b)) + 1
         c2 = int(math.floor((P[i, 2] - lo[2]) / b)) + 1
         for o0 in range(-1, 2):
             for o1 in range(-1, 2):
-                for o2 in range(-1, 2):
-                    key = ((c0 + o0) * dims[1] + c1 + o1) * dims[2] + c2 + o2
-                    at = np.searchsorted(sorted_keys, key)
-                    while at < n and sorted_keys[at] == key:
-                        j = order[at]
-                        dd = _d2(P, i, C, j)
-                        if dd <= r2 and (dd < near_d2[i] or (dd == near_d2[i] and j < near[i])):
-                            near[i], near_d2[i] = j, dd
-                        at += 1
+                c = (c0 + o0) * dims[1] + c1 + o1
+                for t in range(start[c], start[c + 1]):
+                    j = order[t]
+                    if abs(down[j] - c2) > 1:
+                        continue
+                    dd = _d2(P, i, C, j)
+                    if dd <= r2 and (dd < near_d2[i] or (dd == near_d2[i] and j < near[i])):
+                        near[i], near_d2[i] = j, dd
     return near, near_d2
 
 

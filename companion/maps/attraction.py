@@ -171,7 +171,7 @@ class AttractionMap:
         self.unsearched = np.array([int((~mask[m]).sum()) for m in self._members])
         distance = np.linalg.norm(self._centres - pos, axis=1)
         chosen = select_source(self.unsearched, distance, self._active, self.params.min_unsearched)
-        if mask.mean() < self.params.min_coverage:
+        if np.count_nonzero(mask) / mask.size < self.params.min_coverage:
             # section 3.3: sources attract "in the middle and late stages" of the search only
             chosen = None
         if chosen == self._active:

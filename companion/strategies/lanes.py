@@ -41,6 +41,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from companion import kernels
 from companion.config import MissionConfig
 from companion.prior import density
 from companion.strategies.base import Searcher
@@ -204,11 +205,14 @@ class TourSearch(Searcher):
     def _left(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(done, probability left) per segment, shaped (lanes, segments); the probability left
         (cumulative along each lane, a leading 0) only with a prior, which alone weighs it."""
-        unseen = ~self.maps.status.seen.reshape(-1)
-        count = np.bincount(self.segment_of, weights=unseen, minlength=self.flown.size)
+        seen = self.maps.status.seen.reshape(-1)
+        kern = kernels.compiled()
+        count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
+                 if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
         done = (self.flown | (count <= self.allowed)).reshape(len(self.axes), self.n_seg)
         if not self.prior:
             return done, None
+        unseen = ~seen
         mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
                            minlength=self.flown.size).reshape(done.shape)
         return done, np.concatenate([np.zeros((len(mass), 1)), np.cumsum(mass, axis=1)], axis=1)
