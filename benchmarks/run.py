@@ -503,15 +503,22 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
 
 
 def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
-    """Per-step latency of the core (map update + decision + planning) and runner speed."""
+    """Per-step latency of the core (map update + decision + planning) and runner speed.
+
+    The searcher's set-up is timed first; then a 300-step flight of another one (not
+    timed), so that compiled kernels are loaded (or compiled) and caches are warm; then the
+    timed mission, wall clock and this process's CPU time (the machine may be shared: CPU
+    time is what the mission itself cost).
+    """
     cfg = _cfg(mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     t0 = time.perf_counter()
     searcher = STRATEGIES[strategy](cfg)
     built = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    run_mission(STRATEGIES[strategy](cfg), cfg, world, seed=7, max_steps=300)
+    t0, c0 = time.perf_counter(), time.process_time()
     rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     core_ms = np.array(rec.core_seconds) * 1e3
     return {
         "cells": searcher.grid.n_cells,
@@ -521,28 +528,33 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
         "core_p99_ms": float(np.percentile(core_ms, 99)),
         "core_max_ms": float(core_ms.max()),
         "steps_per_s": rec.steps / wall,
+        "steps_per_cpu_s": rec.steps / cpu,
     }
 
 
 def speed(steps: int) -> tuple[str, dict]:
+    from companion.kernels import backend
+
     raw = {f"{cells} `{strategy}`": _latency(mission, n, strategy)
            for strategy in ("paper", "tour")
            for cells, mission, n in (("100 m", "paper_7_1.mission.toml", steps),
                                      ("10 m", "fine_10m.mission.toml", max(steps // 10, 300)))}
     lines = ["| cells, strategy | grid cells | searcher built (s) | steps timed | runner steps/s "
-             "(sonar + core + kinematics) | core p50 (ms) | core p99 (ms) | core max (ms) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "(sonar + core + kinematics): wall / CPU | core p50 (ms) | core p99 (ms) | "
+             "core max (ms) |", "|---|---|---|---|---|---|---|---|"]
     for k, v in raw.items():
         lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} | {v['steps']} | "
-                     f"{v['steps_per_s']:,.0f} | {v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | "
-                     f"{v['core_max_ms']:.1f} |")
+                     f"{v['steps_per_s']:,.0f} / {v['steps_per_cpu_s']:,.0f} | "
+                     f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
-        "One core, section 7.1 world (seed 7). 'searcher built': the strategy's set-up before the "
-        "first step (the tour's segment map: every sample point's lane and segment). "
-        "'core' = map update + suspects + "
-        "decision + planning for one step (`Searcher.step`); runner = the whole in-process "
-        "mission (mission executive, simulated sonar, autopilot and kinematics). Aim: >= 20,000 "
-        "steps/s at 100 m cells, <= 10 ms per step at 10 m.",
+        f"One core, section 7.1 world (seed 7), kernels: {backend()}. 'searcher built': "
+        "the strategy's set-up before the first step (the tour's segment map: every sample "
+        "point's lane and segment). 'core' = map update + suspects + decision + planning for "
+        "one step (`Searcher.step`); runner = the whole in-process mission (mission executive, "
+        "simulated sonar, autopilot and kinematics), after a 300-step flight that is not timed "
+        "(kernels loaded, caches warm); wall clock and the process's CPU time (they differ when "
+        "other work shares the machine). Aims: >= 20,000 steps/s at 100 m cells, <= 5 ms p99 "
+        "per step at 10 m.",
         "", *lines])
     return text, raw
 
