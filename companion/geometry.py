@@ -70,6 +70,10 @@ def finite_ned(v: object, what: str, many: bool = False) -> np.ndarray:
     The one input check of NED positions and directions in the search core. A float
     array is returned as is, not copied.
     """
+    if not many and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (3,):
+        x, y, z = v.tolist()  # one float vector (most calls): checked on plain floats
+        if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            return v
     try:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
@@ -288,6 +292,7 @@ class SampleLattice:
         self._offsets = off[(((off - 0.5) ** 2).sum(axis=1) <= reach**2)]
         self._reach = (int(self._offsets.min()), int(self._offsets.max()))
         self._tables: dict[tuple[int, int, int], _Table] = {}
+        self._key = (grid.origin, grid.size, grid.cell, self.s, self.range)
 
     @property
     def per_cell(self) -> int:
@@ -322,21 +327,40 @@ class SampleLattice:
             self._tables[residue] = t
         return t
 
+    #: the newest view of any lattice: (lattice's grid, s and range, position, view). The
+    #: simulated sonar and the maps look from the same position at every step, with
+    #: lattices alike while the sonar is what the mission believes: one computation.
+    _last: tuple[tuple, tuple[float, float, float], View] | None = None
+
     def in_view(self, pos: np.ndarray) -> View:
         """Sample points within ``sensor_range`` of NED point ``pos`` (Eq. 3 per point).
 
         Cost follows the sonar's footprint (a fixed set of candidate offsets
         around ``pos``, precomputed per position of ``pos`` within its cell),
-        never the whole grid.
+        never the whole grid. The view's arrays are read-only: the same view
+        is given to every lattice alike asking from the same position next.
         """
         p = np.asarray(pos, dtype=float)
-        lo = self.grid.lo
-        base = np.floor((p - lo) / self.h - 0.5).astype(np.int64)
-        b0, b1, b2 = int(base[0]), int(base[1]), int(base[2])
+        x0, x1, x2 = p.tolist()
+        last = SampleLattice._last
+        if last is not None and last[0] == self._key and last[1] == (x0, x1, x2):
+            return last[2]
+        view = self._in_view(x0, x1, x2)
+        for a in (view.cells, view.samples, view.points):
+            a.setflags(write=False)
+        SampleLattice._last = (self._key, (x0, x1, x2), view)
+        return view
+
+    def _in_view(self, x0: float, x1: float, x2: float) -> View:
+        l0, l1, l2 = self.grid.lo.tolist()
+        h = self.h
+        # plain floats, the operations of the arrays' arithmetic (one scan: a few numbers)
+        b0, b1, b2 = (math.floor((x0 - l0) / h - 0.5), math.floor((x1 - l1) / h - 0.5),
+                      math.floor((x2 - l2) / h - 0.5))
         s = self.s
         c0, c1, c2 = b0 // s, b1 // s, b2 // s
         t = self._table((b0 - c0 * s, b1 - c1 * s, b2 - c2 * s))
-        origin = lo + (base + 0.5) * self.h
+        origin = (l0 + (b0 + 0.5) * h, l1 + (b1 + 0.5) * h, l2 + (b2 + 0.5) * h)
         r0, r1 = self._reach
         g0, g1, g2 = self.shape
         edge = min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2
@@ -345,16 +369,19 @@ class SampleLattice:
         flat = (c0 * n + c1) * k + c2
         kern = kernels.compiled()
         if kern is not None:
-            cells, samples, points = kern.in_view(t.oo, t.oh, t.off, t.dflat, t.sample, origin, p,
-                                                  self.range**2, base, self._shape, edge, flat)
+            cells, samples, points = kern.in_view(t.oo, t.oh, t.off, t.dflat, t.sample, origin,
+                                                  (x0, x1, x2), self.range**2, (b0, b1, b2),
+                                                  self.shape, edge, flat)
             return View(cells=cells, samples=samples, points=points)
-        d0, d1, d2 = origin - p
+        d0, d1, d2 = origin[0] - x0, origin[1] - x1, origin[2] - x2
         # the squared distances term by term, in the compiled kernel's order (a matrix product
         # would round some of them differently)
         dd = t.oo + 2.0 * (t.oh[:, 0] * d0 + t.oh[:, 1] * d1 + t.oh[:, 2] * d2) \
             + (d0 * d0 + d1 * d1 + d2 * d2)
         sel = dd <= self.range**2
         if edge:
+            base = np.array([b0, b1, b2])
             sel &= np.all((t.off >= -base) & (t.off < self._shape - base), axis=1)
         idx = np.flatnonzero(sel)
-        return View(cells=flat + t.dflat[idx], samples=t.sample[idx], points=origin + t.oh[idx])
+        return View(cells=flat + t.dflat[idx], samples=t.sample[idx],
+                    points=np.asarray(origin) + t.oh[idx])

@@ -81,7 +81,7 @@ def as_point(value: Any, what: str = "position") -> np.ndarray:
         p = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{what} must be 3 numbers, got {value!r}") from None
-    if p.shape != (3,) or not np.isfinite(p).all():
+    if p.shape != (3,) or not all(map(math.isfinite, p.tolist())):
         raise ValueError(f"{what} must be 3 finite numbers, got {value!r}")
     return p
 

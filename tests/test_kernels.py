@@ -24,7 +24,7 @@ import pytest
 from companion import kernels
 from companion.config import MissionConfig
 from companion.decision.suspects import SuspectTracker
-from companion.geometry import View
+from companion.geometry import SampleLattice, View
 from companion.maps.perception import PerceptionMaps
 from companion.mission import load_mission
 from companion.observations import Contact, ContactKind, Scan
@@ -170,6 +170,7 @@ def test_views_identical_anywhere(spacing):
         views = {}
         for b in kernels.BACKENDS:
             kernels.set_backend(b)
+            SampleLattice._last = None  # computed afresh, not the other backend's view again
             views[b] = lattice.in_view(pos)
         a, b = views["numba"], views["numpy"]
         for name in ("cells", "samples", "points"):

@@ -42,7 +42,8 @@ import numpy as np
 from companion import kernels
 from companion.config import MissionConfig
 from companion.geometry import View
-from companion.observations import Contact, ContactKind
+from companion.maps.probability import target_positions
+from companion.observations import Contact
 from companion.sonar_model import SonarModel
 
 __all__ = ["Cluster", "SuspectTracker", "nearest_within"]
@@ -162,10 +163,10 @@ class SuspectTracker:
 
         A contact joins the nearest cluster within ``cluster_radius`` (within
         ``confirm_distance`` of a confirmed one); a cluster counts at most one
-        hit per scan. Contacts that join none start new clusters.
+        hit per scan. Contacts that join none start new clusters. Raises
+        ValueError on a non-finite contact position, before anything changes.
         """
-        pts = [c.position for c in contacts if c.kind == ContactKind.TARGET]
-        P = np.asarray(pts, dtype=float).reshape(-1, 3)
+        P = target_positions(contacts)
         kern = kernels.compiled()
         if kern is not None:
             p = self.params

@@ -272,13 +272,15 @@ def count_false(flags: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
 
 @_compile
 def in_view(oo: np.ndarray, oh: np.ndarray, off: np.ndarray, dflat: np.ndarray,
-            sample: np.ndarray, origin: np.ndarray, p: np.ndarray, r2: float, base: np.ndarray,
-            shape: np.ndarray, edge: bool, flat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            sample: np.ndarray, origin: tuple[float, float, float], p: tuple[float, float, float],
+            r2: float, base: tuple[int, int, int], shape: tuple[int, int, int], edge: bool,
+            flat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The in-view points of one scan from a lattice offset table: ``(cells, samples, points)``.
 
     A candidate (row of ``oh``, its offset from ``origin`` in m) is in view when its
     squared distance from ``p`` is at most ``r2`` and, near the lattice's faces
-    (``edge``), its lattice index ``base + off`` lies inside ``shape``.
+    (``edge``), its lattice index ``base + off`` lies inside ``shape``. Points are
+    3-tuples (a few scalars pass into compiled code faster than small arrays).
     """
     d0, d1, d2 = origin[0] - p[0], origin[1] - p[1], origin[2] - p[2]
     dd = d0 * d0 + d1 * d1 + d2 * d2

@@ -88,6 +88,13 @@ _UP: Vec = (0.0, 0.0, -1.0)
 _DOWN: Vec = (0.0, 0.0, 1.0)
 
 
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one float: numpy's comparisons, in its order (so that a -0.0 or 0.0
+    against an equal bound comes out as the bound, as numpy gives it)."""
+    m = x if x > lo else lo
+    return m if m < hi else hi
+
 class Planner:
     """Stateful wrapper of the planning step (see module notes).
 
@@ -165,7 +172,10 @@ class Planner:
         candidate checks allow 1e-9 m of round-off; the result is clipped, since
         an autopilot rejects a setpoint a hair outside its fence).
         """
-        return np.clip(self._step(position, heading, goal, obstacles), self.grid.lo, self.grid.hi)
+        q = self._step(position, heading, goal, obstacles)
+        lo, hi = self._lo, self._hi
+        return np.array([_clip(q[0], lo[0], hi[0]), _clip(q[1], lo[1], hi[1]),
+                         _clip(q[2], lo[2], hi[2])])
 
     def _step(
         self,
@@ -173,7 +183,7 @@ class Planner:
         heading: VectorLike | None,
         goal: VectorLike,
         obstacles: ObstacleMap,
-    ) -> np.ndarray:
+    ) -> Vec:
         p = as_vec(position, "position")
         if not self._inside(p):
             raise ValueError(f"position {p} lies outside the area {self._lo}..{self._hi}")
@@ -191,10 +201,10 @@ class Planner:
         L = self._L
         if dg <= L:
             if dg <= 1e-9:
-                return np.array(g)
+                return g
             v = unit(sub(g, p))
             if _turn_ok(h, v, self.params) and self._safe(p, g, spheres) and self._roomy(g, v, h):
-                return np.array(g)
+                return g
         w = self._wanted(p, h, g, spheres, quiet)
         d = _limit(h, w, self.params)
         if h is not None and not is_vertical(h) and not is_vertical(d):
@@ -205,8 +215,8 @@ class Planner:
                 self._holding = False
         q = (p[0] + L * d[0], p[1] + L * d[1], p[2] + L * d[2])
         if self._inside(q) and self._safe(p, q, spheres) and self._roomy(q, d, h):
-            return np.array(q)
-        return np.array(self._fallback(p, h, w, spheres))
+            return q
+        return self._fallback(p, h, w, spheres)
 
     # -- pieces -----------------------------------------------------------------------------
 
