@@ -80,9 +80,11 @@ class VehicleState:
         p = as_point(self.position, "vehicle position")
         p.setflags(write=False)
         object.__setattr__(self, "position", p)
-        for name in ("psi", "u", "v", "w", "r"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"vehicle state {name} must be finite")
+        if not (math.isfinite(self.psi) and math.isfinite(self.u) and math.isfinite(self.v)
+                and math.isfinite(self.w) and math.isfinite(self.r)):
+            name = next(n for n in ("psi", "u", "v", "w", "r")
+                        if not math.isfinite(getattr(self, n)))
+            raise ValueError(f"vehicle state {name} must be finite")
 
     @property
     def speed(self) -> float:
