@@ -25,6 +25,7 @@ from companion import kernels
 from companion.config import MissionConfig
 from companion.decision.suspects import SuspectTracker
 from companion.geometry import SampleLattice, View
+from companion.maps.diffusion import shunting_steps
 from companion.maps.perception import PerceptionMaps
 from companion.mission import load_mission
 from companion.observations import Contact, ContactKind, Scan
@@ -226,6 +227,26 @@ def test_suspects_identical_with_hundreds_of_contacts_a_scan():
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
         np.testing.assert_allclose(a.log_odds, b.log_odds, **TIGHT)
     assert len(a) * 340 > 4096 and a.hits.max() > 10  # the bucketed search ran, and joined
+
+
+@pytest.mark.parametrize("shape", [(8, 8, 8), (5, 7, 3), (1, 1, 1)])
+def test_revisit_steps_identical(shape):
+    """Eq. 21 steps of the revisit map (window-sized arrays, inputs on some cells), one step
+    and many, and the non-finite field refused alike."""
+    rng = np.random.default_rng(6)
+    u = rng.uniform(-0.2, 1.0, shape)
+    inputs = np.where(rng.random(shape) < 0.3, rng.uniform(-0.5, 1.5, shape), 0.0)
+    for n in (1, 7, 50):
+        out = {}
+        for b in kernels.BACKENDS:
+            kernels.set_backend(b)
+            out[b] = shunting_steps(u, inputs, 0.2, 1.0, 0.1, 1.0, n)
+        np.testing.assert_array_equal(out["numba"], out["numpy"])
+    u[0, 0, 0] = np.nan
+    for b in kernels.BACKENDS:
+        kernels.set_backend(b)
+        with pytest.raises(ValueError, match="finite"):
+            shunting_steps(u, inputs, 0.2, 1.0, 0.1, 1.0, 3)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -1,17 +1,19 @@
 """Per-scan kernels: the plain numpy code or the same arithmetic compiled with numba.
 
-The work done for every sonar scan — the probability and status map updates
-over the scan's footprint, the attribution of TARGET contacts to cells and the
-suspect tracker's clustering — is a few hundred small numpy calls a step, so
+The work done for every sonar scan — the lattice points in view, the
+simulated sonar's false contacts, the probability and status map updates over
+the scan's footprint, the attribution of TARGET contacts to cells and the
+suspect tracker's clustering — and at decisions (the revisit map's Eq. 21
+steps, the tour's unseen points per segment) is many small numpy calls, so
 its cost is interpreter and call overhead rather than arithmetic. Each of
 those steps has a compiled twin in :mod:`companion.kernels.jit` that
 does the same work in one call over the same arrays. The numpy code stays
-where it always was (the maps and the tracker) and is the reference: the
-compiled twins give the same discrete state (which points were seen, which
-cells are searched, cluster membership and counts, the log-likelihoods ``L``)
-exactly, and the same floating-point values up to the last bits of
-``exp``/``log`` (numpy's vectorised versions and the C library's round a few
-values differently).
+where it always was (the geometry, the maps, the tracker, the sonar) and is
+the reference: the compiled twins give the same discrete state (which points
+are in view, which were seen, which cells are searched, cluster membership
+and counts, the log-likelihoods ``L``, the sonar's contacts) exactly, and the
+same floating-point values up to the last bits of ``exp``/``log`` (numpy's
+vectorised versions and the C library's round a few values differently).
 
 Which one runs is one process-wide choice, :func:`backend`:
 

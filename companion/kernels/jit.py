@@ -15,6 +15,8 @@ is the reference for what it computes:
 * :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`;
 * :func:`distances`, :func:`firing`, :func:`pick_points`, :func:`clip_to_cells` — the
   arithmetic of :class:`sim_vehicle.sonar.SimSonar` between its random draws;
+* :func:`shunting_steps` — :func:`companion.maps.diffusion.shunting_steps` (Eq. 21 steps
+  of the revisit map);
 * :func:`count_false` — the unseen points per lane segment of
   :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``).
 
@@ -37,7 +39,7 @@ import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
            "count_false", "distances", "firing", "groups", "in_view", "pick_points",
-           "probability_update", "status_update", "target_cells", "tracker_observe"]
+           "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -187,6 +189,46 @@ def status_update(seen: np.ndarray, counts: np.ndarray, searched: np.ndarray,
             gained[n_gained] = c
             n_gained += 1
     return OK, gained[:n_gained], d_searched
+
+
+@_compile
+def shunting_steps(u: np.ndarray, drive: np.ndarray, w: np.ndarray, offsets: np.ndarray,
+                   A: float, B: float, dt: float, n: int) -> tuple[int, np.ndarray]:
+    """``n`` explicit-Euler steps of Eq. 21 on the 3-D ``u``: ``(code, new u)``, code 1 (and
+    the last finite ``u``) when ``u`` stops being finite, as the numpy step refuses it.
+
+    Per cell, the numpy step's operations in its order: ``P = [I]^+ + sum_l w_l [u_l]^+``
+    over the neighbours in ``offsets`` order (outside the array: 0), then
+    ``u + dt (-A u + (B - u) P)``.
+    """
+    m0, m1, m2 = u.shape
+    s1, s2 = (m1 + 2) * (m2 + 2), m2 + 2
+    pos = np.zeros((m0 + 2) * s1)  # [u]^+ with a border of zeros (numpy pads), flat
+    step = np.empty(offsets.shape[0], dtype=np.int64)
+    for o in range(offsets.shape[0]):
+        step[o] = offsets[o, 0] * s1 + offsets[o, 1] * s2 + offsets[o, 2]
+    for _ in range(n):
+        for i in range(m0):
+            for j in range(m1):
+                for k in range(m2):
+                    x = u[i, j, k]
+                    if not math.isfinite(x):
+                        return 1, u
+                    pos[(i + 1) * s1 + (j + 1) * s2 + k + 1] = x if x >= 0.0 else 0.0
+        out = np.empty_like(u)
+        for i in range(m0):
+            for j in range(m1):
+                for k in range(m2):
+                    at = (i + 1) * s1 + (j + 1) * s2 + k + 1
+                    acc = 0.0
+                    for o in range(step.shape[0]):
+                        acc += w[o] * pos[at + step[o]]
+                    d = drive[i, j, k]
+                    x = u[i, j, k]
+                    P = (d if d >= 0.0 or d != d else 0.0) + acc  # np.maximum, NaN kept
+                    out[i, j, k] = x + dt * (-A * x + (B - x) * P)
+        u = out
+    return 0, u
 
 
 @_compile

@@ -36,9 +36,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion import kernels
 from companion.geometry import NEIGHBOUR_OFFSETS
 
-__all__ = ["NEIGHBOUR_DISTANCES", "neighbour_weights", "neighbour_sum", "shunting_step"]
+__all__ = ["NEIGHBOUR_DISTANCES", "neighbour_weights", "neighbour_sum", "shunting_step",
+           "shunting_steps"]
 
 #: |kl| in cells for each offset of NEIGHBOUR_OFFSETS: 1, sqrt2 or sqrt3.
 NEIGHBOUR_DISTANCES: np.ndarray = np.sqrt((NEIGHBOUR_OFFSETS**2).sum(axis=1))
@@ -99,3 +101,27 @@ def shunting_step(
             raise ValueError("clamp_mask needs u's shape and a clamp_value")
         out[np.asarray(clamp_mask, dtype=bool)] = clamp_value
     return out
+
+
+def shunting_steps(u: np.ndarray, inputs: np.ndarray, A: float, B: float, mu: float, dt: float,
+                   n: int) -> np.ndarray:
+    """``n`` steps of :func:`shunting_step` with the same ``inputs`` (no clamp); the new array.
+
+    With the compiled kernels the ``n`` steps run in one call (the same
+    operations per cell in the same order: the same values). Raises ValueError
+    as :func:`shunting_step` does.
+    """
+    kern = kernels.compiled()
+    if kern is None or n < 1:
+        for _ in range(n):
+            u = shunting_step(u, inputs, A, B, mu, dt)
+        return u
+    u = np.asarray(u, dtype=float)
+    drive = np.broadcast_to(np.asarray(inputs, dtype=float), u.shape)
+    if u.ndim != 3 or not (A >= 0 and B > 0 and dt > 0):
+        return shunting_step(u, inputs, A, B, mu, dt)  # its ValueError
+    code, out = kern.shunting_steps(u, np.ascontiguousarray(drive), neighbour_weights(mu),
+                                    NEIGHBOUR_OFFSETS, float(A), float(B), float(dt), int(n))
+    if code:
+        raise ValueError("u must be a finite 3-D array")
+    return out  # type: ignore[no-any-return]

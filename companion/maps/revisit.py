@@ -41,7 +41,7 @@ import numpy as np
 
 from companion.config import RevisitParams
 from companion.maps.cells import check_cell
-from companion.maps.diffusion import shunting_step
+from companion.maps.diffusion import shunting_steps
 from companion.maps.probability import revisit_lower_bound
 from companion.sonar_model import SonarModel
 
@@ -140,9 +140,7 @@ class RevisitMap:
         inputs = pr.release_value * releasing(
             p[flat], seen[flat], step - self.last_visit[flat], self.lower, pr.revisit_time
         )
-        u = self.values[flat]
-        for _ in range(iterations):
-            # Eq. 21 with the revisit constants, dt = 1 step
-            u = shunting_step(u, inputs, pr.A, pr.B, pr.mu, 1.0)
-        self.values[flat] = u
+        # Eq. 21 with the revisit constants, dt = 1 step
+        self.values[flat] = shunting_steps(self.values[flat], inputs, pr.A, pr.B, pr.mu, 1.0,
+                                           iterations)
         self._window = flat.reshape(-1)
