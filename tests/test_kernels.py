@@ -23,8 +23,9 @@ import pytest
 
 from companion import kernels
 from companion.config import MissionConfig
+from companion.decision.gain import exploration_gain, uncertainty_gain
 from companion.decision.suspects import SuspectTracker
-from companion.geometry import SampleLattice, View
+from companion.geometry import NEIGHBOUR_OFFSETS, SampleLattice, View
 from companion.maps.diffusion import shunting_steps
 from companion.maps.perception import PerceptionMaps
 from companion.mission import load_mission
@@ -247,6 +248,27 @@ def test_revisit_steps_identical(shape):
         kernels.set_backend(b)
         with pytest.raises(ValueError, match="finite"):
             shunting_steps(u, inputs, 0.2, 1.0, 0.1, 1.0, 3)
+
+
+@pytest.mark.parametrize("mission", ["paper_7_1.mission.toml", "fine_10m.mission.toml"])
+def test_gain_terms_identical_inside_and_at_the_faces(mission):
+    """I_A and I_B (sums over each candidate's sonar ball) from cells inside the grid and at
+    its faces and corners, over float and boolean maps."""
+    sonar = SonarModel.from_config(load_mission(MISSIONS / mission))
+    grid, phi = sonar.grid, sonar.detection_surface
+    rng = np.random.default_rng(8)
+    mu, searched = rng.random(grid.n_cells), rng.random(grid.n_cells) < 0.4
+    top = np.asarray(grid.shape) - 1
+    for here in (top // 2, np.zeros(3, dtype=np.int64), top, np.array([0, top[1] // 2, top[2]])):
+        cells = here + NEIGHBOUR_OFFSETS
+        cells = cells[grid.in_bounds(cells)]
+        terms = {}
+        for b in kernels.BACKENDS:
+            kernels.set_backend(b)
+            terms[b] = (uncertainty_gain(mu, grid, cells, phi),
+                        exploration_gain(searched, grid, cells, phi))
+        for x, y in zip(terms["numba"], terms["numpy"], strict=True):
+            np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

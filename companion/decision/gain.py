@@ -48,6 +48,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from companion import kernels
 from companion.config import GainParams
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid
 from companion.sonar_model import SonarModel
@@ -75,6 +76,11 @@ def _phi_sum(values: np.ndarray, grid: Grid, cells: np.ndarray, phi: np.ndarray
     """Sum of ``values`` (flat, per cell) over the in-area part of phi(a), and its size,
     for each candidate cell index (c, 3)."""
     shape = grid.shape
+    kern = kernels.compiled()
+    if kern is not None:  # the same gathered (c, m) matrix in one pass; summed by numpy alike
+        gathered, n = kern.phi_gather(values, np.asarray(cells, dtype=np.int64),
+                                      np.asarray(phi, dtype=np.int64), shape)
+        return gathered.sum(axis=1), n
     strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
     flat = (cells @ strides)[:, None] + (phi @ strides)[None, :]
     reach = np.abs(phi).max(axis=0)

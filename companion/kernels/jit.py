@@ -17,6 +17,8 @@ is the reference for what it computes:
   arithmetic of :class:`sim_vehicle.sonar.SimSonar` between its random draws;
 * :func:`shunting_steps` — :func:`companion.maps.diffusion.shunting_steps` (Eq. 21 steps
   of the revisit map);
+* :func:`phi_gather` — the gather of ``companion.decision.gain._phi_sum`` (the gain
+  terms over the sonar ball of each candidate);
 * :func:`count_false` — the unseen points per lane segment of
   :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``).
 
@@ -38,7 +40,7 @@ import numba  # type: ignore[import-untyped,import-not-found]
 import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
-           "count_false", "distances", "firing", "groups", "in_view", "pick_points",
+           "count_false", "distances", "firing", "groups", "in_view", "phi_gather", "pick_points",
            "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
@@ -229,6 +231,25 @@ def shunting_steps(u: np.ndarray, drive: np.ndarray, w: np.ndarray, offsets: np.
                     out[i, j, k] = x + dt * (-A * x + (B - x) * P)
         u = out
     return 0, u
+
+
+@_compile
+def phi_gather(values: np.ndarray, cells: np.ndarray, phi: np.ndarray,
+               shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (flat, per cell) at each candidate cell (c, 3) plus each offset of ``phi``
+    (m, 3), as floats, 0 outside the grid: ``(gathered (c, m), in-grid count (c,))``."""
+    c, m = cells.shape[0], phi.shape[0]
+    out = np.empty((c, m))
+    n = np.zeros(c, dtype=np.int64)
+    for i in range(c):
+        for j in range(m):
+            a, b, d = cells[i, 0] + phi[j, 0], cells[i, 1] + phi[j, 1], cells[i, 2] + phi[j, 2]
+            if 0 <= a < shape[0] and 0 <= b < shape[1] and 0 <= d < shape[2]:
+                out[i, j] = values[(a * shape[1] + b) * shape[2] + d]  # a bool as 0.0 or 1.0
+                n[i] += 1
+            else:
+                out[i, j] = 0.0
+    return out, n
 
 
 @_compile
