@@ -45,9 +45,9 @@ from types import ModuleType
 
 import numpy as np
 
-from companion import kernels
 from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
+from companion.kernels import compiled
 from companion.observations import Contact, ContactKind, Scan
 from sim_vehicle.truth import SonarTruth
 from sim_vehicle.world import World, as_point, distances
@@ -83,7 +83,7 @@ class SimSonar:
             raise ValueError(f"scan time must be a finite number of seconds, got {time!r}")
         sp = self.params
         R = sp.range
-        kern = kernels.compiled()
+        kern = compiled()
 
         # Eq. 3 + Eq. 7: each target within R is detected with probability pd
         in_range = distances(self.world.targets, p, kern) <= R

@@ -49,8 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from companion import kernels
 from companion.config import MAX_COORDINATE, MAX_TARGETS, AreaParams
+from companion.kernels import compiled
 from companion.mission import read_toml
 from companion.params import ConfigError, from_mapping, param
 from sim_vehicle.truth import TRUTH_TABLES, check_truth_tables
@@ -178,7 +178,7 @@ def distances(points: np.ndarray, p: np.ndarray, kern: ModuleType | None = None)
 def _surface_distances(position: np.ndarray, world: World) -> np.ndarray:
     """Signed distance (m) from ``position`` to every obstacle surface (< 0 inside)."""
     p = as_point(position)
-    return distances(world.obstacle_centres, p, kernels.compiled()) - world.obstacle_radii
+    return distances(world.obstacle_centres, p, compiled()) - world.obstacle_radii
 
 
 def clearance(position: np.ndarray, world: World) -> float:

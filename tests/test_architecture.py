@@ -22,7 +22,9 @@ PACKAGES = ("companion", "sim_vehicle", "harness")
 SHARED = ("companion.config", "companion.params", "companion.mission", "companion.geometry",
           "companion.cli_args", "companion.observations", "companion.dialect",
           "companion.link.signing", "companion.link.cache", "companion.link.statustext",
-          "companion.link.transport")
+          "companion.link.transport",
+          # the per-scan kernels: the lattice view (geometry) and the simulated sonar's arithmetic
+          "companion.kernels")
 
 
 def _module_name(path: Path) -> str:
