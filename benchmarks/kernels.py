@@ -13,6 +13,7 @@ is not counted.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -51,6 +52,7 @@ def _run(mission: str, steps: int) -> dict:
 def section() -> tuple[str, dict]:
     """The markdown section and its raw figures, per backend (numba only when installed)."""
     before = kernels.backend()
+    load = os.getloadavg()[0]
     raw: dict[str, dict] = {}
     try:
         for name in kernels.BACKENDS:
@@ -77,7 +79,8 @@ def section() -> tuple[str, dict]:
         "mission (simulated sonar, executive, kinematics); 'core' = `Searcher.step` (map "
         "update, suspects, decision, planning). numpy is the reference implementation; numba "
         "the compiled per-scan kernels (`AUV_KERNELS`), compile time excluded. Wall clock and the "
-        "process's CPU time (they differ when other work shares the machine).",
+        "process's CPU time (they differ when other work shares the machine: 1-minute load "
+        f"average {load:.1f} on {os.cpu_count()} CPUs at the start).",
         "", *lines])
     return text, raw
 

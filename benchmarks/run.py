@@ -535,6 +535,7 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
 def speed(steps: int) -> tuple[str, dict]:
     from companion.kernels import backend
 
+    load = os.getloadavg()[0]
     raw = {f"{cells} `{strategy}`": _latency(mission, n, strategy)
            for strategy in ("paper", "tour")
            for cells, mission, n in (("100 m", "paper_7_1.mission.toml", steps),
@@ -553,8 +554,9 @@ def speed(steps: int) -> tuple[str, dict]:
         "one step (`Searcher.step`); runner = the whole in-process mission (mission executive, "
         "simulated sonar, autopilot and kinematics), after a 300-step flight that is not timed "
         "(kernels loaded, caches warm); wall clock and the process's CPU time (they differ when "
-        "other work shares the machine). Aims: >= 20,000 steps/s at 100 m cells, <= 5 ms p99 "
-        "per step at 10 m.",
+        f"other work shares the machine: 1-minute load average {load:.1f} on "
+        f"{os.cpu_count()} CPUs at the start). Aims: >= 20,000 steps/s at 100 m cells, <= 5 ms "
+        "p99 per step at 10 m.",
         "", *lines])
     return text, raw
 
