@@ -27,12 +27,15 @@ model both use :meth:`SampleLattice.in_view`, so they agree by construction.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TypeAlias
 
 import numpy as np
+
+from companion import kernels
 
 __all__ = [
     "VectorLike",
@@ -55,6 +58,11 @@ NEIGHBOUR_OFFSETS: np.ndarray = np.array(
 )
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 def finite_ned(v: object, what: str, many: bool = False) -> np.ndarray:
     """``v`` as a float array (3,) if it is a finite NED 3-vector (m) or, with ``many``, a
     float array (n, 3) if it is a stack of them; otherwise ValueError naming ``what``.
@@ -62,6 +70,10 @@ def finite_ned(v: object, what: str, many: bool = False) -> np.ndarray:
     The one input check of NED positions and directions in the search core. A float
     array is returned as is, not copied.
     """
+    if not many and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (3,):
+        x, y, z = v.tolist()  # one float vector (most calls): checked on plain floats
+        if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            return v
     try:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
@@ -115,13 +127,15 @@ class Grid:
         m, n, k = self.shape
         return m * n * k
 
-    @property
+    @cached_property
     def lo(self) -> np.ndarray:
-        return np.asarray(self.origin, dtype=float)
+        """The area's low corner (NED m), read-only."""
+        return _frozen(np.asarray(self.origin, dtype=float))
 
-    @property
+    @cached_property
     def hi(self) -> np.ndarray:
-        return self.lo + np.asarray(self.size, dtype=float)
+        """The area's high corner (NED m), read-only."""
+        return _frozen(self.lo + np.asarray(self.size, dtype=float))
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Boolean mask (...,): which NED points (..., 3) (m) lie inside the area, faces included
@@ -132,7 +146,12 @@ class Grid:
 
     def contains(self, pos: np.ndarray) -> bool:
         """True when the NED point ``pos`` (m) lies inside the area (faces included)."""
-        return bool(self.inside(pos))
+        a = np.asarray(pos, dtype=float)
+        if a.shape != (3,):
+            return bool(self.inside(a))
+        eps = 1e-9  # one point: the comparisons of inside() on plain floats
+        return all(lo - eps <= x <= hi + eps
+                   for x, lo, hi in zip(a.tolist(), self.lo.tolist(), self.hi.tolist(), strict=True))
 
     def ned_to_index(self, points: np.ndarray) -> np.ndarray:
         """Cell indices (n, 3) (int64) of NED points (n, 3) (m), or (3,) of one point (3,).
@@ -144,6 +163,10 @@ class Grid:
         """
         a = np.asarray(points, dtype=float)
         a = finite_ned(a, "points", many=a.ndim != 1)
+        if a.ndim == 1:  # one point: the same arithmetic on plain floats
+            return np.array([min(max(math.floor((x - lo) / self.cell), 0), m - 1)
+                             for x, lo, m in zip(a.tolist(), self.lo.tolist(), self.shape, strict=True)],
+                            dtype=np.int64)
         i = np.floor((a - self.lo) / self.cell)
         return np.clip(i, 0, np.asarray(self.shape) - 1).astype(np.int64)
 
@@ -213,6 +236,9 @@ class View:
         if len(c) == 0:
             e = np.zeros(0, dtype=np.int64)
             return e, e, e
+        kern = kernels.compiled()
+        if kern is not None:
+            return kern.groups(c)  # type: ignore[no-any-return]
         start = np.concatenate(([0], np.flatnonzero(c[1:] != c[:-1]) + 1))
         count = np.diff(np.concatenate((start, [len(c)])))
         return c[start], start, count
@@ -257,6 +283,7 @@ class SampleLattice:
         self.h = grid.cell / self.s
         self.range = float(sensor_range)
         self.shape = tuple(n * self.s for n in grid.shape)
+        self._shape = np.asarray(self.shape, dtype=np.int64)
         r = int(np.ceil(self.range / self.h)) + 1
         ax = np.arange(-r, r + 2)
         off = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -265,6 +292,7 @@ class SampleLattice:
         self._offsets = off[(((off - 0.5) ** 2).sum(axis=1) <= reach**2)]
         self._reach = (int(self._offsets.min()), int(self._offsets.max()))
         self._tables: dict[tuple[int, int, int], _Table] = {}
+        self._key = (grid.origin, grid.size, grid.cell, self.s, self.range)
 
     @property
     def per_cell(self) -> int:
@@ -299,30 +327,61 @@ class SampleLattice:
             self._tables[residue] = t
         return t
 
+    #: the newest view of any lattice: (lattice's grid, s and range, position, view). The
+    #: simulated sonar and the maps look from the same position at every step, with
+    #: lattices alike while the sonar is what the mission believes: one computation.
+    _last: tuple[tuple, tuple[float, float, float], View] | None = None
+
     def in_view(self, pos: np.ndarray) -> View:
         """Sample points within ``sensor_range`` of NED point ``pos`` (Eq. 3 per point).
 
         Cost follows the sonar's footprint (a fixed set of candidate offsets
         around ``pos``, precomputed per position of ``pos`` within its cell),
-        never the whole grid.
+        never the whole grid. The view's arrays are read-only: the same view
+        is given to every lattice alike asking from the same position next.
         """
         p = np.asarray(pos, dtype=float)
-        lo = self.grid.lo
-        base = np.floor((p - lo) / self.h - 0.5).astype(np.int64)
-        b0, b1, b2 = int(base[0]), int(base[1]), int(base[2])
+        x0, x1, x2 = p.tolist()
+        last = SampleLattice._last
+        if last is not None and last[0] == self._key and last[1] == (x0, x1, x2):
+            return last[2]
+        view = self._in_view(x0, x1, x2)
+        for a in (view.cells, view.samples, view.points):
+            a.setflags(write=False)
+        SampleLattice._last = (self._key, (x0, x1, x2), view)
+        return view
+
+    def _in_view(self, x0: float, x1: float, x2: float) -> View:
+        l0, l1, l2 = self.grid.lo.tolist()
+        h = self.h
+        # plain floats, the operations of the arrays' arithmetic (one scan: a few numbers)
+        b0, b1, b2 = (math.floor((x0 - l0) / h - 0.5), math.floor((x1 - l1) / h - 0.5),
+                      math.floor((x2 - l2) / h - 0.5))
         s = self.s
         c0, c1, c2 = b0 // s, b1 // s, b2 // s
         t = self._table((b0 - c0 * s, b1 - c1 * s, b2 - c2 * s))
-        origin = lo + (base + 0.5) * self.h
-        delta = origin - p
-        d2 = t.oo + 2.0 * (t.oh @ delta) + float(delta @ delta)
-        sel = d2 <= self.range**2
+        origin = (l0 + (b0 + 0.5) * h, l1 + (b1 + 0.5) * h, l2 + (b2 + 0.5) * h)
         r0, r1 = self._reach
         g0, g1, g2 = self.shape
-        if min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2:
-            sel &= np.all((t.off >= -base) & (t.off < np.asarray(self.shape) - base), axis=1)
-        idx = np.flatnonzero(sel)
+        edge = min(b0, b1, b2) + r0 < 0 or b0 + r1 >= g0 or b1 + r1 >= g1 or b2 + r1 >= g2
         _, n, k = self.grid.shape
         # cells of points below the base cell get negative dflat; flat(bc) + dflat stays valid
-        cells = (c0 * n + c1) * k + c2 + t.dflat[idx]
-        return View(cells=cells, samples=t.sample[idx], points=origin + t.oh[idx])
+        flat = (c0 * n + c1) * k + c2
+        kern = kernels.compiled()
+        if kern is not None:
+            cells, samples, points = kern.in_view(t.oo, t.oh, t.off, t.dflat, t.sample, origin,
+                                                  (x0, x1, x2), self.range**2, (b0, b1, b2),
+                                                  self.shape, edge, flat)
+            return View(cells=cells, samples=samples, points=points)
+        d0, d1, d2 = origin[0] - x0, origin[1] - x1, origin[2] - x2
+        # the squared distances term by term, in the compiled kernel's order (a matrix product
+        # would round some of them differently)
+        dd = t.oo + 2.0 * (t.oh[:, 0] * d0 + t.oh[:, 1] * d1 + t.oh[:, 2] * d2) \
+            + (d0 * d0 + d1 * d1 + d2 * d2)
+        sel = dd <= self.range**2
+        if edge:
+            base = np.array([b0, b1, b2])
+            sel &= np.all((t.off >= -base) & (t.off < self._shape - base), axis=1)
+        idx = np.flatnonzero(sel)
+        return View(cells=flat + t.dflat[idx], samples=t.sample[idx],
+                    points=np.asarray(origin) + t.oh[idx])

@@ -8,8 +8,19 @@ is the reference for what it computes:
   (Eq. 16/17 per in-view sample point, the Eq. 14 clip, then Q, p and mu of the
   cells in view, Eq. 15/18);
 * :func:`status_update` — :meth:`companion.maps.status.StatusMap.update` (Eq. 24);
+* :func:`in_view` — :meth:`companion.geometry.SampleLattice.in_view` (the points within
+  range of a scan, used by the maps and by the simulated sonar alike) and :func:`groups` —
+  :attr:`companion.geometry.View.groups`;
 * :func:`target_cells` — :func:`companion.maps.probability.target_cells`;
-* :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`.
+* :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`;
+* :func:`distances`, :func:`firing`, :func:`pick_points`, :func:`clip_to_cells` — the
+  arithmetic of :class:`sim_vehicle.sonar.SimSonar` between its random draws;
+* :func:`shunting_steps` — :func:`companion.maps.diffusion.shunting_steps` (Eq. 21 steps
+  of the revisit map);
+* :func:`phi_gather` — the gather of ``companion.decision.gain._phi_sum`` (the gain
+  terms over the sonar ball of each candidate);
+* :func:`count_false` — the unseen points per lane segment of
+  :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``).
 
 The map kernels check every index before they write anything and return an
 error code instead (the caller raises the numpy path's ValueError), so bad
@@ -28,8 +39,9 @@ from typing import Any
 import numba  # type: ignore[import-untyped,import-not-found]
 import numpy as np
 
-__all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED",
-           "probability_update", "status_update", "target_cells", "tracker_observe"]
+__all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
+           "count_false", "distances", "firing", "groups", "in_view", "phi_gather", "pick_points",
+           "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -52,11 +64,22 @@ def _compile(fn: Callable[..., Any]) -> Any:
 
 
 @_compile
+def _first_not_below(a: np.ndarray, x: int, right: bool) -> int:
+    """``np.searchsorted(a, x, side)`` for one value (numba's allocates an array per call)."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x or (right and a[mid] == x):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@_compile
 def _count_in(sorted_cells: np.ndarray, cell: int) -> int:
     """How many times ``cell`` occurs in the sorted ``sorted_cells`` (View.seen_count)."""
-    lo = np.searchsorted(sorted_cells, cell, side="left")
-    hi = np.searchsorted(sorted_cells, cell, side="right")
-    return int(hi - lo)
+    return _first_not_below(sorted_cells, cell, True) - _first_not_below(sorted_cells, cell, False)
 
 
 @_compile
@@ -102,6 +125,7 @@ def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarr
         if d < 0 or d >= n:
             return BAD_DETECTED, cells[:0], 0.0
     m = cells.shape[0]
+    det = np.sort(detected)  # looked up by bisection: O(m log d), not O(m d)
     touched = np.empty(m, dtype=np.int64)
     n_touched = 0
     d_mu = 0.0
@@ -112,20 +136,20 @@ def probability_update(L: np.ndarray, q: np.ndarray, p: np.ndarray, mu: np.ndarr
         while j < m and cells[j] == c:
             j += 1
         if not confirmed[c]:
-            step = l_miss
-            for d in detected:
-                if d == c:
-                    step = l_hit
+            step = l_hit if _count_in(det, c) > 0 else l_miss
             for t in range(i, j):
                 s = samples[t]
                 L[c, s] = min(L[c, s] + step, l_max)
             top = L[c, 0]
-            for s in range(1, per):
-                top = max(top, L[c, s])
-            acc = 0.0
-            for s in range(per):
-                acc += math.exp(L[c, s] - top)
-            qc = q0 - (top + math.log(acc / per))
+            if per == 1:  # one point: exp(0) = 1 and log(1) = 0 exactly
+                qc = q0 - (top + 0.0)
+            else:
+                for s in range(1, per):
+                    top = max(top, L[c, s])
+                acc = 0.0
+                for s in range(per):
+                    acc += math.exp(L[c, s] - top)
+                qc = q0 - (top + math.log(acc / per))
             old = mu[c]
             q[c] = qc
             p[c] = 1.0 / (1.0 + math.exp(qc))
@@ -170,6 +194,187 @@ def status_update(seen: np.ndarray, counts: np.ndarray, searched: np.ndarray,
 
 
 @_compile
+def shunting_steps(u: np.ndarray, drive: np.ndarray, w: np.ndarray, offsets: np.ndarray,
+                   A: float, B: float, dt: float, n: int) -> tuple[int, np.ndarray]:
+    """``n`` explicit-Euler steps of Eq. 21 on the 3-D ``u``: ``(code, new u)``, code 1 (and
+    the last finite ``u``) when ``u`` stops being finite, as the numpy step refuses it.
+
+    Per cell, the numpy step's operations in its order: ``P = [I]^+ + sum_l w_l [u_l]^+``
+    over the neighbours in ``offsets`` order (outside the array: 0), then
+    ``u + dt (-A u + (B - u) P)``.
+    """
+    m0, m1, m2 = u.shape
+    s1, s2 = (m1 + 2) * (m2 + 2), m2 + 2
+    pos = np.zeros((m0 + 2) * s1)  # [u]^+ with a border of zeros (numpy pads), flat
+    step = np.empty(offsets.shape[0], dtype=np.int64)
+    for o in range(offsets.shape[0]):
+        step[o] = offsets[o, 0] * s1 + offsets[o, 1] * s2 + offsets[o, 2]
+    for _ in range(n):
+        for i in range(m0):
+            for j in range(m1):
+                for k in range(m2):
+                    x = u[i, j, k]
+                    if not math.isfinite(x):
+                        return 1, u
+                    pos[(i + 1) * s1 + (j + 1) * s2 + k + 1] = x if x >= 0.0 else 0.0
+        out = np.empty_like(u)
+        for i in range(m0):
+            for j in range(m1):
+                for k in range(m2):
+                    at = (i + 1) * s1 + (j + 1) * s2 + k + 1
+                    acc = 0.0
+                    for o in range(step.shape[0]):
+                        acc += w[o] * pos[at + step[o]]
+                    d = drive[i, j, k]
+                    x = u[i, j, k]
+                    P = (d if d >= 0.0 or d != d else 0.0) + acc  # np.maximum, NaN kept
+                    out[i, j, k] = x + dt * (-A * x + (B - x) * P)
+        u = out
+    return 0, u
+
+
+@_compile
+def phi_gather(values: np.ndarray, cells: np.ndarray, phi: np.ndarray,
+               shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (flat, per cell) at each candidate cell (c, 3) plus each offset of ``phi``
+    (m, 3), as floats, 0 outside the grid: ``(gathered (c, m), in-grid count (c,))``."""
+    c, m = cells.shape[0], phi.shape[0]
+    out = np.empty((c, m))
+    n = np.zeros(c, dtype=np.int64)
+    for i in range(c):
+        for j in range(m):
+            a, b, d = cells[i, 0] + phi[j, 0], cells[i, 1] + phi[j, 1], cells[i, 2] + phi[j, 2]
+            if 0 <= a < shape[0] and 0 <= b < shape[1] and 0 <= d < shape[2]:
+                out[i, j] = values[(a * shape[1] + b) * shape[2] + d]  # a bool as 0.0 or 1.0
+                n[i] += 1
+            else:
+                out[i, j] = 0.0
+    return out, n
+
+
+@_compile
+def groups(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(cells, start, count)`` of the runs of equal values in ``cells`` (View.groups)."""
+    m = cells.shape[0]
+    start = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        if i == 0 or cells[i] != cells[i - 1]:
+            start[n] = i
+            n += 1
+    count = np.empty(n, dtype=np.int64)
+    for g in range(n):
+        count[g] = (start[g + 1] if g + 1 < n else m) - start[g]
+    return cells[start[:n]], start[:n], count
+
+
+@_compile
+def distances(points: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(points - p, axis=1)``: the squares summed in numpy's order."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        d0, d1, d2 = points[i, 0] - p[0], points[i, 1] - p[1], points[i, 2] - p[2]
+        out[i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return out
+
+
+@_compile
+def firing(cells: np.ndarray, draw: np.ndarray, pf: float, held: np.ndarray) -> np.ndarray:
+    """Indices of the cells whose ``draw`` is below ``pf`` and that are not in ``held``."""
+    out = np.empty(cells.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(cells.shape[0]):
+        if draw[i] < pf:
+            for h in held:
+                if h == cells[i]:
+                    break
+            else:
+                out[n] = i
+                n += 1
+    return out[:n]
+
+
+@_compile
+def pick_points(points: np.ndarray, start: np.ndarray, count: np.ndarray, groups: np.ndarray,
+                draw: np.ndarray) -> np.ndarray:
+    """Of each group ``g`` in ``groups``, its point ``start[g] + floor(draw * count[g])``
+    (at most its last one)."""
+    out = np.empty((groups.shape[0], 3))
+    for t in range(groups.shape[0]):
+        g = groups[t]
+        j = start[g] + min(int(draw[t] * count[g]), count[g] - 1)
+        out[t] = points[j]
+    return out
+
+
+@_compile
+def clip_to_cells(out: np.ndarray, cells: np.ndarray, lo: np.ndarray, cell: float,
+                  shape: np.ndarray) -> np.ndarray:
+    """Each point of ``out`` (n, 3) clipped into its flat cell of ``cells`` (n,): from the
+    cell's low corner to just below its high one."""
+    res = np.empty_like(out)
+    for i in range(out.shape[0]):
+        rest = cells[i]
+        for a in range(2, -1, -1):
+            low = lo[a] + (rest % shape[a]) * cell
+            rest //= shape[a]
+            res[i, a] = min(max(out[i, a], low), np.nextafter(low + cell, -np.inf))
+    return res
+
+
+@_compile
+def count_false(flags: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """How many entries of each label 0..n-1 have ``flags`` False:
+    ``np.bincount(labels, weights=~flags, minlength=n)`` in one pass, as integers."""
+    out = np.zeros(n, dtype=np.int64)
+    for i in range(flags.shape[0]):
+        if not flags[i]:
+            out[labels[i]] += 1
+    return out
+
+
+@_compile
+def in_view(oo: np.ndarray, oh: np.ndarray, off: np.ndarray, dflat: np.ndarray,
+            sample: np.ndarray, origin: tuple[float, float, float], p: tuple[float, float, float],
+            r2: float, base: tuple[int, int, int], shape: tuple[int, int, int], edge: bool,
+            flat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The in-view points of one scan from a lattice offset table: ``(cells, samples, points)``.
+
+    A candidate (row of ``oh``, its offset from ``origin`` in m) is in view when its
+    squared distance from ``p`` is at most ``r2`` and, near the lattice's faces
+    (``edge``), its lattice index ``base + off`` lies inside ``shape``. Points are
+    3-tuples (a few scalars pass into compiled code faster than small arrays).
+    """
+    d0, d1, d2 = origin[0] - p[0], origin[1] - p[1], origin[2] - p[2]
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    m = oo.shape[0]
+    idx = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        if oo[i] + 2.0 * (oh[i, 0] * d0 + oh[i, 1] * d1 + oh[i, 2] * d2) + dd > r2:
+            continue
+        if edge:
+            out = False
+            for a in range(3):
+                if off[i, a] < -base[a] or off[i, a] >= shape[a] - base[a]:
+                    out = True
+            if out:
+                continue
+        idx[n] = i
+        n += 1
+    cells = np.empty(n, dtype=np.int64)
+    samples = np.empty(n, dtype=sample.dtype)
+    points = np.empty((n, 3))
+    for t in range(n):
+        i = idx[t]
+        cells[t] = flat + dflat[i]
+        samples[t] = sample[i]
+        for a in range(3):
+            points[t, a] = origin[a] + oh[i, a]
+    return cells, samples, points
+
+
+@_compile
 def target_cells(P: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell: float, shape: np.ndarray,
                  view_cells: np.ndarray) -> np.ndarray:
     """Sorted unique flat cells of the points ``P`` (n, 3) inside the area and in view."""
@@ -194,6 +399,79 @@ def _false_rate(p: np.ndarray, view_cells: np.ndarray, lo: np.ndarray, cell: flo
                 shape: np.ndarray, pf: float, v_sphere: float, h3: float) -> float:
     seen = max(_count_in(view_cells, _flat_of(p, lo, cell, shape)), 1) * h3
     return min(pf * v_sphere / seen, 0.5)
+
+
+@_compile
+def _d2(P: np.ndarray, i: int, C: np.ndarray, j: int) -> float:
+    d0, d1, d2 = P[i, 0] - C[j, 0], P[i, 1] - C[j, 1], P[i, 2] - C[j, 2]
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
+@_compile
+def _nearest_within(P: np.ndarray, C: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of ``P``: the row of ``C`` nearest to it (ties to the lower row) and the
+    squared distance, where that distance is at most ``reach``; (-1, inf) where no row is.
+
+    Few pairs: every pair. Many (at 10 m cells ~400 contacts a scan against
+    ~2,000 clusters): the rows of ``C`` sorted into buckets a little wider than
+    ``reach`` (so that a point within ``reach`` lies in the same or a
+    neighbouring bucket), by column (north, east) and then by down; each
+    contact looks at its 9 neighbouring columns, and there at the 3
+    neighbouring buckets.
+    """
+    k, n = P.shape[0], C.shape[0]
+    near = np.full(k, -1, dtype=np.int64)
+    near_d2 = np.full(k, np.inf)
+    r2 = reach * reach
+    b = reach * (1.0 + 1e-6)
+    lo = np.empty(3)
+    dims = np.zeros(3, dtype=np.int64)
+    for a in range(3):
+        lo[a] = min(P[:, a].min(), C[:, a].min())
+        if b > 0:
+            top = max(P[:, a].max(), C[:, a].max())
+            dims[a] = min(int(math.floor((top - lo[a]) / b)), 1 << 30) + 3
+    n_cols = dims[0] * dims[1]
+    if k * n <= 4096 or not b > 0 or n_cols > 4 * (n + k) + (1 << 16):
+        for i in range(k):
+            for j in range(n):
+                dd = _d2(P, i, C, j)
+                if dd < near_d2[i]:
+                    near[i], near_d2[i] = j, dd
+            if near_d2[i] > r2:
+                near[i], near_d2[i] = -1, np.inf
+        return near, near_d2
+    col = np.empty(n, dtype=np.int64)
+    down = np.empty(n, dtype=np.int64)
+    start = np.zeros(n_cols + 1, dtype=np.int64)
+    for j in range(n):
+        b0 = int(math.floor((C[j, 0] - lo[0]) / b)) + 1
+        b1 = int(math.floor((C[j, 1] - lo[1]) / b)) + 1
+        col[j] = b0 * dims[1] + b1
+        down[j] = int(math.floor((C[j, 2] - lo[2]) / b)) + 1
+        start[col[j] + 1] += 1
+    for c in range(n_cols):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        order[fill[col[j]]] = j
+        fill[col[j]] += 1
+    for i in range(k):
+        c0 = int(math.floor((P[i, 0] - lo[0]) / b)) + 1
+        c1 = int(math.floor((P[i, 1] - lo[1]) / b)) + 1
+        c2 = int(math.floor((P[i, 2] - lo[2]) / b)) + 1
+        for o0 in range(-1, 2):
+            for o1 in range(-1, 2):
+                c = (c0 + o0) * dims[1] + c1 + o1
+                for t in range(start[c], start[c + 1]):
+                    j = order[t]
+                    if abs(down[j] - c2) > 1:
+                        continue
+                    dd = _d2(P, i, C, j)
+                    if dd <= r2 and (dd < near_d2[i] or (dd == near_d2[i] and j < near[i])):
+                        near[i], near_d2[i] = j, dd
+    return near, near_d2
 
 
 @_compile
@@ -222,15 +500,13 @@ def tracker_observe(pos: np.ndarray, hits: np.ndarray, log_odds: np.ndarray,
         for j in range(n):
             if confirmed[j]:
                 reach = max(radius, confirmed_radius)
+        near, near_d2 = _nearest_within(P, pos, reach)
         for i in range(k):
-            best, best_d2 = -1, np.inf
-            for j in range(n):
-                d0, d1, d2 = P[i, 0] - pos[j, 0], P[i, 1] - pos[j, 1], P[i, 2] - pos[j, 2]
-                dd = d0 * d0 + d1 * d1 + d2 * d2
-                if dd < best_d2:
-                    best, best_d2 = j, dd
+            best, best_d2 = near[i], near_d2[i]
+            if best < 0:
+                continue
             r = max(radius, confirmed_radius) if confirmed[best] else radius
-            if best_d2 <= reach * reach and best_d2 <= r * r:
+            if best_d2 <= r * r:
                 joined[i] = True
                 if first[best] < 0:
                     first[best] = i

@@ -46,6 +46,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from companion import kernels
 from companion.config import MissionConfig
 from companion.prior import density
 from companion.strategies.base import Searcher, StepInput, StepOutput
@@ -231,12 +232,12 @@ class TourSearch(Searcher):
             self.face_seen[left[np.linalg.norm(self.feet[left] - scan.position, axis=1) <= r]] = True
         return out
 
-    def _unseen_points(self) -> np.ndarray:
-        """(n,) bool: the status map's unseen sample points, and face points whose foot no scan
+    def _seen_points(self) -> np.ndarray:
+        """(n,) bool: the status map's seen sample points but face points whose foot no scan
         has had in range."""
-        unseen = ~self.maps.status.seen.reshape(-1)
-        unseen[self.face[~self.face_seen]] = True
-        return unseen
+        seen = self.maps.status.seen.reshape(-1).copy()
+        seen[self.face[~self.face_seen]] = False
+        return seen
 
     def _point(self, lane: int, boundary: int) -> np.ndarray:
         n, d = self.axes[lane]
@@ -250,11 +251,14 @@ class TourSearch(Searcher):
         not done and the probability left (cumulative along each lane, a leading 0) weighs
         the runs: the likely volume first. Otherwise (always without a prior) the probability
         left is None and the rest is flown in the pattern's order."""
-        unseen = self._unseen_points()
-        count = np.bincount(self.segment_of, weights=unseen, minlength=self.flown.size)
+        seen = self._seen_points()
+        kern = kernels.compiled()
+        count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
+                 if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
         done = self.flown | (count <= self.allowed)
         if not self.raised.any():
             return done.reshape(len(self.axes), self.n_seg), None
+        unseen = ~seen
         likely = np.bincount(self.segment_of, weights=unseen & self.raised,
                              minlength=self.flown.size) > self.allowed
         if not (likely & ~done).any():
@@ -359,7 +363,7 @@ class TourSearch(Searcher):
         """The unseen sample point (not yet gone for) with the most unseen points within sonar
         range of it per metre of getting there (at most ``_SWEEP_CANDIDATES`` weighed, against
         at most eight times as many)."""
-        left = np.flatnonzero(self._unseen_points() & ~self.sought & ~self.maps.confirmed[self.cell_of])
+        left = np.flatnonzero(~self._seen_points() & ~self.sought & ~self.maps.confirmed[self.cell_of])
         if not left.size:
             return None
         cand = left[::-(-left.size // _SWEEP_CANDIDATES)]
