@@ -62,11 +62,13 @@ LANE_END_MARGIN = 20.0
 rest from the lane end: sqrt(R^2 - 20^2) = 98 m of a 100 m sonar is beyond the coverage radius)."""
 
 TOUR_END_MARGIN = 50.0
-"""m: the tour's lanes end this far inside the east/west faces; the turns see most of the face
-beyond and the end game the rest (chosen on Table 3 seeds 0-9: 20, 40, 50, 60, 70, 80 m)."""
+"""m: the tour's lanes end this far inside the east/west faces; where the turns have not seen
+the face beyond, a lane is flown on as far as its share of the face needs (chosen on Table 3
+seeds 0-9 among 20-80 m)."""
 
-DONE_FRACTION = 0.9
-"""A tour segment is done once this fraction of its sample points has been seen."""
+DONE_FRACTION = 0.7
+"""A tour segment is done once this fraction of its sample points has been seen (the end game
+sees the rest if need be; chosen on Table 3 seeds 0-9 among 0.5-0.97)."""
 
 ENDGAME_VISITS = 2
 """Once every segment is done, cells still at least as likely as the prior are visited, each
@@ -207,6 +209,8 @@ class TourSearch(Searcher):
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
         self.entering = False
+        #: flying on past a lane end towards the face (:meth:`_reach`)
+        self.reaching = False
         self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
         self.points = points
         # the outermost east/west layer of points stands for the volume out to its face, which
@@ -219,6 +223,8 @@ class TourSearch(Searcher):
         middle = (self.grid.lo[1] + self.grid.hi[1]) / 2
         self.feet[:, 1] = np.where(east[self.face] < middle, self.grid.lo[1], self.grid.hi[1])
         self.face_seen = np.zeros(len(self.face), dtype=bool)
+        #: the face feet (indices into :attr:`face`) a reach past a lane end is for
+        self.reach_feet: np.ndarray | None = None
         #: sample points the end game has gone to see (each once); the one it is going to
         self.sought = np.zeros(len(points), dtype=bool)
         self.seeking: int | None = None
@@ -231,6 +237,35 @@ class TourSearch(Searcher):
             left = np.flatnonzero(~self.face_seen)
             self.face_seen[left[np.linalg.norm(self.feet[left] - scan.position, axis=1) <= r]] = True
         return out
+
+    def _reach(self, lane: int, k: int, direction: int) -> np.ndarray | None:
+        """Past the end of ``lane`` towards the face ``direction`` points at (segment ``k``
+        the last that way: a lane end flown outwards, or the way into a lane at its end): the
+        nearest point of the lane from which every face foot of the lane's share that no scan
+        has had in range is within sonar range (no nearer the face than
+        :data:`LANE_END_MARGIN`); None when there is none or ``k`` is not the lane's end."""
+        if k != (self.n_seg - 1 if direction > 0 else 0):
+            return None
+        mine = ~self.face_seen & (self.segment_of[self.face] == lane * self.n_seg + k)
+        if not mine.any():
+            return None
+        feet = self.feet[mine]
+        lateral2 = ((feet[:, [0, 2]] - self.axes[lane]) ** 2).sum(axis=1)
+        r = self.sonar.range - 2.0 * self.cfg.planner.arrive_distance  # where the vehicle may pass
+        depth = np.sqrt(np.maximum(r ** 2 - lateral2, 0.0))
+        lo, hi = self.grid.lo[1] + LANE_END_MARGIN, self.grid.hi[1] - LANE_END_MARGIN
+        short = self.cfg.goal_radius  # a lane end counts as reached this far short of it
+        if direction > 0:
+            east = min(float((feet[:, 1] - depth).max()), hi)
+            beyond = east > self.bounds[-1] - short
+        else:
+            east = max(float((feet[:, 1] + depth).min()), lo)
+            beyond = east < self.bounds[0] + short
+        if not beyond:
+            return None
+        self.reach_feet = np.flatnonzero(mine)
+        n, d = self.axes[lane]
+        return np.array([n, east, d])
 
     def _seen_points(self) -> np.ndarray:
         """(n,) bool: the status map's seen sample points but face points whose foot no scan
@@ -255,7 +290,8 @@ class TourSearch(Searcher):
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
                  if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
-        done = self.flown | (count <= self.allowed)
+        feet = np.bincount(self.segment_of[self.face[~self.face_seen]], minlength=self.flown.size)
+        done = self.flown | ((count <= self.allowed) & (feet == 0))  # a lane's end: its face too
         if not self.raised.any():
             return done.reshape(len(self.axes), self.n_seg), None
         unseen = ~seen
@@ -296,9 +332,16 @@ class TourSearch(Searcher):
             k = end + 1
 
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
+        self.reach_feet = None
         if self.course is not None and not self.entering and not self.detoured:
-            lane, k, _ = self.course
+            lane, k, direction = self.course
+            if not self.reaching:
+                reach = self._reach(lane, k, direction)
+                if reach is not None:  # on along the lane until the face beyond is in range
+                    self.reaching = True
+                    return reach
             self.flown[lane * self.n_seg + k] = True
+        self.reaching = False
         detoured, self.detoured = self.detoured, False
         done, mass = self._left()
         lanes: list[int] = []
@@ -326,13 +369,22 @@ class TourSearch(Searcher):
             # going on along the lane, or next to its way in: no stop at the entry
             self.course, self.entering = (lane, first, direction), False
             return self._point(lane, first + (direction > 0))
-        # the entry point first (nothing flown on the way there), then the segment's far end
+        # the entry point first (nothing flown on the way there; at a lane end, as near the face
+        # as its unseen feet need), then the segment's far end
         self.course, self.entering = (lane, first - direction, direction), True
-        return entry
+        reach = self._reach(lane, first, -direction)
+        return entry if reach is None else reach
 
     def goal_reached(self, position: np.ndarray) -> bool:
         """Reached as usual, or, going to see an unseen sample point, once it has been seen
         (a face point: once a scan had its foot in range too)."""
+        if self.reach_feet is not None:  # a reach: once its feet are in range, or at its point
+            if self.face_seen[self.reach_feet].all() or (
+                    self.goal is not None
+                    and float(np.linalg.norm(position - self.goal)) <= self.cfg.planner.arrive_distance):
+                self.reach_feet = None
+                return True
+            return False
         k = self.seeking
         if k is not None and self.maps.status.seen.reshape(-1)[k]:
             i = int(np.searchsorted(self.face, k))
