@@ -244,7 +244,7 @@ VEHICLE_PARTS = (
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "sim_vehicle/mavlink/nodes.py", "handle", "cum"),
     ("encode + send", "pymavlink/mavutil.py", "write", "cum"),
-    ("safety checks", "sim_vehicle/safety.py", "check", "cum"),
+    ("safety checks", "sim_vehicle/safety.py", "check_many", "cum"),
 )
 
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from companion.config import AreaParams
-from sim_vehicle.world import World, clearance
+from sim_vehicle.world import World
 
 __all__ = ["AREA_TOLERANCE", "SafetyMonitor"]
 
@@ -43,20 +43,37 @@ class SafetyMonitor:
 
     def check(self, position: np.ndarray) -> list[str]:
         """Fold in the vehicle at NED ``position`` (m); a description of each new event."""
-        p = np.asarray(position, dtype=float)
-        texts = []
-        c = clearance(p, self.world)
-        self.min_clearance = min(self.min_clearance, c)
+        return self.check_many(np.asarray(position, dtype=float).reshape(1, 3))
+
+    def check_many(self, positions: np.ndarray) -> list[str]:
+        """Fold in the vehicle at each NED position (m) of ``positions`` (n, 3), in order, as
+        ``n`` calls of :meth:`check` would (the same counts, clearance and descriptions) in
+        one pass over the obstacles; ValueError unless they are finite."""
+        ps = np.asarray(positions, dtype=float)
+        if ps.ndim != 2 or ps.shape[1] != 3 or not np.isfinite(ps).all():
+            raise ValueError(f"positions must be (n, 3) finite numbers, got {positions!r}")
+        if not len(ps):
+            return []
+        w = self.world
+        if w.obstacle_radii.size:  # as sim_vehicle.world.clearance, for every position at once
+            c = (np.linalg.norm(w.obstacle_centres[None, :, :] - ps[:, None, :], axis=2)
+                 - w.obstacle_radii).min(axis=1)
+            self.min_clearance = min(self.min_clearance, float(c.min()))
+        else:
+            c = np.full(len(ps), math.inf)
         inside = c < 0.0
-        if inside and not self._inside_obstacle:
-            self.collisions += 1
-            texts.append(f"COLLISION #{self.collisions} with an obstacle at "
-                         f"({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f})")
-        self._inside_obstacle = inside
-        outside = bool(np.any(p < self.lo) or np.any(p > self.hi))
-        if outside and not self._outside:
-            self.area_exits += 1
-            texts.append(f"LEFT THE AREA (#{self.area_exits}) at ({p[0]:.0f}, {p[1]:.0f}, "
-                         f"{p[2]:.0f})")
-        self._outside = outside
+        outside = (ps < self.lo).any(axis=1) | (ps > self.hi).any(axis=1)
+        enters = inside & ~np.concatenate(([self._inside_obstacle], inside[:-1]))
+        leaves = outside & ~np.concatenate(([self._outside], outside[:-1]))
+        self._inside_obstacle, self._outside = bool(inside[-1]), bool(outside[-1])
+        texts = []
+        for i in np.flatnonzero(enters | leaves):
+            x, y, z = ps[i]
+            if enters[i]:
+                self.collisions += 1
+                texts.append(f"COLLISION #{self.collisions} with an obstacle at "
+                             f"({x:.0f}, {y:.0f}, {z:.0f})")
+            if leaves[i]:
+                self.area_exits += 1
+                texts.append(f"LEFT THE AREA (#{self.area_exits}) at ({x:.0f}, {y:.0f}, {z:.0f})")
         return texts

@@ -18,6 +18,7 @@ from companion.observations import ContactKind
 from companion.params import ConfigError
 from sim_vehicle.camera import Camera
 from sim_vehicle.kinematics import STEER_MIN, VehicleState, step_toward, step_velocity, yaw_rate_limit
+from sim_vehicle.safety import SafetyMonitor
 from sim_vehicle.sonar import MIN_OBSTACLE_RADIUS, SimSonar
 from sim_vehicle.truth import MotionTruth, Truth
 from sim_vehicle.world import World, clearance, collision, load_world, random_targets
@@ -130,6 +131,25 @@ def test_collision_and_clearance():
     assert clearance([0, 0, 0], make_world()) == math.inf and not collision([0, 0, 0], make_world())
     with pytest.raises(ValueError):
         clearance([1, 2], w)
+
+
+def test_safety_checks_in_one_pass_count_as_one_at_a_time():
+    """SafetyMonitor.check_many over chunks of a path gives what check gives point by point: the
+    same events in the same order, and the least clearance that world.clearance gives."""
+    w = make_world(centres=[[100, 129, 100], [200, 157, 100]], radii=[10, 20])
+    area = AreaParams(origin=(0.0, 0.0, 0.0), size=(300.0, 300.0, 300.0))
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    # in and out of both spheres, then out of the area by its top face and back, twice
+    path = np.vstack([[-5.0, 100, 100] + t * [250, 70, 0], [245.0, 170, 100] - t * [0, 0, 110],
+                      [245.0, 170, -10] + t * [0, 0, 20], [245.0, 170, 10] - t * [0, 0, 20]])
+    one, batched = SafetyMonitor(w, area), SafetyMonitor(w, area)
+    texts = [text for p in path for text in one.check(p)]
+    cuts = np.sort(np.random.default_rng(3).choice(len(path), 40, replace=False))
+    assert [text for chunk in np.split(path, cuts) for text in batched.check_many(chunk)] == texts
+    assert (one.collisions, one.area_exits) == (batched.collisions, batched.area_exits) == (2, 3)
+    assert one.min_clearance == batched.min_clearance == min(clearance(p, w) for p in path) < 0
+    with pytest.raises(ValueError):
+        batched.check_many(np.array([[1.0, 2.0, math.nan]]))
 
 
 @settings(max_examples=30, deadline=None)

@@ -182,9 +182,9 @@ class VehicleNode:
 
     def check_safety_at(self, positions: list[np.ndarray]) -> None:
         """Fold in true positions taken earlier, in order (lockstep: a step's ticks, checked
-        once the next step's scan is out); ``positions`` is emptied."""
-        for p in positions:
-            for text in self.sim.safety.check(p):
+        once the next step's scan is out), all in one pass; ``positions`` is emptied."""
+        if positions:
+            for text in self.sim.safety.check_many(np.array(positions)):
                 self.text(text, M.MAV_SEVERITY_CRITICAL)
         positions.clear()
 

@@ -18,8 +18,9 @@ where vehicle time stands still while the vehicle waits for the answer that
 the delayed scan is needed for, on plain wall seconds.
 
 In lockstep the safety checks (ground-truth bookkeeping: collisions, area
-exits) of a step's ticks are made at the next step's start, on the true
-positions of those ticks, once that step's telemetry and scan have gone out:
+exits) of a step's ticks (its start included) are made at the next step's
+start, in one pass over the true positions of those ticks, once that step's
+telemetry and scan have gone out:
 the companion plans meanwhile, instead of waiting for them. The counts are
 the same; only a collision's STATUSTEXT comes after the next scan.
 """
@@ -211,14 +212,13 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                         writer.flush()
                         asked = wall
                 vehicle.begin_step(now)
-                vehicle.check_safety(now)
             else:
                 vehicle.check_setpoints(now)
                 vehicle.send_due(now)
-                if opts.lockstep:
-                    unchecked.append(sim.true_position(now))
-                else:
-                    vehicle.check_safety(now)
+            if opts.lockstep:
+                unchecked.append(sim.true_position(now))
+            else:
+                vehicle.check_safety(now)
             writer.flush()
             clock.t_ms += clock.tick_ms
             while (left := clock.wall_left()) > 0:
