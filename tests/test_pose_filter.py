@@ -22,6 +22,12 @@ def test_cv_model_by_hand():
     # q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] per axis with q = 2, dt = 0.5
     assert Q[0, 0] == pytest.approx(0.03125) and Q[0, 3] == pytest.approx(0.125)
     assert Q[3, 3] == pytest.approx(0.5) and Q[0, 1] == 0.0 and Q[0, 4] == 0.0
+    # the model of an interval is built once: F is shared, read-only; Q is the caller's own
+    F2, Q2 = cv_model(0.5, [2.0, 4.0, 8.0])
+    assert F2 is F and not F.flags.writeable
+    assert Q2[1, 1] == pytest.approx(2 * Q[1, 1]) and Q2[5, 2] == pytest.approx(4 * Q[5, 2])
+    Q2 += 1.0
+    assert cv_model(0.5, 2.0)[1][0, 0] == Q[0, 0]
 
 
 def test_second_report_by_hand():

@@ -107,6 +107,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -185,15 +186,27 @@ class PoseFilterParams:
                 raise ValueError(f"pose filter: {name} must be >= {least}, got {getattr(self, name)}")
 
 
-def cv_model(dt: float, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """(F, Q) of the constant-velocity model over ``dt`` s, acceleration variance ``q``
-    (m^2/s^4, one for all axes or one per axis)."""
+@lru_cache(maxsize=64)
+def _unit_model(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q for a unit acceleration variance) over ``dt`` s, read-only: the reports of a
+    stream mostly come at a few fixed intervals, so each pair is built once."""
     F = np.eye(6)
     F[:3, 3:] = dt * np.eye(3)
-    # filterpy's block form with the state ordered by derivative: [n e d vn ve vd]; Q only
-    # couples an axis' position with its own velocity, so per-axis variances scale its blocks
+    # filterpy's block form with the state ordered by derivative: [n e d vn ve vd]
     Q = Q_discrete_white_noise(dim=2, dt=dt, var=1.0, block_size=3, order_by_dim=False)
-    s = np.sqrt(np.tile(np.broadcast_to(np.asarray(q, dtype=float), (3,)), 2))
+    F.flags.writeable = Q.flags.writeable = False
+    return F, Q
+
+
+def cv_model(dt: float, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) of the constant-velocity model over ``dt`` s, acceleration variance ``q``
+    (m^2/s^4, one for all axes or one per axis); ``F`` is read-only."""
+    F, Q = _unit_model(float(dt))
+    # Q only couples an axis' position with its own velocity, so per-axis variances scale
+    # its blocks
+    s = np.empty(6)
+    s[:3] = s[3:] = np.asarray(q, dtype=float)  # one for all axes or one per axis, twice
+    np.sqrt(s, out=s)
     return F, Q * np.outer(s, s)
 
 
@@ -207,9 +220,9 @@ def gated_update(
     exceeds ``gate``, or is NaN, the prior is returned unchanged.
     """
     z = np.asarray(z, dtype=float).reshape(3, 1)
-    # y = z - H x ;  S = H P H' + R ;  d^2 = y' S^-1 y
-    y = z - H @ x
-    S = H @ P @ H.T + R
+    # y = z - H x ;  S = H P H' + R ;  d^2 = y' S^-1 y  (H x and H P H' are the position rows)
+    y = z - x[:3]
+    S = P[:3, :3] + R
     d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
     if not d2 <= gate:  # so that a NaN is an outlier too
         return x, P, d2, False
@@ -430,8 +443,8 @@ class PoseFilter:
     def _learn(self, z: np.ndarray) -> None:
         """One sample of the noise estimates from the prior in ``kf`` (see the module docstring)."""
         p, kf = self.params, self.kf
-        y = z - (H @ kf.x)[:, 0]
-        s = np.diag(H @ kf.P @ H.T) + self.noise
+        y = z - kf.x[:3, 0]  # as in gated_update
+        s = np.diag(kf.P)[:3] + self.noise
         self._samples = min(self._samples + 1, p.memory)
         r, q = matched_noise(self.noise, self.accel, y, s, 1.0 / self._samples)
         self.noise = np.clip(r, p.sigma_min**2, p.sigma_max**2)
