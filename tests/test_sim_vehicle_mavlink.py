@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -357,6 +358,38 @@ def test_failsafe_in_mid_step_stops_the_vehicle_there():
     assert sim.true_position(2.9).tolist() == stop_at.tolist() and not sim.velocity.any()
     sim.begin_step(3.0)
     assert sim.true_position(3.5).tolist() == stop_at.tolist()
+
+
+def test_noted_ticks_are_checked_as_each_tick_across_a_failsafe():
+    """Lockstep's deferred safety checks (ticks noted, checked in one pass later) fold in the same
+    true positions as a check at each tick, the failsafe's collapsed segment included: the
+    vehicle passes through a small sphere at 2.1-2.3 s and the failsafe stops it at 2.5 s."""
+    mission = load_mission(MISSION)
+    world = dataclasses.replace(load_world(WORLD, mission.area),
+                                obstacle_centres=np.array([[4.4, 0.0, 0.0]]),
+                                obstacle_radii=np.array([0.25]))
+    sims = [Simulation(mission, world, seed=0) for _ in range(2)]
+    for sim in sims:
+        sim.set_param("SIM_SP_LOSS_T", 2.5)
+        sim.set_param("SIM_WP_ACCEL", 0.0)  # a bare position target at full speed
+        ap, here = sim.autopilot, np.zeros(3)
+        ap.arm(True, 0.0, here)
+        ap.set_mode(SubMode.GUIDED, 0.0, here)
+        ap.set_position_target(1, POSITION_ONLY, np.array([100.0, 0.0, 0.0]), np.zeros(3), 0.0)
+    each, noted = sims
+    for t in (k / 20 for k in range(20 * 4)):
+        if t % 1.0 == 0.0:
+            for sim in sims:
+                sim.begin_step(t)
+        for sim in sims:
+            sim.check_setpoints(t)
+        assert noted.true_positions([t]).tolist() == [each.true_position(t).tolist()]
+        each.check_safety(t)
+        noted.note_safety(t)
+    assert [text[:12] for text in noted.check_noted_safety()] == ["COLLISION #1"]
+    assert noted.safety.collisions == each.safety.collisions == 1
+    assert noted.safety.min_clearance == each.safety.min_clearance == pytest.approx(-0.25)
+    assert noted.autopilot.failsafe and noted.check_noted_safety() == []  # nothing left noted
 
 
 def _parse_all(datagrams: list[bytes]) -> list:

@@ -190,11 +190,14 @@ class Autopilot:
 
     # --- each step ---------------------------------------------------------------------------
 
+    def loss_due(self, now: float) -> bool:
+        """Whether the failsafe fires at vehicle time ``now`` (the check of :meth:`update`)."""
+        return (self.armed and self.mode == SubMode.GUIDED and not self.failsafe
+                and now - self.setpoint_time >= self.loss_timeout - 1e-9)
+
     def update(self, now: float, position: np.ndarray) -> str:
         """Run the failsafe check at vehicle time ``now``; returns a STATUSTEXT or ""."""
-        if not (self.armed and self.mode == SubMode.GUIDED) or self.failsafe:
-            return ""
-        if now - self.setpoint_time >= self.loss_timeout - 1e-9:
+        if self.loss_due(now):
             self.failsafe = True
             self.setpoint = None
             self._hold = np.array(position, dtype=float)

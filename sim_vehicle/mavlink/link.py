@@ -121,6 +121,8 @@ class DelayedWriter:
 
     def flush(self) -> None:
         """Send every frame that is due."""
+        if self.line.next_due is None:  # nothing held (most ticks)
+            return
         for frame in self.line.due(self.clock()):
             self.link.write(frame)
 

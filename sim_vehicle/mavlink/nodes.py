@@ -180,13 +180,11 @@ class VehicleNode:
         for text in self.sim.check_safety(now):
             self.text(text, M.MAV_SEVERITY_CRITICAL)
 
-    def check_safety_at(self, positions: list[np.ndarray]) -> None:
-        """Fold in true positions taken earlier, in order (lockstep: a step's ticks, checked
-        once the next step's scan is out), all in one pass; ``positions`` is emptied."""
-        if positions:
-            for text in self.sim.safety.check_many(np.array(positions)):
-                self.text(text, M.MAV_SEVERITY_CRITICAL)
-        positions.clear()
+    def check_noted_safety(self) -> None:
+        """Safety checks of the ticks noted earlier (lockstep: a step's ticks, checked once the
+        next step's scan is out)."""
+        for text in self.sim.check_noted_safety():
+            self.text(text, M.MAV_SEVERITY_CRITICAL)
 
     # --- incoming ----------------------------------------------------------------------------
 

@@ -185,7 +185,6 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         sensors.heartbeat()
 
     last_beat = time.monotonic()
-    unchecked: list[np.ndarray] = []  # lockstep: true positions of ticks not safety-checked yet
     try:
         while opts.duration is None or clock.now <= opts.duration + 1e-9:
             if not opts.lockstep:  # in lockstep messages are handled at step starts only
@@ -199,7 +198,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                 vehicle.gate.expect(vehicle.stamp(now))
                 if opts.lockstep:
                     dispatch(0.0)  # the step's burst goes out
-                    vehicle.check_safety_at(unchecked)  # while the companion plans
+                    vehicle.check_noted_safety()  # while the companion plans
                 asked = time.monotonic()
                 while opts.lockstep and not vehicle.gate.answered:
                     dispatch(0.05)
@@ -216,7 +215,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                 vehicle.check_setpoints(now)
                 vehicle.send_due(now)
             if opts.lockstep:
-                unchecked.append(sim.true_position(now))
+                sim.note_safety(now)
             else:
                 vehicle.check_safety(now)
             writer.flush()
@@ -226,7 +225,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     except KeyboardInterrupt:
         pass
     finally:
-        vehicle.check_safety_at(unchecked)
+        vehicle.check_noted_safety()
         for each in links:
             each.close()
     return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed,

@@ -86,6 +86,8 @@ class Simulation:
         self.trajectory: list[np.ndarray] = []
         self._fix_time = math.nan
         self._fix: np.ndarray | None = None
+        self._noted: list[float] = []  # ticks of the current segment noted for a safety check
+        self._settled: list[np.ndarray] = []  # true positions of noted ticks of earlier segments
         self._leg: int | None = None  # the waypoint leg being flown, and its speed (m/s)
         self._leg_speed = 0.0
 
@@ -110,6 +112,7 @@ class Simulation:
 
     def begin_step(self, now: float) -> list[str]:
         """Start the step at ``now`` (s): failsafe check, then commit the move; STATUSTEXTs."""
+        self._settle()
         self.state = self._end
         self.step_start = now
         self.trajectory.append(self.state.position)
@@ -143,9 +146,12 @@ class Simulation:
         When it fires during a step the vehicle stops where it is at ``now`` for
         the rest of the step (the segment collapses to that point).
         """
+        if not self.autopilot.loss_due(now):  # most ticks: no need of the position
+            return []
         here = self.true_position(now)
         text = self.autopilot.update(now, here)
         if text and now > self.step_start:
+            self._settle()
             self.state = self._end = VehicleState(position=here, psi=self._end.psi)
         return [text] if text else []
 
@@ -153,6 +159,11 @@ class Simulation:
         """Ground-truth NED position (m) at ``t`` within the current step."""
         f = min(max((t - self.step_start) / self.step_length, 0.0), 1.0)
         return self.state.position + f * (self._end.position - self.state.position)
+
+    def true_positions(self, times: list[float]) -> np.ndarray:
+        """:meth:`true_position` at each of ``times`` (s), as an (n, 3) array, in one pass."""
+        f = np.clip((np.array(times) - self.step_start) / self.step_length, 0.0, 1.0)
+        return self.state.position + f[:, None] * (self._end.position - self.state.position)
 
     @property
     def velocity(self) -> np.ndarray:
@@ -167,6 +178,25 @@ class Simulation:
     def check_safety(self, t: float) -> list[str]:
         """Fold the true position at ``t`` into :attr:`safety`; a description of each new event."""
         return self.safety.check(self.true_position(t))
+
+    def note_safety(self, t: float) -> None:
+        """Note the tick at ``t`` (s, within the current step) for :meth:`check_noted_safety`."""
+        self._noted.append(t)
+
+    def _settle(self) -> None:
+        """The true positions of the noted ticks, before the segment they lie on changes."""
+        if self._noted:
+            self._settled.append(self.true_positions(self._noted))
+            self._noted = []
+
+    def check_noted_safety(self) -> list[str]:
+        """Fold the true positions at the noted ticks, in order, into :attr:`safety` in one pass
+        (as :meth:`check_safety` at each of them); a description of each new event."""
+        self._settle()
+        if not self._settled:
+            return []
+        positions, self._settled = np.vstack(self._settled), []
+        return self.safety.check_many(positions)
 
     def position_fix(self, t: float) -> np.ndarray | None:
         """The reported position at ``t`` (noisy, sometimes an outlier, None on a dropout).
