@@ -69,6 +69,9 @@ AUTOPILOT_SILENCE = 30.0
 #: wall s: while lockstep waits this long for the step's answer, the step's scan is sent again
 #: (over a lossy link the scan or the answer may have been lost; both are idempotent)
 LOCKSTEP_RESEND = 0.1
+#: wall s: in lockstep the sensors heartbeat once per vehicle second but at most this often (a
+#: vehicle second passes in a few wall ms; ground stations time links out in wall seconds)
+LOCKSTEP_SENSOR_BEAT_WALL = 0.1
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         vehicle.send(M.MAVLINK_MSG_ID_HEARTBEAT, clock.now)
         sensors.heartbeat()
 
-    last_beat = time.monotonic()
+    last_beat, sensor_beat = time.monotonic(), -math.inf
     try:
         while opts.duration is None or clock.now <= opts.duration + 1e-9:
             if not opts.lockstep:  # in lockstep messages are handled at step starts only
@@ -193,8 +196,10 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
             if clock.t_ms % step_ms == 0:
                 vehicle.send_due(now)
                 sensors.send_scan(now)
-                if now % 1.0 == 0.0:
+                if now % 1.0 == 0.0 and not (
+                        opts.lockstep and time.monotonic() - sensor_beat < LOCKSTEP_SENSOR_BEAT_WALL):
                     sensors.heartbeat()
+                    sensor_beat = time.monotonic()
                 vehicle.gate.expect(vehicle.stamp(now))
                 if opts.lockstep:
                     dispatch(0.0)  # the step's burst goes out
