@@ -9,9 +9,10 @@ loopback UDP, the processes started as ``harness up`` starts them. Steps/s is th
 mission's steps over the wall time between the first and the last sonar scan in the
 companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
 it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
-step each way, by type. Each process's CPU time (``os.wait4``) less that of a
-``SHORT``-step mission, per further step, is its CPU per step (start-up and connecting
-cancel out). Two more missions, whole and short, run both processes under ``cProfile``
+step each way, by type. Each process's CPU time (``os.wait4``; the least of the
+missions) less that of a ``SHORT``-step mission (the least of ``ROUNDS``: the start-up's
+CPU time varies by tenths of a second), per further step, is its CPU per step (start-up
+and connecting cancel out). Two more missions, whole and short, run both processes under ``cProfile``
 for the breakdown of each one's loop per step (again the difference of the two):
 waiting for the other (in ``select``), reading and decoding, acting on what was read,
 encoding and sending, and, of the companion, the search core (``Searcher.step``), of the
@@ -268,16 +269,18 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         mission(Path(tmp) / "warm-up", max_steps=1, env=env)  # writes the byte-code cache
         for r in range(rounds):
             raw["runs"].append(mission(Path(tmp) / f"run{r}", env=env))
-        raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT, env=env)
+        raw["shorts"] = [mission(Path(tmp) / f"short{r}", max_steps=SHORT, env=env)
+                         for r in range(rounds)]
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True, env=env)
         raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
                                         max_steps=SHORT, env=env)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
-    short = raw["short"]
     raw["cpu_ms_per_step"] = {
-        proc: round(1e3 * (min(r["cpu_s"][proc] for r in raw["runs"]) - short["cpu_s"][proc])
-                    / (best["steps"] - short["steps"]), 3) for proc in ("companion", "vehicle")}
+        proc: round(1e3 * (min(r["cpu_s"][proc] for r in raw["runs"])
+                           - min(r["cpu_s"][proc] for r in raw["shorts"]))
+                    / (best["steps"] - raw["shorts"][0]["steps"]), 3)
+        for proc in ("companion", "vehicle")}
     cpu = raw["cpu_ms_per_step"]
     same = all(_outcome(r) == _outcome(best) for r in [*raw["runs"], raw["profiled"]])
     raw["best"] = best
@@ -317,7 +320,8 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
         "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
-        f"of a {SHORT}-step run (start-up, connecting), per further step; with both at 100 % "
+        f"of a {SHORT}-step run (start-up, connecting), per further step (the least of "
+        f"{rounds} runs each); with both at 100 % "
         "of one core each, taking turns, the ceiling is 1000 / (companion + vehicle) steps/s.",
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",
