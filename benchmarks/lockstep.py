@@ -9,7 +9,8 @@ loopback UDP, the processes started as ``harness up`` starts them. Steps/s is th
 mission's steps over the wall time between the first and the last sonar scan in the
 companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
 it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
-step each way, by type. Each process's CPU time (``os.wait4``; the least of the
+step each way, by type, and the median wall time of each side's turn (scan to answer,
+answer to the next scan: :func:`turnarounds`). Each process's CPU time (``os.wait4``; the least of the
 missions) less that of a ``SHORT``-step mission (the least of ``ROUNDS``: the start-up's
 CPU time varies by tenths of a second), per further step, is its CPU per step (start-up
 and connecting cancel out). Two more missions, whole and short, run both processes under ``cProfile``
@@ -105,11 +106,35 @@ def log_figures(path: Path) -> dict:
     sent = Counter(names.get(m, str(m)) for c, m in inside if c == COMPANION_COMPONENT)
     got = Counter(names.get(m, str(m)) for c, m in inside if c != COMPANION_COMPONENT)
     per = max(steps, 1)
+    answers = {i for i, n in names.items()
+               if n in ("SET_POSITION_TARGET_LOCAL_NED", "AUV_STEP_DONE")}
+    think, turn = turnarounds(frames, scan_id, answers)
     return {"scans": steps + 1, "loop_s": round(span, 3), "steps_per_s": round(steps / span, 1),
+            "companion_turn_ms": round(statistics.median(think) / 1e3, 3),
+            "vehicle_turn_ms": round(statistics.median(turn) / 1e3, 3),
             "to_vehicle_per_step": round(sum(sent.values()) / per, 2),
             "to_companion_per_step": round(sum(got.values()) / per, 2),
             "to_vehicle": {k: round(v / per, 2) for k, v in sent.most_common()},
             "to_companion": {k: round(v / per, 2) for k, v in got.most_common()}}
+
+
+def turnarounds(frames: list[tuple[int, int, int]], scan_id: int,
+                answers: set[int]) -> tuple[list[int], list[int]]:
+    """Wall µs, as the companion's log stamps them, from each scan to the companion's answer
+    (the companion's turn) and from each answer to the next scan (the vehicle's turn, the
+    two processes' wake-ups and loopback included)."""
+    think, turn = [], []
+    scan = answer = None
+    for stamp, comp, msgid in frames:
+        if msgid == scan_id and comp != COMPANION_COMPONENT:
+            if answer is not None:
+                turn.append(stamp - answer)
+            scan, answer = stamp, None
+        elif msgid in answers and comp == COMPANION_COMPONENT and scan is not None \
+                and answer is None:
+            think.append(stamp - scan)
+            answer = stamp
+    return think or [0], turn or [0]
 
 
 # --- one mission --------------------------------------------------------------------------
@@ -318,6 +343,11 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"{cpu['companion']:.2f} / {cpu['vehicle']:.2f} | "
         f"{best['rss_mib']['companion']:.0f} / {best['rss_mib']['vehicle']:.0f} | "
         f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
+        "",
+        f"Median wall time of a step's two turns: from the scan to the answer "
+        f"{best['companion_turn_ms']:.2f} ms (the companion), from the answer to the next scan "
+        f"{best['vehicle_turn_ms']:.2f} ms (the vehicle, both wake-ups, loopback), as the "
+        "companion's telemetry log stamps them.",
         "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
         f"of a {SHORT}-step run (start-up, connecting), per further step (the least of "
