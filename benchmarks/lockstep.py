@@ -9,9 +9,11 @@ loopback UDP, the processes started as ``harness up`` starts them. Steps/s is th
 mission's steps over the wall time between the first and the last sonar scan in the
 companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
 it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
-step each way, by type. Each process's CPU time (``os.wait4``) less that of a
-``SHORT``-step mission, per further step, is its CPU per step (start-up and connecting
-cancel out). Two more missions, whole and short, run both processes under ``cProfile``
+step each way, by type, and the median wall time of each side's turn (scan to answer,
+answer to the next scan: :func:`turnarounds`). Each process's CPU time (``os.wait4``; the least of the
+missions) less that of a ``SHORT``-step mission (the least of ``ROUNDS``: the start-up's
+CPU time varies by tenths of a second), per further step, is its CPU per step (start-up
+and connecting cancel out). Two more missions, whole and short, run both processes under ``cProfile``
 for the breakdown of each one's loop per step (again the difference of the two):
 waiting for the other (in ``select``), reading and decoding, acting on what was read,
 encoding and sending, and, of the companion, the search core (``Searcher.step``), of the
@@ -104,11 +106,35 @@ def log_figures(path: Path) -> dict:
     sent = Counter(names.get(m, str(m)) for c, m in inside if c == COMPANION_COMPONENT)
     got = Counter(names.get(m, str(m)) for c, m in inside if c != COMPANION_COMPONENT)
     per = max(steps, 1)
+    answers = {i for i, n in names.items()
+               if n in ("SET_POSITION_TARGET_LOCAL_NED", "AUV_STEP_DONE")}
+    think, turn = turnarounds(frames, scan_id, answers)
     return {"scans": steps + 1, "loop_s": round(span, 3), "steps_per_s": round(steps / span, 1),
+            "companion_turn_ms": round(statistics.median(think) / 1e3, 3),
+            "vehicle_turn_ms": round(statistics.median(turn) / 1e3, 3),
             "to_vehicle_per_step": round(sum(sent.values()) / per, 2),
             "to_companion_per_step": round(sum(got.values()) / per, 2),
             "to_vehicle": {k: round(v / per, 2) for k, v in sent.most_common()},
             "to_companion": {k: round(v / per, 2) for k, v in got.most_common()}}
+
+
+def turnarounds(frames: list[tuple[int, int, int]], scan_id: int,
+                answers: set[int]) -> tuple[list[int], list[int]]:
+    """Wall µs, as the companion's log stamps them, from each scan to the companion's answer
+    (the companion's turn) and from each answer to the next scan (the vehicle's turn, the
+    two processes' wake-ups and loopback included)."""
+    think, turn = [], []
+    scan = answer = None
+    for stamp, comp, msgid in frames:
+        if msgid == scan_id and comp != COMPANION_COMPONENT:
+            if answer is not None:
+                turn.append(stamp - answer)
+            scan, answer = stamp, None
+        elif msgid in answers and comp == COMPANION_COMPONENT and scan is not None \
+                and answer is None:
+            think.append(stamp - scan)
+            answer = stamp
+    return think or [0], turn or [0]
 
 
 # --- one mission --------------------------------------------------------------------------
@@ -244,7 +270,7 @@ VEHICLE_PARTS = (
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "sim_vehicle/mavlink/nodes.py", "handle", "cum"),
     ("encode + send", "pymavlink/mavutil.py", "write", "cum"),
-    ("safety checks", "sim_vehicle/safety.py", "check", "cum"),
+    ("safety checks", "sim_vehicle/safety.py", "check_many", "cum"),
 )
 
 
@@ -268,16 +294,18 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         mission(Path(tmp) / "warm-up", max_steps=1, env=env)  # writes the byte-code cache
         for r in range(rounds):
             raw["runs"].append(mission(Path(tmp) / f"run{r}", env=env))
-        raw["short"] = mission(Path(tmp) / "short", max_steps=SHORT, env=env)
+        raw["shorts"] = [mission(Path(tmp) / f"short{r}", max_steps=SHORT, env=env)
+                         for r in range(rounds)]
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True, env=env)
         raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
                                         max_steps=SHORT, env=env)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
-    short = raw["short"]
     raw["cpu_ms_per_step"] = {
-        proc: round(1e3 * (min(r["cpu_s"][proc] for r in raw["runs"]) - short["cpu_s"][proc])
-                    / (best["steps"] - short["steps"]), 3) for proc in ("companion", "vehicle")}
+        proc: round(1e3 * (min(r["cpu_s"][proc] for r in raw["runs"])
+                           - min(r["cpu_s"][proc] for r in raw["shorts"]))
+                    / (best["steps"] - raw["shorts"][0]["steps"]), 3)
+        for proc in ("companion", "vehicle")}
     cpu = raw["cpu_ms_per_step"]
     same = all(_outcome(r) == _outcome(best) for r in [*raw["runs"], raw["profiled"]])
     raw["best"] = best
@@ -316,8 +344,14 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"{best['rss_mib']['companion']:.0f} / {best['rss_mib']['vehicle']:.0f} | "
         f"{best['to_companion_per_step']:.2f} | {best['to_vehicle_per_step']:.2f} |",
         "",
+        f"Median wall time of a step's two turns: from the scan to the answer "
+        f"{best['companion_turn_ms']:.2f} ms (the companion), from the answer to the next scan "
+        f"{best['vehicle_turn_ms']:.2f} ms (the vehicle, both wake-ups, loopback), as the "
+        "companion's telemetry log stamps them.",
+        "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
-        f"of a {SHORT}-step run (start-up, connecting), per further step; with both at 100 % "
+        f"of a {SHORT}-step run (start-up, connecting), per further step (the least of "
+        f"{rounds} runs each); with both at 100 % "
         "of one core each, taking turns, the ceiling is 1000 / (companion + vehicle) steps/s.",
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",

@@ -18,8 +18,9 @@ where vehicle time stands still while the vehicle waits for the answer that
 the delayed scan is needed for, on plain wall seconds.
 
 In lockstep the safety checks (ground-truth bookkeeping: collisions, area
-exits) of a step's ticks are made at the next step's start, on the true
-positions of those ticks, once that step's telemetry and scan have gone out:
+exits) of a step's ticks (its start included) are made at the next step's
+start, in one pass over the true positions of those ticks, once that step's
+telemetry and scan have gone out:
 the companion plans meanwhile, instead of waiting for them. The counts are
 the same; only a collision's STATUSTEXT comes after the next scan.
 """
@@ -68,6 +69,9 @@ AUTOPILOT_SILENCE = 30.0
 #: wall s: while lockstep waits this long for the step's answer, the step's scan is sent again
 #: (over a lossy link the scan or the answer may have been lost; both are idempotent)
 LOCKSTEP_RESEND = 0.1
+#: wall s: in lockstep the sensors heartbeat once per vehicle second but at most this often (a
+#: vehicle second passes in a few wall ms; ground stations time links out in wall seconds)
+LOCKSTEP_SENSOR_BEAT_WALL = 0.1
 
 
 @dataclass(frozen=True)
@@ -183,8 +187,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         vehicle.send(M.MAVLINK_MSG_ID_HEARTBEAT, clock.now)
         sensors.heartbeat()
 
-    last_beat = time.monotonic()
-    unchecked: list[np.ndarray] = []  # lockstep: true positions of ticks not safety-checked yet
+    last_beat, sensor_beat = time.monotonic(), -math.inf
     try:
         while opts.duration is None or clock.now <= opts.duration + 1e-9:
             if not opts.lockstep:  # in lockstep messages are handled at step starts only
@@ -193,12 +196,14 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
             if clock.t_ms % step_ms == 0:
                 vehicle.send_due(now)
                 sensors.send_scan(now)
-                if now % 1.0 == 0.0:
+                if now % 1.0 == 0.0 and not (
+                        opts.lockstep and time.monotonic() - sensor_beat < LOCKSTEP_SENSOR_BEAT_WALL):
                     sensors.heartbeat()
+                    sensor_beat = time.monotonic()
                 vehicle.gate.expect(vehicle.stamp(now))
                 if opts.lockstep:
                     dispatch(0.0)  # the step's burst goes out
-                    vehicle.check_safety_at(unchecked)  # while the companion plans
+                    vehicle.check_noted_safety()  # while the companion plans
                 asked = time.monotonic()
                 while opts.lockstep and not vehicle.gate.answered:
                     dispatch(0.05)
@@ -211,14 +216,13 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                         writer.flush()
                         asked = wall
                 vehicle.begin_step(now)
-                vehicle.check_safety(now)
             else:
                 vehicle.check_setpoints(now)
                 vehicle.send_due(now)
-                if opts.lockstep:
-                    unchecked.append(sim.true_position(now))
-                else:
-                    vehicle.check_safety(now)
+            if opts.lockstep:
+                sim.note_safety(now)
+            else:
+                vehicle.check_safety(now)
             writer.flush()
             clock.t_ms += clock.tick_ms
             while (left := clock.wall_left()) > 0:
@@ -226,7 +230,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     except KeyboardInterrupt:
         pass
     finally:
-        vehicle.check_safety_at(unchecked)
+        vehicle.check_noted_safety()
         for each in links:
             each.close()
     return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed,
