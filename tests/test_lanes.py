@@ -63,7 +63,7 @@ def test_the_tour_skips_what_the_maps_have_seen():
     first = t.segment_of % t.n_seg == 0
     seen = t.maps.status.seen.reshape(-1)
     seen[lane0 & ~first] = True  # all of lane 0 but its first segment was seen (a detour, say)
-    t.face_seen[:] = True  # and the faces beyond the lane ends
+    t.foot_seen[:] = t.face_seen[:] = True  # and the faces beyond the lane ends
     goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
     assert goal.tolist() == t._point(0, 0).tolist()  # into lane 0's first segment
     t.goal = goal
@@ -88,7 +88,7 @@ def test_once_every_segment_is_done_the_tour_goes_to_see_what_no_scan_saw():
     t = TourSearch(cfg)
     seen = t.maps.status.seen.reshape(-1)
     seen[:] = True
-    t.face_seen[:] = True
+    t.foot_seen[:] = t.face_seen[:] = True
     gaps = np.array([0, len(seen) - 1])  # a point at each end of the volume never seen
     seen[gaps] = False
     t.flown[:] = True  # every segment flown
@@ -125,11 +125,10 @@ def test_a_lane_end_is_flown_on_until_its_share_of_the_face_is_in_range():
     reach = t._reach(lane, last, 1)  # lane 0 flown east to its end; nothing of the face seen
     assert reach is not None and reach[1] > t.bounds[-1]
     assert reach[1] <= cfg.area.size[1] - LANE_END_MARGIN
-    mine = t.face[t.reach_feet]
-    assert (t.segment_of[mine] == lane * t.n_seg + last).all()
+    assert (t.foot_seg[t.reach_feet] == lane * t.n_seg + last).all()
     # from there (less the way the vehicle may pass by it) every foot of the lane's share is in range
     assert (np.linalg.norm(t.feet[t.reach_feet] - reach, axis=1)
             <= t.sonar.range - cfg.planner.arrive_distance).all()
-    t.face_seen[t.reach_feet] = True
+    t.foot_seen[t.reach_feet] = True
     assert t._reach(lane, last, 1) is None  # seen: the lane ends where it ends
     assert t._reach(lane, last - 1, 1) is None  # not the lane's end

@@ -61,10 +61,10 @@ def test_once_the_likely_box_is_seen_the_tour_flies_the_pattern():
     assert told._left()[1] is not None  # the box unseen: runs weighed by probability per metre
     seen = told.maps.status.seen.reshape(-1)
     seen[told.raised] = True
-    told.face_seen[:] = True  # the box's face too
+    told.foot_seen[:] = told.face_seen[:] = True  # the box's face too
     assert told._left()[1] is None  # the rest is alike: the pattern's order
     plain = TourSearch(mission_from_dict({}))
     plain.maps.status.seen[:] = told.maps.status.seen
-    plain.face_seen[:] = True
+    plain.foot_seen[:] = plain.face_seen[:] = True
     start = np.zeros(3)
     assert told.next_goal(0, start).tolist() == plain.next_goal(0, start).tolist()

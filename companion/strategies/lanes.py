@@ -26,17 +26,26 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
   its entry plus its length), among the segments the prior makes likelier,
-  while any of them is not done; then (and always without a prior) the next lane is the
-  pattern's next one with anything left (its nearer run). Lanes end
-  ``TOUR_END_MARGIN`` inside the east/west faces: the turns between lanes see
-  most of the face beyond. Once every segment is done, the end game: first the
-  cells still at least as likely as the prior (seen too briefly for a suspect to
-  form: a small area seen whole by the first scan), each visited
-  ``ENDGAME_VISITS`` times at most; then the sample points no scan has seen
-  (the gaps the done fraction and the short lane ends let through), each gone
-  for once, the one with the most unseen points within sonar range per metre
-  of getting there first, until it is seen. The mission ends when every target
-  is confirmed or nothing is left to see.
+  while any of them is not done; then (and always without a prior) the next
+  lane is the pattern's next one with anything left (its nearer run).
+
+  Faces: lanes end ``TOUR_END_MARGIN`` inside the east/west faces, where the
+  turns between lanes see most of the face beyond. The outermost east/west
+  layer of sample points stands for the volume out to its face, so such a
+  point counts as seen only once a scan had its foot on the face in range
+  (the status map's own test, a point in view, would let a target at the face
+  go unseen), and a lane's end segment is not done while its share of the face
+  is not; flying a lane end outwards, or entering a lane at its end, the
+  vehicle flies on to the nearest point of the lane from which that share is in
+  range (no nearer the face than ``LANE_END_MARGIN``), reached as soon as it is.
+
+  Once every segment is done, the end game: first the cells still at least as
+  likely as the prior (seen too briefly for a suspect to form: a small area
+  seen whole by the first scan), each visited ``ENDGAME_VISITS`` times at most;
+  then the sample points not seen (the gaps the done fraction let through),
+  each gone for once, the one with the most unseen points within sonar range
+  per metre of getting there first, until it is seen. The mission ends when
+  every target is confirmed or nothing is left to see.
 """
 
 from __future__ import annotations
@@ -60,6 +69,9 @@ COVER_FRACTION = 0.95
 LANE_END_MARGIN = 20.0
 """m: the fixed pattern's lanes end this far inside the east/west faces (the sonar sees the
 rest from the lane end: sqrt(R^2 - 20^2) = 98 m of a 100 m sonar is beyond the coverage radius)."""
+
+FACE_FOOT_SPACING = 5.0
+"""m: the spacing of the feet on the east/west faces whose range decides that a face is seen."""
 
 TOUR_END_MARGIN = 50.0
 """m: the tour's lanes end this far inside the east/west faces; where the turns have not seen
@@ -214,16 +226,34 @@ class TourSearch(Searcher):
         self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
         self.points = points
         # the outermost east/west layer of points stands for the volume out to its face, which
-        # short lane ends do not always see: such a point counts as seen once a scan was in
-        # range of its foot on the face
+        # short lane ends do not always see: such a point counts as seen once a scan had every
+        # foot of its patch of the face in range (feet FACE_FOOT_SPACING apart, each in the
+        # share of the lane nearest to it)
         east = points[:, 1]
         outer = np.isclose(east, east.min()) | np.isclose(east, east.max())
         self.face = np.flatnonzero(outer)
-        self.feet = points[self.face].copy()
+        spacing = cfg.area.cell / self.sonar.lattice.s
+        q = max(1, math.ceil(spacing / FACE_FOOT_SPACING))
+        sub = ((np.arange(q) + 0.5) / q - 0.5) * spacing
+        offsets = np.stack(np.meshgrid(sub, sub, indexing="ij"), -1).reshape(-1, 2)
         middle = (self.grid.lo[1] + self.grid.hi[1]) / 2
-        self.feet[:, 1] = np.where(east[self.face] < middle, self.grid.lo[1], self.grid.hi[1])
+        near_lo = east[self.face] < middle
+        self.foot_of = np.repeat(np.arange(len(self.face)), len(offsets))
+        self.feet = points[self.face][self.foot_of]
+        self.feet[:, [0, 2]] += np.tile(offsets, (len(self.face), 1))
+        self.feet[:, 1] = np.where(near_lo[self.foot_of], self.grid.lo[1], self.grid.hi[1])
+        foot_lane = np.empty(len(self.feet), dtype=np.int64)
+        for i in range(0, len(self.feet), 65536):
+            nd = self.feet[i:i + 65536][:, [0, 2]]
+            foot_lane[i:i + 65536] = ((nd[:, None, :] - self.axes[None]) ** 2).sum(-1).argmin(axis=1)
+        #: each face foot's segment: the end, on its side, of the lane nearest to it
+        self.foot_seg = foot_lane * self.n_seg + np.where(near_lo[self.foot_of], 0, self.n_seg - 1)
+        self.foot_seen = np.zeros(len(self.feet), dtype=bool)
         self.face_seen = np.zeros(len(self.face), dtype=bool)
-        #: the face feet (indices into :attr:`face`) a reach past a lane end is for
+        self._feet_per_point = len(offsets)
+        self._patch_centre = np.arange(len(self.face)) * len(offsets) + len(offsets) // 2
+        self._patch_radius = spacing  # a patch's feet are within this of its middle foot
+        #: the face feet (indices into :attr:`feet`) a reach past a lane end is for
         self.reach_feet: np.ndarray | None = None
         #: sample points the end game has gone to see (each once); the one it is going to
         self.sought = np.zeros(len(points), dtype=bool)
@@ -234,8 +264,15 @@ class TourSearch(Searcher):
         scan, r = inp.scan, self.sonar.range
         if scan is not None and min(scan.position[1] - self.grid.lo[1],
                                     self.grid.hi[1] - scan.position[1]) <= r:  # a face in range
-            left = np.flatnonzero(~self.face_seen)
-            self.face_seen[left[np.linalg.norm(self.feet[left] - scan.position, axis=1) <= r]] = True
+            p = scan.position
+            # the face points whose patch may be in range, then their feet (in patch order)
+            d = np.linalg.norm(self.feet[self._patch_centre] - p, axis=1)
+            near = np.flatnonzero((d <= r + self._patch_radius) & ~self.face_seen)
+            if near.size:
+                per = self._feet_per_point
+                feet = (near[:, None] * per + np.arange(per)).reshape(-1)
+                self.foot_seen[feet[np.linalg.norm(self.feet[feet] - p, axis=1) <= r]] = True
+                self.face_seen[near] = self.foot_seen[feet].reshape(-1, per).all(axis=1)
         return out
 
     def _reach(self, lane: int, k: int, direction: int) -> np.ndarray | None:
@@ -246,7 +283,7 @@ class TourSearch(Searcher):
         :data:`LANE_END_MARGIN`); None when there is none or ``k`` is not the lane's end."""
         if k != (self.n_seg - 1 if direction > 0 else 0):
             return None
-        mine = ~self.face_seen & (self.segment_of[self.face] == lane * self.n_seg + k)
+        mine = ~self.foot_seen & (self.foot_seg == lane * self.n_seg + k)
         if not mine.any():
             return None
         feet = self.feet[mine]
@@ -290,7 +327,7 @@ class TourSearch(Searcher):
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
                  if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
-        feet = np.bincount(self.segment_of[self.face[~self.face_seen]], minlength=self.flown.size)
+        feet = np.bincount(self.foot_seg[~self.foot_seen], minlength=self.flown.size)
         done = self.flown | ((count <= self.allowed) & (feet == 0))  # a lane's end: its face too
         if not self.raised.any():
             return done.reshape(len(self.axes), self.n_seg), None
@@ -379,7 +416,7 @@ class TourSearch(Searcher):
         """Reached as usual, or, going to see an unseen sample point, once it has been seen
         (a face point: once a scan had its foot in range too)."""
         if self.reach_feet is not None:  # a reach: once its feet are in range, or at its point
-            if self.face_seen[self.reach_feet].all() or (
+            if self.foot_seen[self.reach_feet].all() or (
                     self.goal is not None
                     and float(np.linalg.norm(position - self.goal)) <= self.cfg.planner.arrive_distance):
                 self.reach_feet = None
