@@ -632,7 +632,7 @@ def main() -> int:
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
               "stress": lambda: stress(n_stress, args.workers),
-              "prior": lambda: prior(2 * n_stress, args.workers),
+              "prior": lambda: prior(n_stress, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
               "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section,

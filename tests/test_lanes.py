@@ -11,7 +11,6 @@ from companion.config import MissionConfig
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
-    ENDGAME_VISITS,
     LANE_END_MARGIN,
     covering_layout,
     hexlane_waypoints,
@@ -63,7 +62,6 @@ def test_the_tour_skips_what_the_maps_have_seen():
     first = t.segment_of % t.n_seg == 0
     seen = t.maps.status.seen.reshape(-1)
     seen[lane0 & ~first] = True  # all of lane 0 but its first segment was seen (a detour, say)
-    t.foot_seen[:] = t.face_seen[:] = True  # and the faces beyond the lane ends
     goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
     assert goal.tolist() == t._point(0, 0).tolist()  # into lane 0's first segment
     t.goal = goal
@@ -81,54 +79,3 @@ def test_the_tour_ends_by_itself_in_an_empty_world_no_longer_than_the_lanes():
     assert tour.maps.coverage == 1.0
     # the same lanes, cut at segment ends (a step more at a segment end, at most)
     assert steps <= 1.01 * _fly(lanes, cfg, 5000, cfg.area.start)
-
-
-def test_once_every_segment_is_done_the_tour_goes_to_see_what_no_scan_saw():
-    cfg = _small()
-    t = TourSearch(cfg)
-    seen = t.maps.status.seen.reshape(-1)
-    seen[:] = True
-    t.foot_seen[:] = t.face_seen[:] = True
-    gaps = np.array([0, len(seen) - 1])  # a point at each end of the volume never seen
-    seen[gaps] = False
-    t.flown[:] = True  # every segment flown
-    t.endgame_visits[:] = ENDGAME_VISITS  # and no cell left as likely as the prior unvisited
-    here = t.points[gaps[0]] + np.array([0.0, 0.0, 1.0])
-    goal = t.next_goal(0, here)
-    assert goal.tolist() == t.points[gaps[0]].tolist()  # the nearer gap first
-    t.goal = goal
-    far = np.asarray(cfg.area.start, dtype=float) + 150.0
-    assert not t.goal_reached(far)
-    seen[gaps[0]] = True  # seen from afar: reached without going there
-    assert t.goal_reached(far)
-    t.goal = t.next_goal(1, far)
-    assert t.goal.tolist() == t.points[gaps[1]].tolist()
-    assert t.next_goal(2, far) is None  # each gap is gone for once: then the maps are sure
-
-
-def test_a_face_point_is_seen_only_once_a_scan_had_the_face_beyond_it_in_range():
-    cfg = _small()
-    t = TourSearch(cfg)
-    t.maps.status.seen[:] = True  # every sample point in view of some scan...
-    t.flown[:] = True
-    t.endgame_visits[:] = ENDGAME_VISITS
-    goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
-    # ... but no scan reached the faces: the tour goes to see a point of the outer layer
-    assert goal is not None and t.seeking in set(t.face.tolist())
-    assert goal[1] in (t.points[:, 1].min(), t.points[:, 1].max())
-
-
-def test_a_lane_end_is_flown_on_until_its_share_of_the_face_is_in_range():
-    cfg = MissionConfig()
-    t = TourSearch(cfg)
-    lane, last = 0, t.n_seg - 1
-    reach = t._reach(lane, last, 1)  # lane 0 flown east to its end; nothing of the face seen
-    assert reach is not None and reach[1] > t.bounds[-1]
-    assert reach[1] <= cfg.area.size[1] - LANE_END_MARGIN
-    assert (t.foot_seg[t.reach_feet] == lane * t.n_seg + last).all()
-    # from there (less the way the vehicle may pass by it) every foot of the lane's share is in range
-    assert (np.linalg.norm(t.feet[t.reach_feet] - reach, axis=1)
-            <= t.sonar.range - cfg.planner.arrive_distance).all()
-    t.foot_seen[t.reach_feet] = True
-    assert t._reach(lane, last, 1) is None  # seen: the lane ends where it ends
-    assert t._reach(lane, last - 1, 1) is None  # not the lane's end

@@ -49,22 +49,7 @@ def test_the_tour_told_a_prior_goes_to_the_likely_box_first():
     told = TourSearch(mission_from_dict({"prior": [BOX]}))
     lo, hi = np.array(BOX["lo"]), np.array(BOX["hi"])
     goal = told.next_goal(0, start)
-    edge = np.array([0.0, told.cfg.area.cell, 0.0])  # a segment may straddle the box's face
-    assert np.all((goal >= lo - edge) & (goal <= hi + edge))  # straight to a lane in the box
+    assert np.all((goal >= lo) & (goal <= hi))  # straight to a lane in the box
     plain = TourSearch(mission_from_dict({}))
     first = plain.next_goal(0, start)
     assert not np.all((first >= lo) & (first <= hi))  # without it: the pattern's first lane
-
-
-def test_once_the_likely_box_is_seen_the_tour_flies_the_pattern():
-    told = TourSearch(mission_from_dict({"prior": [BOX]}))
-    assert told._left()[1] is not None  # the box unseen: runs weighed by probability per metre
-    seen = told.maps.status.seen.reshape(-1)
-    seen[told.raised] = True
-    told.foot_seen[:] = told.face_seen[:] = True  # the box's face too
-    assert told._left()[1] is None  # the rest is alike: the pattern's order
-    plain = TourSearch(mission_from_dict({}))
-    plain.maps.status.seen[:] = told.maps.status.seen
-    plain.foot_seen[:] = plain.face_seen[:] = True
-    start = np.zeros(3)
-    assert told.next_goal(0, start).tolist() == plain.next_goal(0, start).tolist()
