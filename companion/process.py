@@ -157,7 +157,8 @@ class Companion:
             self.executive = MissionExecutive(self.searcher, b, max_steps=limit,
                                               watchdog=o.watchdog, on_done=o.on_done,
                                               on_step=self._on_step,
-                                              record=None if r is None else r.record)
+                                              record=None if r is None else r.record,
+                                              hold_signals=True)
             b.control.searcher, b.control.on_tuning = self.searcher, self._retune
             self._retune(dataclasses.replace(b.control.tuning, cfg=self.cfg))
             try:

@@ -35,9 +35,13 @@ falls on a sample.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field, replace
+from types import FrameType
 
 import numpy as np
 
@@ -96,6 +100,36 @@ class MissionRecord:
     core_seconds: list[float] = field(default_factory=list)
 
 
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the duration: a stop request (a handler raising
+    KeyboardInterrupt) lands between two steps, never half-way through the maps' update (where,
+    inside a compiled kernel, it would also surface as a SystemError). The handlers in place are
+    swapped for one that notes the signal and are given it afterwards (a signal mask would not
+    do: numpy's BLAS threads take a signal the main thread blocks). Off the main thread, where
+    Python runs no handler, nothing is held."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, FrameType | None]] = []
+    old = {s: signal.signal(s, lambda signum, frame: caught.append((signum, frame)))
+           for s in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for signum, frame in caught[:1]:
+            handler = old[signal.Signals(signum)]
+            if callable(handler):
+                handler(signum, frame)
+            elif handler != signal.SIG_IGN:  # the default action (None: a handler not from Python)
+                signal.raise_signal(signum)
+
+
 class MissionExecutive:
     """Runs one mission of ``searcher`` over ``backend`` (see the module docstring).
 
@@ -106,6 +140,8 @@ class MissionExecutive:
     called after every search step (progress display, checkpoints, tests);
     ``record``: the record of the mission so far, to carry on a search resumed
     from a checkpoint (its step count, counters and samples go on from there).
+    ``hold_signals``: hold SIGINT/SIGTERM back while a step is taken (:func:`_signals_held`;
+    a process whose stop handler raises, as the companion's; ~15 us a step).
     A resumed mission skips (answers without a search step) observations not
     newer than the record's last step — the scan the vehicle sends again
     because the step was taken just before the crash — unless they are more
@@ -117,7 +153,7 @@ class MissionExecutive:
         self, searcher: Searcher, backend: Backend, *, max_steps: int, watchdog: float = 3.0,
         on_done: str = "hold", record_steps: bool = True, timing: bool = False,
         on_step: Callable[[int, Searcher], None] | None = None,
-        record: MissionRecord | None = None,
+        record: MissionRecord | None = None, hold_signals: bool = False,
     ) -> None:
         if not max_steps >= 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
@@ -128,6 +164,7 @@ class MissionExecutive:
         self.searcher, self.backend = searcher, backend
         self.max_steps, self.watchdog, self.on_done = max_steps, watchdog, on_done
         self.record_steps, self.timing, self.on_step = record_steps, timing, on_step
+        self.hold_signals = hold_signals
         self.record = MissionRecord() if record is None else replace(record, end="")
         self._resumed_after = self.record.last_time
         self.holding = False
@@ -146,7 +183,8 @@ class MissionExecutive:
                 elif isinstance(obs, Stale):
                     self._hold(obs)
                 else:
-                    self._step(obs)
+                    with _signals_held() if self.hold_signals else nullcontext():
+                        self._step(obs)
         finally:
             self._close()
         return self.record
