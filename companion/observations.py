@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from functools import cached_property
 
 import numpy as np
+
+from companion.geometry import finite_ned
 
 __all__ = ["ContactKind", "Contact", "Scan", "Verdict"]
 
@@ -46,6 +49,16 @@ class Scan:
     position: np.ndarray
     range: float
     contacts: tuple[Contact, ...] = field(default_factory=tuple)
+
+    @cached_property
+    def targets(self) -> np.ndarray:
+        """NED positions (k, 3) (m) of the TARGET contacts, read-only; computed once a scan (the
+        maps and the suspect tracker both read them: hundreds a scan at 10 m cells). Raises
+        ValueError on a non-finite position."""
+        pts = [c.position for c in self.contacts if c.kind == ContactKind.TARGET]
+        P = finite_ned(pts, "contact positions", many=True) if pts else np.empty((0, 3))
+        P.setflags(write=False)
+        return P
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from companion.decision.gain import (
 )
 from companion.decision.suspects import SuspectTracker, nearest_within
 from companion.geometry import NEIGHBOUR_OFFSETS, Grid, ball_offsets
-from companion.observations import Contact, ContactKind
+from companion.observations import Contact, ContactKind, Scan
 from companion.sonar_model import SonarModel
 from companion.strategies import PaperSearch
 
@@ -192,8 +192,10 @@ def _tracker():
     return cfg, sonar.lattice, SuspectTracker(cfg, sonar)
 
 
-def _contact(p):
-    return Contact(np.asarray(p, float), 2.0, ContactKind.TARGET)
+def _targets(*points):
+    """One scan's TARGET contact positions (k, 3), as :attr:`Scan.targets` gives them."""
+    return Scan(0.0, np.zeros(3), 100.0,
+                tuple(Contact(np.asarray(p, float), 2.0, ContactKind.TARGET) for p in points)).targets
 
 
 def test_repeated_contacts_make_a_suspect_single_ones_do_not():
@@ -201,10 +203,10 @@ def test_repeated_contacts_make_a_suspect_single_ones_do_not():
     pos = np.array([400.0, 400.0, 400.0])
     view = lat.in_view(pos)
     target = np.array([450.0, 420.0, 410.0])
-    tr.observe((_contact(target),), view, 0, pos, 100.0)
+    tr.observe(_targets(target), view, 0, pos, 100.0)
     assert tr.nearest_suspect(pos) is None
     for k in range(1, 3):
-        tr.observe((_contact(target + k * 0.5),), view, k, pos, 100.0)
+        tr.observe(_targets(target + k * 0.5), view, k, pos, 100.0)
     s = tr.nearest_suspect(pos)
     assert s is not None and np.linalg.norm(s.position - target) < 2.0
 
@@ -213,17 +215,17 @@ def test_misses_erase_a_cluster_and_old_clusters_are_forgotten():
     cfg, lat, tr = _tracker()
     pos = np.array([400.0, 400.0, 400.0])
     view = lat.in_view(pos)
-    tr.observe((_contact([450, 420, 410]),), view, 0, pos, 100.0)
+    tr.observe(_targets([450, 420, 410]), view, 0, pos, 100.0)
     for k in range(1, 5):
-        tr.observe((), view, k, pos, 100.0)
+        tr.observe(_targets(), view, k, pos, 100.0)
     assert len(tr) == 0  # one hit, then misses: below the prior, forgotten
     t = np.array([450.0, 420.0, 410.0])
-    tr.observe((_contact(t),), view, 10, pos, 100.0)
-    tr.observe((_contact(t),), view, 11, pos, 100.0)
+    tr.observe(_targets(t), view, 10, pos, 100.0)
+    tr.observe(_targets(t), view, 11, pos, 100.0)
     far = np.array([50.0, 50.0, 50.0])  # the cluster is out of view from here: no misses
-    tr.observe((), lat.in_view(far), 12, far, 100.0)
+    tr.observe(_targets(), lat.in_view(far), 12, far, 100.0)
     assert len(tr) == 1
-    tr.observe((), lat.in_view(far), 11 + cfg.suspect.forget_after + 1, far, 100.0)
+    tr.observe(_targets(), lat.in_view(far), 11 + cfg.suspect.forget_after + 1, far, 100.0)
     assert len(tr) == 0
 
 
@@ -233,11 +235,11 @@ def test_confirmed_cluster_absorbs_later_contacts():
     view = lat.in_view(pos)
     t = np.array([450.0, 420.0, 410.0])
     for k in range(3):
-        tr.observe((_contact(t),), view, k, pos, 100.0)
+        tr.observe(_targets(t), view, k, pos, 100.0)
     s = tr.nearest_suspect(pos)
     tr.confirm(s.id, t)
     for k in range(3, 8):
-        tr.observe((_contact(t + 3.0),), view, k, pos, 100.0)
+        tr.observe(_targets(t + 3.0), view, k, pos, 100.0)
     assert len(tr) == 1 and tr.nearest_suspect(pos) is None and tr.n_confirmed == 1
 
 

@@ -141,7 +141,7 @@ def test_suspects_identical_contact_for_contact():
         near = {}
         for b, tr in trackers.items():
             kernels.set_backend(b)
-            tr.observe(scan.contacts, view, step, scan.position, scan.range)
+            tr.observe(scan.targets, view, step, scan.position, scan.range)
             near[b] = tr.nearest_suspect(scan.position)
             if near[b] is not None and step % 3 == 0:
                 if step % 2:
@@ -218,11 +218,10 @@ def test_suspects_identical_with_hundreds_of_contacts_a_scan():
         pos = np.array([400.0, 400.0, 400.0]) + rng.normal(0.0, 20.0, 3)
         pts = np.vstack([fixed + rng.normal(0.0, 1.0, fixed.shape),
                          pos + rng.uniform(-60.0, 60.0, (300, 3))])
-        contacts = tuple(Contact(p, 1.0) for p in pts)
         view = sonar.lattice.in_view(pos)
         for b, tr in trackers.items():
             kernels.set_backend(b)
-            tr.observe(contacts, view, step, pos, 100.0)
+            tr.observe(pts, view, step, pos, 100.0)
         a, b = trackers["numba"], trackers["numpy"]
         for name in ("pos", "hits", "last_hit", "confirmed", "ids"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

@@ -42,8 +42,6 @@ import numpy as np
 from companion import kernels
 from companion.config import MissionConfig
 from companion.geometry import View
-from companion.maps.probability import target_positions
-from companion.observations import Contact
 from companion.sonar_model import SonarModel
 
 __all__ = ["Cluster", "SuspectTracker", "nearest_within"]
@@ -157,16 +155,16 @@ class SuspectTracker:
         seen = np.maximum(n_seen, 1) * self._h3
         return np.minimum(self._pf * self._v_sphere / seen, 0.5)
 
-    def observe(self, contacts: tuple[Contact, ...], view: View, step: int,
+    def observe(self, targets: np.ndarray, view: View, step: int,
                 position: np.ndarray, sensor_range: float) -> None:
-        """Fold one scan's TARGET contacts into the clusters (hits, misses, new clusters).
+        """Fold one scan's TARGET contacts (positions (k, 3), :attr:`Scan.targets`) into the
+        clusters (hits, misses, new clusters).
 
         A contact joins the nearest cluster within ``cluster_radius`` (within
         ``confirm_distance`` of a confirmed one); a cluster counts at most one
-        hit per scan. Contacts that join none start new clusters. Raises
-        ValueError on a non-finite contact position, before anything changes.
+        hit per scan. Contacts that join none start new clusters.
         """
-        P = target_positions(contacts)
+        P = np.asarray(targets, dtype=float).reshape(-1, 3)
         kern = kernels.compiled()
         if kern is not None:
             p = self.params

@@ -63,7 +63,7 @@ from companion import kernels
 from companion.config import ProbabilityParams
 from companion.geometry import Grid, SampleLattice, View, finite_ned
 from companion.maps.cells import check_cell
-from companion.observations import Contact, ContactKind, Scan
+from companion.observations import Scan
 from companion.sonar_model import SonarModel
 
 __all__ = [
@@ -79,7 +79,6 @@ __all__ = [
     "cell_q",
     "scan_view",
     "target_cells",
-    "target_positions",
     "ProbabilityMap",
 ]
 
@@ -216,28 +215,6 @@ def scan_view(lattice: SampleLattice, scan: Scan) -> View:
     return View(cells=view.cells[keep], samples=view.samples[keep], points=view.points[keep])
 
 
-_last_targets: tuple[tuple[Contact, ...], np.ndarray] | None = None
-
-
-def target_positions(contacts: tuple[Contact, ...]) -> np.ndarray:
-    """NED positions (k, 3) (m) of the TARGET contacts among ``contacts``, read-only.
-
-    Raises ValueError on a non-finite position. The maps and the suspect
-    tracker both ask for each scan's (hundreds of contacts at 10 m cells): the
-    answer for the last ``contacts`` tuple is kept and given again for the same
-    tuple (contacts are frozen; their positions are not to be changed in place).
-    """
-    global _last_targets
-    last = _last_targets
-    if last is not None and last[0] is contacts:
-        return last[1]
-    pts = [c.position for c in contacts if c.kind == ContactKind.TARGET]
-    P = finite_ned(pts, "contact positions", many=True) if pts else np.empty((0, 3))
-    P.setflags(write=False)
-    _last_targets = (contacts, P)
-    return P
-
-
 def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     """Sorted flat cells holding a TARGET contact of ``scan`` and in ``view`` (see module doc).
 
@@ -245,7 +222,7 @@ def target_cells(grid: Grid, view: View, scan: Scan) -> np.ndarray:
     in view is attributed to nothing. Raises ValueError on a non-finite
     contact position.
     """
-    P = target_positions(scan.contacts)
+    P = scan.targets
     if not len(P):
         return np.empty(0, dtype=np.int64)
     kern = kernels.compiled()

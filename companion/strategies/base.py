@@ -167,7 +167,7 @@ class Searcher:
         if inp.scan is not None:
             view = self.maps.observe(inp.scan, inp.step)
             self.obstacles.add_contacts(inp.scan.contacts)
-            self.tracker.observe(inp.scan.contacts, view, inp.step, pos, inp.scan.range)
+            self.tracker.observe(inp.scan.targets, view, inp.step, pos, inp.scan.range)
         if self._finished():
             self.mode = Mode.DONE
             return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
