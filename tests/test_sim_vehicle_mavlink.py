@@ -340,15 +340,22 @@ def test_autopilot_ignores_setpoints_outside_guided():
     assert ap.guidance(4.0, here).target.tolist() == [0.0, 0.0, 0.0]
 
 
-def test_failsafe_in_mid_step_stops_the_vehicle_there():
-    mission = load_mission(MISSION)
-    sim = Simulation(mission, load_world(WORLD, mission.area), seed=0)
-    sim.set_param("SIM_SP_LOSS_T", 2.5)
+def _heading_north_with_a_failsafe_at(sim: Simulation, loss_after: float) -> Simulation:
+    """``sim`` armed in GUIDED on a bare position target 100 m north at full speed, its
+    setpoint-loss failsafe firing ``loss_after`` s after that target."""
+    sim.set_param("SIM_SP_LOSS_T", loss_after)
     sim.set_param("SIM_WP_ACCEL", 0.0)  # a bare position target at full speed
     ap, here = sim.autopilot, np.zeros(3)
     ap.arm(True, 0.0, here)
     ap.set_mode(SubMode.GUIDED, 0.0, here)
     ap.set_position_target(1, POSITION_ONLY, np.array([100.0, 0.0, 0.0]), np.zeros(3), 0.0)
+    return sim
+
+
+def test_failsafe_in_mid_step_stops_the_vehicle_there():
+    mission = load_mission(MISSION)
+    sim = _heading_north_with_a_failsafe_at(
+        Simulation(mission, load_world(WORLD, mission.area), seed=0), 2.5)
     for k in range(3):
         sim.begin_step(float(k))
     assert sim.check_setpoints(2.45) == []
@@ -368,14 +375,8 @@ def test_noted_ticks_are_checked_as_each_tick_across_a_failsafe():
     world = dataclasses.replace(load_world(WORLD, mission.area),
                                 obstacle_centres=np.array([[4.4, 0.0, 0.0]]),
                                 obstacle_radii=np.array([0.25]))
-    sims = [Simulation(mission, world, seed=0) for _ in range(2)]
-    for sim in sims:
-        sim.set_param("SIM_SP_LOSS_T", 2.5)
-        sim.set_param("SIM_WP_ACCEL", 0.0)  # a bare position target at full speed
-        ap, here = sim.autopilot, np.zeros(3)
-        ap.arm(True, 0.0, here)
-        ap.set_mode(SubMode.GUIDED, 0.0, here)
-        ap.set_position_target(1, POSITION_ONLY, np.array([100.0, 0.0, 0.0]), np.zeros(3), 0.0)
+    sims = [_heading_north_with_a_failsafe_at(Simulation(mission, world, seed=0), 2.5)
+            for _ in range(2)]
     each, noted = sims
     for t in (k / 20 for k in range(20 * 4)):
         if t % 1.0 == 0.0:
