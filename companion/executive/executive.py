@@ -122,7 +122,8 @@ def _signals_held() -> Iterator[None]:
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
-        for signum, frame in caught[:1]:
+        if caught:  # the first stop request; later ones within the step add nothing
+            signum, frame = caught[0]
             handler = old[signal.Signals(signum)]
             if callable(handler):
                 handler(signum, frame)
