@@ -11,6 +11,7 @@ from companion.config import MissionConfig
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
+    ENDGAME_VISITS,
     LANE_END_MARGIN,
     covering_layout,
     hexlane_waypoints,
@@ -79,3 +80,37 @@ def test_the_tour_ends_by_itself_in_an_empty_world_no_longer_than_the_lanes():
     assert tour.maps.coverage == 1.0
     # the same lanes, cut at segment ends (a step more at a segment end, at most)
     assert steps <= 1.01 * _fly(lanes, cfg, 5000, cfg.area.start)
+
+
+def test_a_segment_with_an_unseen_outer_point_is_not_done_by_other_scans():
+    t = TourSearch(_small())
+    seg0 = t.segment_of == 0  # lane 0's first segment: it holds points of the west face
+    seen = t.maps.status.seen.reshape(-1)
+    outer = np.zeros(seen.size, dtype=bool)
+    outer[t.outer] = True
+    hole = np.flatnonzero(seg0 & outer)[0]
+    seen[:] = True
+    seen[hole] = False  # one unseen point of many: within DONE_FRACTION, but on the face
+    assert t.allowed[0] >= 1
+    done, _ = t._left()
+    assert not done[0, 0] and done.sum() == done.size - 1
+    seen[hole], seen[np.flatnonzero(seg0 & ~outer)[0]] = True, False  # an inner one instead
+    done, _ = t._left()
+    assert done.all()
+
+
+def test_the_end_game_goes_for_unseen_points_until_a_scan_has_seen_them():
+    cfg = _small()
+    t = TourSearch(cfg)
+    t.flown[:] = True  # every segment flown, one point still unseen (an obstacle kept it out)
+    seen = t.maps.status.seen.reshape(-1)
+    seen[:] = True
+    seen[123] = False
+    t.endgame_visits[:] = ENDGAME_VISITS  # no likely cell left to go to either
+    here = np.asarray(cfg.area.start, dtype=float)
+    t.goal = t.next_goal(0, here)
+    assert t.goal.tolist() == t.points[123].tolist()
+    assert not t.goal_reached(here)
+    seen[123] = True  # seen from afar: reached, and nothing is left
+    assert t.goal_reached(here)
+    assert t.next_goal(1, here) is None

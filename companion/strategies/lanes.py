@@ -15,13 +15,16 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
 * ``hexlanes`` (:class:`HexLaneSearch`): that layout flown as a fixed pattern,
   boustrophedon through rows from the start's depth, each lane end to end
   (``LANE_END_MARGIN`` inside the east faces). The strongest lane baseline.
-* ``tour`` (:class:`TourSearch`): the same lanes, cut into segments of about
-  one cell, flown as the maps say. Each sample point of the status map
-  (section 3.5) belongs to the segment whose lane is nearest and whose east
-  extent holds it; a segment is done once ``DONE_FRACTION`` of its points have
-  been seen (by any scan: a detour to a suspect, a neighbouring lane) or once
-  it has been flown. At each decision the vehicle carries on along its lane
-  while the next segment is not done; otherwise it goes to the entry of the
+* ``tour`` (:class:`TourSearch`): the same lanes, cut into segments of
+  ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
+  point of the status map (section 3.5) belongs to the segment whose lane is
+  nearest and whose east extent holds it; a segment is done once it has been
+  flown, or once ``DONE_FRACTION`` of its points have been seen by any scan (a
+  detour to a suspect, a neighbouring lane, the sonar looking ahead) and none
+  of its points in the area's outer layer is unseen: beyond the outer layer no
+  other lane's scans reach, so a hole left there would stay a hole. At each
+  decision the vehicle carries on along its lane while the next segment is not
+  done; otherwise it goes to the entry of the
   run of not-done segments with the most probability left per metre
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
@@ -30,8 +33,11 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   comes first. Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
-  are visited (``ENDGAME_VISITS`` times at most); the mission ends when every
-  target is confirmed or nothing likely is left.
+  are visited (``ENDGAME_VISITS`` times at most), then the sample points no
+  scan has seen (holes the done rule left, or that obstacles kept out of
+  range), each gone for once, the most unseen prior weight nearby per metre
+  first; the mission ends when every target is confirmed or nothing likely or
+  unseen is left.
 """
 
 from __future__ import annotations
@@ -56,7 +62,16 @@ LANE_END_MARGIN = 20.0
 """m: lanes end this far inside the east faces (the sonar sees the rest)."""
 
 DONE_FRACTION = 0.9
-"""A tour segment is done once this fraction of its sample points has been seen."""
+"""A tour segment is done once this fraction of its sample points has been seen (and none of
+its outer-layer points is unseen)."""
+
+SEGMENT_FRACTION = 0.2
+"""A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
+segments let the tour turn as soon as the rest of a lane is seen. Mean steps to all 15 on
+Table 3, seeds 10-49, with the outer-layer rule: 0.18 R 13,447, 0.2 R 13,469, 0.22 R 13,642,
+0.3 R 13,684; one-cell segments without the rule (the tour before it) 13,771."""
+
+_SWEEP_CANDIDATES = 512  # unseen points weighed as the end game's next goal, at most
 
 ENDGAME_VISITS = 2
 """Once every segment is done, cells still at least as likely as the prior are visited, each
@@ -170,12 +185,16 @@ class TourSearch(Searcher):
         super().__init__(cfg)
         self.axes = np.array([[a[0], a[2]] for a in lane_order(cfg, self.grid)])  # north, down
         e0, e1 = _lane_ends(self.grid)
-        self.n_seg = max(1, math.ceil((e1 - e0) / cfg.area.cell))
+        self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
         self.bounds = np.linspace(e0, e1, self.n_seg + 1)
         lattice = self.sonar.lattice
         cells = np.arange(self.grid.n_cells)
         points = lattice.sample_points(cells)
+        #: the status map's sample points, flat (cell, sample), and those the end game went to
+        self.points, self.sought = points, np.zeros(len(points), dtype=bool)
+        #: the unseen point the end game goes for: its goal is reached once a scan has seen it
+        self.seeking: int | None = None
         lane = np.empty(len(points), dtype=np.int64)
         for i in range(0, len(points), 65536):  # bounded memory on fine grids
             d2 = ((points[i:i + 65536, None, :][..., [0, 2]] - self.axes[None, :, :]) ** 2).sum(-1)
@@ -190,6 +209,9 @@ class TourSearch(Searcher):
         #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
         self.flown = np.zeros(size.size, dtype=bool)
+        #: the points of the area's outer layer (nearer a face than the lattice spacing)
+        self.outer = np.flatnonzero(np.minimum(points - self.grid.lo, self.grid.hi - points)
+                                    .min(axis=1) < lattice.h)
         #: with a prior, runs are chosen by probability per metre (else the pattern's order)
         self.prior = bool(cfg.prior)
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
@@ -209,7 +231,10 @@ class TourSearch(Searcher):
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
                  if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
-        done = (self.flown | (count <= self.allowed)).reshape(len(self.axes), self.n_seg)
+        holes = np.bincount(self.segment_of[self.outer], weights=~seen[self.outer],
+                            minlength=self.flown.size)
+        done = (self.flown | ((count <= self.allowed) & (holes == 0))).reshape(len(self.axes),
+                                                                              self.n_seg)
         if not self.prior:
             return done, None
         unseen = ~seen
@@ -244,7 +269,13 @@ class TourSearch(Searcher):
                     yield (float(score), lane, first, direction)
             k = end + 1
 
+    def goal_reached(self, position: np.ndarray) -> bool:
+        if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
+            return True
+        return super().goal_reached(position)
+
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
+        self.seeking = None
         if self.course is not None and not self.entering and not self.detoured:
             lane, k, _ = self.course
             self.flown[lane * self.n_seg + k] = True
@@ -282,15 +313,31 @@ class TourSearch(Searcher):
     def _endgame(self, position: np.ndarray) -> np.ndarray | None:
         """Every segment done: the centre of the likeliest cell still at least as likely as the
         prior (contacts raised it, no suspect formed yet), discounted by distance as the paper
-        strategy's watchdog does; None when there is none (the maps are sure)."""
+        strategy's watchdog does; else an unseen sample point (:meth:`_unseen`); None when there
+        is neither (the maps are sure)."""
         p = self.maps.p
         likely = (p >= self.cfg.probability.p0) & (self.endgame_visits < ENDGAME_VISITS)
         likely &= ~self.maps.confirmed
         if not likely.any():
-            return None
+            return self._unseen(position)
         cells = np.flatnonzero(likely)
         centres = self.grid.centre(self.grid.unflat(cells))
         d = np.linalg.norm(centres - position, axis=1)
         k = int(np.argmax(p[cells] / (1.0 + d / (2.0 * self.sonar.range))))
         self.endgame_visits[cells[k]] += 1
         return centres[k]
+
+    def _unseen(self, position: np.ndarray) -> np.ndarray | None:
+        """The sample point no scan has seen (and not gone for yet) with the most prior weight
+        unseen within sonar range of it per metre of getting there (at most
+        ``_SWEEP_CANDIDATES`` points weighed, and counted); None when there is none."""
+        left = np.flatnonzero(~self.maps.status.seen.reshape(-1) & ~self.sought)
+        if not left.size:
+            return None
+        left = left[::-(-left.size // _SWEEP_CANDIDATES)]
+        pts, r = self.points[left], self.sonar.range
+        near = (np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2) <= r) @ self.weight[left]
+        k = int(np.argmax(near / (np.linalg.norm(pts - position, axis=1) + r)))
+        self.seeking = int(left[k])
+        self.sought[self.seeking] = True
+        return pts[k]
