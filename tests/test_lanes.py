@@ -63,6 +63,7 @@ def test_the_tour_skips_what_the_maps_have_seen():
     first = t.segment_of % t.n_seg == 0
     seen = t.maps.status.seen.reshape(-1)
     seen[lane0 & ~first] = True  # all of lane 0 but its first segment was seen (a detour, say)
+    t.foot_seen[:] = True  # the faces too
     goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
     assert goal.tolist() == t._point(0, 0).tolist()  # into lane 0's first segment
     t.goal = goal
@@ -90,6 +91,10 @@ def test_a_segment_with_an_unseen_outer_point_is_not_done_by_other_scans():
     outer[t.outer] = True
     hole = np.flatnonzero(seg0 & outer)[0]
     seen[:] = True
+    done, _ = t._left()
+    on_faces = np.bincount(t.segment_of[t.outer], minlength=done.size).reshape(done.shape) > 0
+    assert not done[on_faces].any()  # every point seen, but no scan had the faces in range
+    t.foot_seen[:] = True
     seen[hole] = False  # one unseen point of many: within DONE_FRACTION, but on the face
     assert t.allowed[0] >= 1
     done, _ = t._left()
@@ -106,6 +111,7 @@ def test_the_end_game_goes_for_unseen_points_until_a_scan_has_seen_them():
     seen = t.maps.status.seen.reshape(-1)
     seen[:] = True
     seen[123] = False
+    t.foot_seen[:] = True
     t.endgame_visits[:] = ENDGAME_VISITS  # no likely cell left to go to either
     here = np.asarray(cfg.area.start, dtype=float)
     t.goal = t.next_goal(0, here)

@@ -35,8 +35,9 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most), then the sample points no
   scan has seen (holes the done rule left, or that obstacles kept out of
-  range), each gone for once, the most unseen prior weight nearby per metre
-  first; the mission ends when every target is confirmed or nothing likely or
+  range; with a known number of targets, also the outer points whose foot on
+  the face no scan has had in range), each gone for once, the most unseen
+  prior weight nearby per metre first; the mission ends when every target is confirmed or nothing likely or
   unseen is left.
 """
 
@@ -50,7 +51,7 @@ import numpy as np
 from companion import kernels
 from companion.config import MissionConfig
 from companion.prior import density
-from companion.strategies.base import Searcher
+from companion.strategies.base import Searcher, StepInput, StepOutput
 from companion.strategies.patterns import WaypointSearch, layer_order
 
 __all__ = ["COVER_FRACTION", "covering_layout", "lane_rows", "HexLaneSearch", "TourSearch"]
@@ -68,8 +69,10 @@ its outer-layer points is unseen)."""
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
 segments let the tour turn as soon as the rest of a lane is seen. Mean steps to all 15 on
-Table 3, seeds 10-49, with the outer-layer rule: 0.18 R 13,447, 0.2 R 13,469, 0.22 R 13,642,
-0.3 R 13,684; one-cell segments without the rule (the tour before it) 13,771."""
+Table 3, seeds 10-49, with the outer-layer rule on lattice points alone: 0.18 R 13,447, 0.2 R
+13,469, 0.22 R 13,642, 0.3 R 13,684; one-cell segments without the rule (the tour before it)
+13,771. With the faces' feet (:class:`TourSearch`) 0.2 R gives 13,809: the lattice alone lost
+a target 0.9 m from a face in 1 of 100 trials."""
 
 _SWEEP_CANDIDATES = 512  # unseen points weighed as the end game's next goal, at most
 
@@ -209,9 +212,16 @@ class TourSearch(Searcher):
         #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
         self.flown = np.zeros(size.size, dtype=bool)
-        #: the points of the area's outer layer (nearer a face than the lattice spacing)
-        self.outer = np.flatnonzero(np.minimum(points - self.grid.lo, self.grid.hi - points)
-                                    .min(axis=1) < lattice.h)
+        #: the points of the area's outer layer (nearer a face than the lattice spacing), and
+        #: their feet: each moved onto the faces it is near. An outer point counts as seen
+        #: only once a scan also had its foot in range (the status map's lattice test says
+        #: nothing of the last metres before a face).
+        lo, hi = self.grid.lo, self.grid.hi
+        self.outer = np.flatnonzero(np.minimum(points - lo, hi - points).min(axis=1) < lattice.h)
+        out = points[self.outer]
+        self.feet = np.where(out - lo < lattice.h, lo, np.where(hi - out < lattice.h, hi, out))
+        self.foot_seen = np.zeros(len(self.outer), dtype=bool)
+        self._feet_left = np.arange(len(self.outer))  # the feet no scan has had in range yet
         #: with a prior, runs are chosen by probability per metre (else the pattern's order)
         self.prior = bool(cfg.prior)
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
@@ -231,7 +241,7 @@ class TourSearch(Searcher):
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
                  if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
-        holes = np.bincount(self.segment_of[self.outer], weights=~seen[self.outer],
+        holes = np.bincount(self.segment_of[self.outer], weights=~(seen[self.outer] & self.foot_seen),
                             minlength=self.flown.size)
         done = (self.flown | ((count <= self.allowed) & (holes == 0))).reshape(len(self.axes),
                                                                               self.n_seg)
@@ -269,8 +279,24 @@ class TourSearch(Searcher):
                     yield (float(score), lane, first, direction)
             k = end + 1
 
+    def step(self, inp: StepInput) -> StepOutput:
+        out = super().step(inp)
+        if inp.scan is not None and self._feet_left.size:
+            left = self._feet_left
+            near = np.einsum("ij,ij->i", d := self.feet[left] - inp.position, d) <= inp.scan.range ** 2
+            self.foot_seen[left[near]] = True
+            self._feet_left = left[~near]
+        return out
+
+    def _unseen_points(self) -> np.ndarray:
+        """(n,) bool: the status map's unseen sample points, and outer points whose foot no scan
+        has had in range."""
+        unseen = ~self.maps.status.seen.reshape(-1)
+        unseen[self.outer[~self.foot_seen]] = True
+        return unseen
+
     def goal_reached(self, position: np.ndarray) -> bool:
-        if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
+        if self.seeking is not None and not self._unseen_points()[self.seeking]:
             return True
         return super().goal_reached(position)
 
@@ -331,7 +357,9 @@ class TourSearch(Searcher):
         """The sample point no scan has seen (and not gone for yet) with the most prior weight
         unseen within sonar range of it per metre of getting there (at most
         ``_SWEEP_CANDIDATES`` points weighed, and counted); None when there is none."""
-        left = np.flatnonzero(~self.maps.status.seen.reshape(-1) & ~self.sought)
+        unseen = (self._unseen_points() if self.cfg.mission.expected_targets
+                  else ~self.maps.status.seen.reshape(-1))
+        left = np.flatnonzero(unseen & ~self.sought)
         if not left.size:
             return None
         left = left[::-(-left.size // _SWEEP_CANDIDATES)]
