@@ -37,8 +37,8 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   scan has seen (holes the done rule left, or that obstacles kept out of
   range; with a known number of targets, also the outer points whose foot on
   the face no scan has had in range), each gone for once, the most unseen
-  prior weight nearby per metre first; the mission ends when every target is confirmed or nothing likely or
-  unseen is left.
+  prior weight nearby per metre first; the mission ends when every target is
+  confirmed or nothing likely or unseen is left.
 """
 
 from __future__ import annotations
@@ -296,8 +296,10 @@ class TourSearch(Searcher):
         return unseen
 
     def goal_reached(self, position: np.ndarray) -> bool:
-        if self.seeking is not None and not self._unseen_points()[self.seeking]:
-            return True
+        if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
+            foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
+            if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
+                return True
         return super().goal_reached(position)
 
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
