@@ -579,3 +579,26 @@ def test_result_is_exactly_inside_the_area():
         if np.linalg.norm(q - p) > 1e-9:
             h = q - p
         p = q
+
+
+def test_facing_a_wall_head_on_turns_on_the_spot_instead_of_climbing_and_diving():
+    """Regression (a real-time resumed mission on missions/small): a lagging link let the
+    vehicle drift 0.5 m out of the west face and back, heading straight out of the area. No
+    turn-limited horizontal move stayed inside, and the safety step climbed and dived there
+    for the remaining 5,800 steps."""
+    grid = Grid((0.0, 0.0, 0.0), (300.0, 300.0, 300.0), 100.0)
+    pl = Planner(P, grid)
+    p = np.array([5.27912855, 3.81186874e-05, 74.3863907])
+    h = np.array([-0.0359931, -0.97443315, 0.22177588])
+    goal = np.array([50.0, 20.0, 75.0])
+    q = pl.step(p, h, goal, ObstacleMap())
+    assert grid.contains(q) and np.hypot(*(q - p)[:2]) > 1.0 and pl.turn_violations == 1
+    for _ in range(100):
+        if np.hypot(*(q - p)[:2]) > 1e-9:
+            h = q - p
+        p = q
+        if pl.reached(p, goal):
+            break
+        q = pl.step(p, h, goal, ObstacleMap())
+        assert grid.contains(q)
+    assert pl.reached(p, goal) and pl.turn_violations == 1

@@ -45,7 +45,12 @@ Pipeline
    Only when none is safe, a last resort
    picks the safe candidate with the smallest turn (counted in
    :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
-   holds its position (counted in :attr:`Planner.holds`).
+   holds its position (counted in :attr:`Planner.holds`). The last resort
+   also decides, among horizontal moves only, when no turn-limited horizontal
+   move even stays inside the area: the vehicle faces a wall (a link that
+   lagged let it drift out and back, say) and a vertical move, which keeps
+   the heading, would leave it climbing and diving there for ever; the
+   smallest turn that stays inside is a turn on the spot.
 5. **Local minima.** The best distance to the goal so far is tracked; when it
    has not improved by half a step within ``stall_window`` steps the planner
    enters *escape* mode (counted in :attr:`Planner.escapes`): the repulsion is
@@ -361,18 +366,24 @@ class Planner:
         L = self._L
         best: Vec | None = None
         best_key: tuple[float, ...] | None = None  # set together with best
+        walled = True  # no turn-limited horizontal move stays in the area
         for v in self._candidates(h):
             q = (p[0] + L * v[0], p[1] + L * v[1], p[2] + L * v[2])
-            if self._inside(q) and self._safe(p, q, spheres):
+            if not self._inside(q):
+                continue
+            walled = walled and is_vertical(v)
+            if self._safe(p, q, spheres):
                 key: tuple[float, ...] = (not is_vertical(v), min(self._room(q, v, h), 0.0), dot(v, w))
                 if best_key is None or key > best_key:
                     best, best_key = q, key
-        if best is not None:
+        if best is not None and not walled:
             return best
-        # last resort: any safe move, the smallest turn first; radial escapes from spheres
+        # last resort: any safe move (facing a wall, any horizontal one), the smallest turn
+        # first; radial escapes from spheres
         extra = [unit(sub(p, s[:3])) for s in spheres if math.dist(p, s[:3]) > 1e-9]
         ref = w if h is None else h
-        for v in list(self._band) + extra:
+        best, best_key = None, None
+        for v in [u for u in self._band if not (walled and is_vertical(u))] + extra:
             turn = 0.0 if _turn_ok(h, v, self.params) else turn_angle(ref, v)
             for length in (L, 0.5 * L):
                 q = (p[0] + length * v[0], p[1] + length * v[1], p[2] + length * v[2])
