@@ -33,8 +33,11 @@ Interpretations
     gradual ``azimuth_step``), per ``step`` seconds. For the paper's 30 deg /
     30 deg this is 34.8 deg/s. A wanted heading beyond it is approached at the
     limit, and the vehicle moves along its new heading only as far as that
-    brings it closer to the setpoint (the projection), possibly 0: an ArduSub
-    vehicle can turn on the spot.
+    brings it closer to the setpoint (the projection) and keeps it between
+    where it was and the setpoint on both horizontal axes, possibly 0: an
+    ArduSub vehicle can turn on the spot, and it flies towards its target
+    rather than swinging wide of it. So it stays inside any box that holds
+    it and its setpoint (the area, whatever a lagging link sent it last).
   - a move with no horizontal part (at most ``STEER_MIN`` = 1 mm, below which
     float32 wire positions round) keeps the heading (r = 0).
 * A step may be given a lower speed cap than ``speed`` (``max_speed``): the
@@ -142,9 +145,14 @@ def step_toward(
         if abs(turn) > max_turn + _EPS:
             feasible = False
             psi = state.psi + math.copysign(max_turn, turn)
-            e = np.array([math.cos(psi), math.sin(psi)])
-            horiz = max(0.0, float(np.array([dn, de]) @ e)) * e
-            dn, de = horiz.tolist()
+            en, ee = math.cos(psi), math.sin(psi)
+            # along the new heading: as far as brings it closer (the projection), and no
+            # farther on either axis than the setpoint is (it never swings wide of it)
+            reach = max(0.0, dn * en + de * ee)
+            for dk, ek in ((dn, en), (de, ee)):
+                if ek != 0.0:
+                    reach = min(reach, max(0.0, dk / ek))
+            dn, de = reach * en, reach * ee
             h = float(np.hypot(dn, de))
         else:
             psi = state.psi + turn

@@ -198,10 +198,9 @@ def test_killed_in_real_time_the_companion_resumes_and_finds_every_target(real_t
     assert truth["collisions"] == 0
 
 
-@pytest.mark.xfail(reason="known bug: a real-time run resumed after SIGKILL left the area once in "
-                          "about three to ten runs (vehicle report area_exits 1); not understood yet",
-                   strict=False)
 def test_killed_in_real_time_the_vehicle_stays_in_the_area(real_time_cut):
+    """Once a bug: a setpoint sent from a lagging pose could lie behind the vehicle, which then
+    swung wide of it out of the area (about one run in three to ten)."""
     assert real_time_cut["truth"]["area_exits"] == 0
 
 

@@ -415,3 +415,27 @@ def test_float32_rounding_of_a_vertical_setpoint_does_not_yaw_the_vehicle():
     out = step_toward(s, sp, PLANNER.step, PLANNER)
     assert out.psi == pytest.approx(1.0) and out.r == 0.0
     np.testing.assert_array_equal(out.position, sp)
+
+
+@settings(max_examples=300, deadline=None)
+@given(psi=angles, start=st.tuples(*[st.floats(0, 10)] * 3), target=st.tuples(*[st.floats(0, 10)] * 3))
+def test_a_turn_beyond_the_limit_never_swings_wide_of_the_setpoint(psi, start, target):
+    """Regression (a real-time mission whose link lagged): heading north-east by the west face
+    and sent a setpoint behind it, the vehicle turned through west and, moving along the
+    projection, left the area by 0.5 m. Whatever the heading, a step ends between where the
+    vehicle was and its setpoint on every axis, so inside any box holding both."""
+    s = VehicleState(np.array(start), psi=psi)
+    out = step_toward(s, np.array(target), PLANNER.step, PLANNER)
+    lo, hi = np.minimum(start, target), np.maximum(start, target)
+    assert np.all(out.position >= lo - 1e-9) and np.all(out.position <= hi + 1e-9)
+
+
+def test_a_setpoint_behind_by_the_face_is_turned_to_on_the_spot():
+    s = VehicleState(np.array([7.28, 0.59, 0.34]), psi=math.radians(20.0))
+    out = step_toward(s, np.array([3.43, 0.29, 0.2]), PLANNER.step, PLANNER)
+    assert out.position[1] >= 0.29 - 1e-9
+    s = out
+    for _ in range(10):
+        s = step_toward(s, np.array([3.43, 0.29, 0.2]), PLANNER.step, PLANNER)
+        assert s.position[1] >= 0.29 - 1e-9
+    np.testing.assert_array_equal(s.position, [3.43, 0.29, 0.2])
