@@ -254,16 +254,29 @@ def test_lockstep_waits_for_the_companion():
 
 
 def lockstep_run(seed: int, steps: int) -> list[tuple]:
-    """Fly a scripted lockstep mission; every scan, contact and position report, in order."""
+    """Fly a scripted lockstep mission; every scan, contact and position report, in order.
+
+    A scan and its contacts sent again while the vehicle waits for an answer that is late
+    (a loaded machine: :data:`~sim_vehicle.mavlink.runner.LOCKSTEP_RESEND`) count once."""
     proc, gcs = start_vehicle("--lockstep", "--seed", str(seed), "--param", "SIM_WP_ACCEL=0")
     waypoints = [(20.0, 40.0, 20.0), (40.0, 70.0, 30.0), (10.0, 80.0, 10.0)]
     kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED"]
     stream: list[tuple] = []
+    sent_again = set()  # scan frames seen: a frame seen before is one sent again
+
+    def take(m) -> bool:  # record ``m`` unless it is a scan frame seen before; True: a new scan
+        item = tuple(m.to_dict().items())
+        if m.get_type() != "LOCAL_POSITION_NED":
+            if item in sent_again:
+                return False
+            sent_again.add(item)
+        stream.append(item)
+        return m.get_type() == "AUV_SONAR_SCAN"
+
     try:
         for k in range(steps):
-            while (m := wait(gcs, kinds)).get_type() != "AUV_SONAR_SCAN":
-                stream.append(tuple(m.to_dict().items()))
-            stream.append(tuple(m.to_dict().items()))
+            while not take(m := wait(gcs, kinds)):
+                pass
             if k == 0:
                 gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                           1, 0, 0, 0, 0, 0, 0)
