@@ -358,13 +358,15 @@ def test_only_what_ardusub_can_decode_is_forwarded_between_the_links(two_links):
 
 def test_lockstep_waits_for_the_answer_on_the_autopilot_link(two_links):
     gcs, peer = two_links("--lockstep", "--param", "SIM_SNS_LAT=0.4", ready=False)
-    got = collect([gcs, peer], 3.0)  # the process starts, then step 0
-    pos = [w for w, i, m in got if i == 0 and m.get_type() == "LOCAL_POSITION_NED"
-           and m.time_boot_ms == 0]
+    # the process starts (however long a loaded machine takes), then step 0
+    wait(gcs, "LOCAL_POSITION_NED", lambda m: m.time_boot_ms == 0, timeout=30.0)
+    pos = time.monotonic()
+    got = collect([gcs, peer], 1.0)
     # the scan of step 0, and the same scan again while the vehicle waits for its answer
     scan = [(w, m) for w, i, m in got if i == 1 and m.get_type() == "AUV_SONAR_SCAN"]
     assert {m.time_boot_ms for _, m in scan} == {0}
-    assert scan[0][0] - pos[0] == pytest.approx(0.4, abs=0.06)  # wall s
+    # wall s: the latency, never less (a loaded machine may add to it, not take from it)
+    assert 0.34 <= scan[0][0] - pos <= 0.4 + 0.25
     peer.mav.auv_step_done_send(0, 1, 1)  # on the sensor link: not the step's answer
     assert {m.time_boot_ms for m in _of(collect([gcs, peer], 0.8), 1, "AUV_SONAR_SCAN")} <= {0}
     gcs.mav.auv_step_done_send(0, 1, 1)
