@@ -602,3 +602,25 @@ def test_facing_a_wall_head_on_turns_on_the_spot_instead_of_climbing_and_diving(
         q = pl.step(p, h, goal, ObstacleMap())
         assert grid.contains(q)
     assert pl.reached(p, goal) and pl.turn_violations == 1
+
+
+@pytest.mark.parametrize("heading,jitter", [((0, 0, 1), 0.0), ((0, 0, 1), 0.5), ((-1, -1, 0), 0.5)])
+def test_a_blocked_climb_turns_on_the_spot_instead_of_climbing_and_diving(heading, jitter):
+    """Regression (Table 3 seed 1 on a 32-lane layout): approaching a target behind a Table 1
+    obstacle, the wanted climb was steeper than the climb limit, so a vertical move up; the
+    sphere blocked it, every turn-limited horizontal move headed into the sphere, and the safety
+    step dived. The vehicle climbed and dived 2 m for 32,000 steps; the suspect's position,
+    tracked anew every step (``jitter``), also kept the stall detector from ever firing."""
+    om = obstacle_map([((564, 456, 345), 10)])
+    goal = np.array([556.7, 440.9, 332.0])
+    rng = np.random.default_rng(0)
+    pl, p, h = Planner(P, GRID), np.array([577.4, 464.6, 354.4]), np.array(heading, float)
+    for _ in range(100):
+        if np.linalg.norm(p - goal) <= 8.0:  # the camera's confirmation reach
+            break
+        q = pl.step(p, h, goal + rng.normal(0.0, jitter, 3), om)
+        assert not om.containing(tuple(q), P.safety_margin)
+        if np.hypot(*(q - p)[:2]) > 1e-3:
+            h = q - p
+        p = q
+    assert np.linalg.norm(p - goal) <= 8.0

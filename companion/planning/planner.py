@@ -46,11 +46,14 @@ Pipeline
    picks the safe candidate with the smallest turn (counted in
    :attr:`Planner.turn_violations`); when nothing at all is safe the vehicle
    holds its position (counted in :attr:`Planner.holds`). The last resort
-   also decides, among horizontal moves only, when no turn-limited horizontal
-   move even stays inside the area: the vehicle faces a wall (a link that
-   lagged let it drift out and back, say) and a vertical move, which keeps
-   the heading, would leave it climbing and diving there for ever; the
-   smallest turn that stays inside is a turn on the spot.
+   also decides, among horizontal moves only, when the vehicle is stuck: no
+   turn-limited horizontal move even stays inside the area (it faces a wall:
+   a link that lagged let it drift out and back, say), or the safety step's
+   choice is a vertical move back where the last vertical move came from (a
+   climb the climb limit made vertical, blocked by a safety sphere ahead of
+   a heading into it, and a dive instead). A vertical move keeps the
+   heading, so the vehicle would climb and dive there for ever; the smallest
+   turn that is safe is a turn on the spot.
 5. **Local minima.** The best distance to the goal so far is tracked; when it
    has not improved by half a step within ``stall_window`` steps the planner
    enters *escape* mode (counted in :attr:`Planner.escapes`): the repulsion is
@@ -142,6 +145,7 @@ class Planner:
         self.turn_violations = 0
         self.holds = 0
         self.escapes = 0
+        self._last_dz = 0.0  # the last move's depth change when it was purely vertical, else 0
         self.reset()
 
     def reset(self) -> None:
@@ -178,6 +182,8 @@ class Planner:
         an autopilot rejects a setpoint a hair outside its fence).
         """
         q = self._step(position, heading, goal, obstacles)
+        p = as_vec(position, "position")
+        self._last_dz = q[2] - p[2] if math.hypot(q[0] - p[0], q[1] - p[1]) <= 1e-9 else 0.0
         lo, hi = self._lo, self._hi
         return np.array([_clip(q[0], lo[0], hi[0]), _clip(q[1], lo[1], hi[1]),
                          _clip(q[2], lo[2], hi[2])])
@@ -376,14 +382,18 @@ class Planner:
                 key: tuple[float, ...] = (not is_vertical(v), min(self._room(q, v, h), 0.0), dot(v, w))
                 if best_key is None or key > best_key:
                     best, best_key = q, key
-        if best is not None and not walled:
+        # a vertical move back where the last one came from (the wanted climb is blocked and the
+        # safety step dives, or the other way round) would only repeat: the vehicle is stuck too
+        stuck = walled or (best is not None and math.hypot(best[0] - p[0], best[1] - p[1]) <= 1e-9
+                           and (best[2] - p[2]) * self._last_dz < 0.0)
+        if best is not None and not stuck:
             return best
-        # last resort: any safe move (facing a wall, any horizontal one), the smallest turn
-        # first; radial escapes from spheres
+        # last resort: any safe move (stuck, any horizontal one), the smallest turn first;
+        # radial escapes from spheres
         extra = [unit(sub(p, s[:3])) for s in spheres if math.dist(p, s[:3]) > 1e-9]
         ref = w if h is None else h
         best, best_key = None, None
-        for v in [u for u in self._band if not (walled and is_vertical(u))] + extra:
+        for v in [u for u in self._band if not (stuck and is_vertical(u))] + extra:
             turn = 0.0 if _turn_ok(h, v, self.params) else turn_angle(ref, v)
             for length in (L, 0.5 * L):
                 q = (p[0] + length * v[0], p[1] + length * v[1], p[2] + length * v[2])
