@@ -294,6 +294,11 @@ class SampleLattice:
         self._tables: dict[tuple[int, int, int], _Table] = {}
         self._key = (grid.origin, grid.size, grid.cell, self.s, self.range)
 
+    def __getstate__(self) -> dict:
+        """Pickled (a checkpoint) without the view tables it memoises: rebuilt on use, they
+        made a small mission's checkpoint 2.4 MB instead of 0.2 MB."""
+        return self.__dict__ | {"_tables": {}}
+
     @property
     def per_cell(self) -> int:
         """Number of sample points in one cell (``s**3``)."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -145,3 +147,19 @@ def test_finite_ned_is_the_one_vector_check():
     for bad in ([1, 2, 3], [[1, 2]], [[np.nan, 0, 0]]):
         with pytest.raises(ValueError, match="stack"):
             finite_ned(bad, "p", many=True)
+
+
+def test_a_pickled_lattice_leaves_its_view_tables_behind_and_gives_the_same_views():
+    """A checkpoint holds the lattice: its memo of view tables (up to s**3 of them) made a
+    small mission's checkpoint 2.4 MB; they are rebuilt on use."""
+    lat = SampleLattice(Grid((0.0, 0.0, 0.0), (300.0, 300.0, 300.0), 100.0), 25.0, 100.0)
+    positions = [np.array(p) for p in ((10.0, 20.0, 30.0), (150.0, 75.5, 12.25), (299.0, 0.0, 1.0))]
+    before = [lat.in_view(p) for p in positions]
+    copy = pickle.loads(pickle.dumps(lat))
+    assert lat._tables and not copy._tables
+    assert len(pickle.dumps(lat)) < 100_000
+    for p, v in zip(positions, before, strict=True):
+        SampleLattice._last = None  # the newest view is memoised for every lattice alike
+        w = copy.in_view(p)
+        for a, b in ((v.cells, w.cells), (v.samples, w.samples), (v.points, w.points)):
+            np.testing.assert_array_equal(a, b)
