@@ -181,8 +181,8 @@ class Planner:
         candidate checks allow 1e-9 m of round-off; the result is clipped, since
         an autopilot rejects a setpoint a hair outside its fence).
         """
-        q = self._step(position, heading, goal, obstacles)
         p = as_vec(position, "position")
+        q = self._step(p, heading, goal, obstacles)
         self._last_dz = q[2] - p[2] if math.hypot(q[0] - p[0], q[1] - p[1]) <= 1e-9 else 0.0
         lo, hi = self._lo, self._hi
         return np.array([_clip(q[0], lo[0], hi[0]), _clip(q[1], lo[1], hi[1]),
@@ -190,12 +190,11 @@ class Planner:
 
     def _step(
         self,
-        position: VectorLike,
+        p: Vec,
         heading: VectorLike | None,
         goal: VectorLike,
         obstacles: ObstacleMap,
     ) -> Vec:
-        p = as_vec(position, "position")
         if not self._inside(p):
             raise ValueError(f"position {p} lies outside the area {self._lo}..{self._hi}")
         h = None if heading is None else unit(as_vec(heading, "heading"), "heading")

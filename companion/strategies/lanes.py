@@ -221,7 +221,14 @@ class TourSearch(Searcher):
         out = points[self.outer]
         self.feet = np.where(out - lo < lattice.h, lo, np.where(hi - out < lattice.h, hi, out))
         self.foot_seen = np.zeros(len(self.outer), dtype=bool)
-        self._feet_left = np.arange(len(self.outer))  # the feet no scan has had in range yet
+        # the feet in cubic buckets of the sonar range's side, sorted by bucket (flat, the last
+        # axis fastest): a scan checks the feet of the buckets around it, not every foot
+        self._side = float(cfg.sonar.range)
+        self._buckets = np.floor((hi - lo) / self._side).astype(np.int64) + 1
+        ids = np.ravel_multi_index(self._bucket_of(self.feet).T, self._buckets)
+        self._by_bucket = np.argsort(ids, kind="stable")
+        self._bucket_start = np.searchsorted(ids[self._by_bucket],
+                                             np.arange(int(np.prod(self._buckets)) + 1))
         #: with a prior, runs are chosen by probability per metre (else the pattern's order)
         self.prior = bool(cfg.prior)
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
@@ -279,14 +286,35 @@ class TourSearch(Searcher):
                     yield (float(score), lane, first, direction)
             k = end + 1
 
+    def _bucket_of(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) int: the feet's bucket (clipped into the area's) of each NED point (n, 3)."""
+        b = np.floor((points - self.grid.lo) / self._side).astype(np.int64)
+        return np.clip(b, 0, self._buckets - 1)
+
     def step(self, inp: StepInput) -> StepOutput:
         out = super().step(inp)
-        if inp.scan is not None and self._feet_left.size:
-            left = self._feet_left
-            near = np.einsum("ij,ij->i", d := self.feet[left] - inp.position, d) <= inp.scan.range ** 2
-            self.foot_seen[left[near]] = True
-            self._feet_left = left[~near]
+        if inp.scan is not None:
+            self._see_feet(inp.position, inp.scan.range)
         return out
+
+    def _see_feet(self, position: np.ndarray, reach: float) -> None:
+        """Mark the feet within ``reach`` of ``position`` seen, looking only at the buckets a
+        foot in reach can lie in (a foot ``reach`` away is at most ``ceil(reach / side)``
+        buckets away on each axis); none when every face is out of reach (feet lie on faces)."""
+        lo, hi = self.grid.lo, self.grid.hi
+        if min(float((position - lo).min()), float((hi - position).min())) > reach:
+            return
+        k, b = math.ceil(reach / self._side), self._bucket_of(position[None, :])[0]
+        first, last = np.maximum(b - k, 0), np.minimum(b + k, self._buckets - 1)
+        start, n = self._bucket_start, self._buckets
+        # per (north, east) bucket, its down buckets first..last are one run of the sorted feet
+        runs = [self._by_bucket[start[(i * n[1] + j) * n[2] + first[2]]:
+                                start[(i * n[1] + j) * n[2] + last[2] + 1]]
+                for i in range(first[0], last[0] + 1) for j in range(first[1], last[1] + 1)]
+        near = np.concatenate(runs)
+        near = near[~self.foot_seen[near]]
+        d = self.feet[near] - position
+        self.foot_seen[near[np.einsum("ij,ij->i", d, d) <= reach ** 2]] = True
 
     def _unseen_points(self) -> np.ndarray:
         """(n,) bool: the status map's unseen sample points, and outer points whose foot no scan
