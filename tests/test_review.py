@@ -21,6 +21,7 @@ from companion.decision.gain import TERMS
 from companion.dialect import mavlink
 from companion.mission import load_mission
 from companion.review import read_tlog, review
+from companion.review.tlog import _Reader
 from sim_vehicle.world import load_world
 from tests.review_logs import fly, gain_decisions, merge_by_vehicle_time, vehicle_texts
 from tests.test_sim_vehicle_mavlink import MISSION, ROOT, WORLD
@@ -330,3 +331,26 @@ def test_more_than_two_logs_is_one_error_line(flight):
     tlog, _, _ = flight
     res = _review_cli(str(tlog), str(tlog), str(tlog))
     assert res.returncode == 2 and res.stderr.startswith("error: ") and res.stderr.count("\n") == 1
+
+
+def test_scans_in_a_burst_behind_the_autopilots_clock_are_read_whole():
+    """Regression (the ArduSub SITL test): the sonar's first frames came in a burst while
+    ArduSub's clock was 14 s ahead; the log's reader finished each scan before its contacts,
+    logged just after it, were read (5 scans counted incomplete that were whole in flight). A
+    contact that never came still makes its scan incomplete."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    sonar = mavlink.MAVLink(None, srcSystem=1, srcComponent=158)
+
+    def msg(link, m):
+        return link.decode(bytearray(m.pack(link)))
+
+    reader = _Reader(Path("burst.tlog"))
+    reader.add(msg(mav, mav.local_position_ned_encode(62_305, 0, 0, 0, 0, 0, 0)))
+    for sid, t in ((2, 48_295), (3, 49_295)):
+        reader.add(msg(sonar, sonar.auv_sonar_scan_encode(t, sid, 0, 0, 0, 100, 0.9, 0.1, 2)))
+        for i in range(2 if sid == 2 else 1):  # scan 3's second contact never comes
+            reader.add(msg(sonar, sonar.auv_sonar_contact_encode(
+                t, sid, i, mavlink.AUV_CONTACT_KIND_TARGET, 10.0 * i, 0, 0, 1.0, 0.0)))
+    reader.add(msg(sonar, sonar.auv_sonar_scan_encode(51_295, 4, 0, 0, 0, 100, 0.9, 0.1, 0)))
+    scans = {a.scan_id: a for a in reader.finish().scans}
+    assert scans[2].complete and not scans[3].complete and scans[4].complete

@@ -142,8 +142,11 @@ class _Reader:
         self.setpoints.append((msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z))
 
     def _auv_sonar_scan(self, msg: Any, src: tuple[int, int]) -> None:
+        # expired by the sonar's own clock: the log's latest time may be the autopilot's, well
+        # ahead when the sonar's frames came in a burst, and would finish a scan before its
+        # contacts, logged just after it, are read (in flight they were read in one go)
         self.log.scans.extend(self.assembler.add(msg))
-        self.log.scans.extend(self.assembler.expire(int(self.now * 1000)))
+        self.log.scans.extend(self.assembler.expire(int(msg.time_boot_ms)))
 
     _auv_sonar_contact = _auv_sonar_scan
 
