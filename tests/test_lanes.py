@@ -13,9 +13,9 @@ from companion.strategies.lanes import (
     COVER_FRACTION,
     ENDGAME_VISITS,
     LANE_END_MARGIN,
-    covering_layout,
     hexlane_waypoints,
 )
+from companion.strategies.layouts import covering_layout
 from tests.test_strategies import _fly
 
 

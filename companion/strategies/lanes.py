@@ -6,16 +6,15 @@ north-down cross-section lies within the coverage radius ``r`` (a little less
 than R, so that the tube's edge is seen from more than a few scan positions)
 of some lane. The 36-lane lawnmower of section 7.2's comparison spaces lanes on a
 square grid at sqrt(2) R; a staggered (hexagon-like) layout needs fewer
-lanes for the same worst-case distance. :func:`covering_layout` searches the
-staggered layouts (rows in depth; lanes per row alternating between two
-counts; rows and lanes centred in their share of the section or spread to its
-edges) and keeps the one with the fewest lanes whose worst point, on a fine
-lattice of the section, is within ``r`` (ties: the smaller worst distance).
+lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
 
 * ``hexlanes`` (:class:`HexLaneSearch`): that layout flown as a fixed pattern,
   boustrophedon through rows from the start's depth, each lane end to end
   (``LANE_END_MARGIN`` inside the east faces). The strongest lane baseline.
-* ``tour`` (:class:`TourSearch`): the same lanes, cut into segments of
+* ``tour`` (:class:`TourSearch`): lanes placed freely at ``TOUR_FRACTION`` of the range
+  (:func:`~companion.strategies.layouts.tight_layout`: 31 for the 800 m cube where the staggered
+  layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
+  (:func:`~companion.strategies.layouts.lane_path`), cut into segments of
   ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
   point of the status map (section 3.5) belongs to the segment whose lane is
   nearest and whose east extent holds it; a segment is done once it has been
@@ -29,7 +28,7 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
   its entry plus its length). Without a prior the next lane is the pattern's
-  next one with anything left (its nearer run); with one, the likely volume
+  next one in that order with anything left (its nearer run); with one, the likely volume
   comes first. Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
@@ -44,7 +43,6 @@ lattice of the section, is within ``r`` (ties: the smaller worst distance).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
@@ -52,12 +50,19 @@ from companion import kernels
 from companion.config import MissionConfig
 from companion.prior import density
 from companion.strategies.base import Searcher, StepInput, StepOutput
+from companion.strategies.layouts import covering_layout, lane_path, tight_layout
 from companion.strategies.patterns import WaypointSearch, layer_order
 
-__all__ = ["COVER_FRACTION", "covering_layout", "lane_rows", "HexLaneSearch", "TourSearch"]
+__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch", "TourSearch"]
 
 COVER_FRACTION = 0.95
 """The coverage radius as a fraction of the sonar range R (see the module docstring)."""
+
+TOUR_FRACTION = 0.99
+"""The tour's coverage radius as a fraction of R. A fixed pattern needs the margin of
+:data:`COVER_FRACTION` (a tube's edge is seen from few scan positions and a miss there stays
+a miss); the tour's end game goes back for what its maps have not seen, so its lanes may lie
+farther apart."""
 
 LANE_END_MARGIN = 20.0
 """m: lanes end this far inside the east faces (the sonar sees the rest)."""
@@ -81,62 +86,6 @@ ENDGAME_VISITS = 2
 """Once every segment is done, cells still at least as likely as the prior are visited, each
 at most this often, before the tour gives up on the targets it has not found."""
 
-_LATTICE = 81  # points per side of the cross-section lattice the worst distance is measured on
-
-
-def _spread(count: int, size: float, edge: float | None) -> list[float]:
-    """``count`` offsets in [0, size]: centred in equal shares (``edge`` None) or from ``edge``
-    to ``size - edge`` evenly."""
-    if edge is None or count == 1:
-        return [(i + 0.5) * size / count for i in range(count)]
-    return [float(v) for v in np.linspace(edge, size - edge, count)]
-
-
-def _worst(points: np.ndarray, lanes: np.ndarray) -> float:
-    """The largest distance (m) from one of ``points`` (n, 2) to its nearest lane (m, 2)."""
-    return float(np.sqrt(((points[:, None, :] - lanes[None, :, :]) ** 2).sum(axis=-1).min(axis=1).max()))
-
-
-@lru_cache(maxsize=32)
-def covering_layout(width: float, height: float,
-                    radius: float) -> tuple[tuple[tuple[float, float], ...], ...]:
-    """Rows (down order) of lanes (north, down offsets in m from the section's corner) covering
-    a ``width`` (north) x ``height`` (down) section within ``radius``; see the module docstring.
-    """
-    if not (width > 0 and height > 0 and radius > 0):
-        raise ValueError("the section and the radius must be > 0 m")
-
-    def lattice(n: int) -> np.ndarray:
-        return np.stack(np.meshgrid(np.linspace(0, width, n), np.linspace(0, height, n),
-                                    indexing="ij"), axis=-1).reshape(-1, 2)
-
-    coarse, fine = lattice(_LATTICE // 4 + 1), lattice(_LATTICE)  # coarse: a lower bound, to prune
-    candidates = []
-    for rows in range(1, math.ceil(height / radius) + 2):
-        for row_edge in (None, radius / 2):
-            downs = _spread(rows, height, row_edge)
-            for a in range(1, math.ceil(width / radius) + 2):
-                for b in (a, a + 1):
-                    for edges in ((None, None), (None, 0.2 * radius), (0.2 * radius, None)):
-                        layout = tuple(
-                            tuple((n, d) for n in _spread(a if i % 2 == 0 else b, width, edges[i % 2]))
-                            for i, d in enumerate(downs))
-                        candidates.append((sum(len(r) for r in layout), layout))
-    candidates.sort(key=lambda c: c[0])
-    best: tuple[int, float, tuple] | None = None
-    for total, layout in candidates:
-        if best is not None and total > best[0]:
-            break
-        lanes = np.array([p for row in layout for p in row])
-        if _worst(coarse, lanes) > radius:
-            continue
-        worst = _worst(fine, lanes)
-        if worst <= radius and (best is None or worst < best[1]):
-            best = (total, worst, layout)
-    assert best is not None  # one lane per radius in both directions always covers
-    return best[2]
-
-
 def lane_rows(cfg: MissionConfig, grid) -> list[list[np.ndarray]]:
     """The covering layout of ``cfg``'s area as NED lane axes: rows of (north, down) points."""
     lo, size = grid.lo, grid.hi - grid.lo
@@ -148,6 +97,15 @@ def _lane_ends(grid) -> tuple[float, float]:
     lo, hi = float(grid.lo[1]), float(grid.hi[1])
     margin = min(LANE_END_MARGIN, (hi - lo) / 2)
     return lo + margin, hi - margin
+
+
+def tour_lanes(cfg: MissionConfig, grid) -> np.ndarray:
+    """The tour's lanes (n, 2: north, down) in flying order: :func:`tight_layout` at
+    :data:`TOUR_FRACTION` of R, ordered by :func:`lane_path` from the start."""
+    lo, size = grid.lo, grid.hi - grid.lo
+    layout = tight_layout(float(size[0]), float(size[2]), TOUR_FRACTION * cfg.sonar.range)
+    lanes = np.array(layout) + lo[[0, 2]]
+    return lanes[lane_path(lanes, np.asarray(cfg.area.start, dtype=float)[[0, 2]])]
 
 
 def lane_order(cfg: MissionConfig, grid) -> list[np.ndarray]:
@@ -187,7 +145,7 @@ class TourSearch(Searcher):
 
     def __init__(self, cfg: MissionConfig) -> None:
         super().__init__(cfg)
-        self.axes = np.array([[a[0], a[2]] for a in lane_order(cfg, self.grid)])  # north, down
+        self.axes = tour_lanes(cfg, self.grid)  # north, down
         e0, e1 = _lane_ends(self.grid)
         self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)

@@ -1,0 +1,189 @@
+"""Lane layouts: where straight east-going lanes cross the area's north-down section.
+
+A sonar of range R flown along a straight line sees a tube of radius R around it, so lanes
+cover the area when every point of the section lies within a coverage radius ``r`` of some
+lane: a covering of a rectangle by equal disks. Three pieces:
+
+* :func:`covering_layout`: the staggered (hexagon-like) layouts, searched exhaustively (rows in
+  depth; lanes per row alternating between two counts; rows and lanes centred in their share
+  of the section or spread to its edges); the fewest lanes whose worst point, on a fine
+  lattice of the section, is within ``r`` (ties: the smaller worst distance).
+* :func:`tight_layout`: one lane fewer than that, placed freely. The staggered layouts with one
+  lane fewer that come nearest to covering are moved by a smooth minimax descent (the largest
+  distance from a lattice point to its nearest lane, both maxima softened by log-sum-exp at
+  shrinking temperatures, minimised by L-BFGS-B within the section) until one covers. When
+  none does within :data:`TIGHT_STARTS` starts, the staggered layout is kept.
+* :func:`lane_path`: an order to fly a layout's lanes in: nearest neighbour from the start,
+  shortened by 2-opt moves (an open path).
+
+All are pure functions of the section and the radius, deterministic, and memoised.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["covering_layout", "tight_layout", "lane_path", "worst_distance"]
+
+LATTICE = 81
+"""Points per side of the section lattice a layout's worst distance is measured on."""
+
+TIGHT_STARTS = 3
+"""Staggered layouts with one lane fewer that :func:`tight_layout` tries to move into a cover."""
+
+#: (temperature as a fraction of r**2, L-BFGS-B iterations) of the descent's stages, hot to cold
+_STAGES = tuple((t, 300) for t in (0.055, 0.017, 0.0055, 0.0017, 0.00055, 0.00017))
+
+
+def _spread(count: int, size: float, edge: float | None) -> list[float]:
+    """``count`` offsets in [0, size]: centred in equal shares (``edge`` None) or from ``edge``
+    to ``size - edge`` evenly."""
+    if edge is None or count == 1:
+        return [(i + 0.5) * size / count for i in range(count)]
+    return [float(v) for v in np.linspace(edge, size - edge, count)]
+
+
+def _lattice(width: float, height: float, n: int) -> np.ndarray:
+    return np.stack(np.meshgrid(np.linspace(0, width, n), np.linspace(0, height, n),
+                                indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def worst_distance(points: np.ndarray, lanes: np.ndarray) -> float:
+    """The largest distance (m) from one of ``points`` (n, 2) to its nearest lane (m, 2)."""
+    return float(np.sqrt(((points[:, None, :] - lanes[None, :, :]) ** 2).sum(axis=-1)
+                         .min(axis=1).max()))
+
+
+def _staggered(width: float, height: float, radius: float,
+               wide: bool = False) -> list[tuple[int, tuple]]:
+    """Every staggered layout of the family (see the module docstring) as (lanes, rows of
+    (north, down) offsets), fewest lanes first; ``wide`` adds rows and lanes spread to the very
+    edges or rows a quarter radius from them, and odd rows with one lane fewer (more starts
+    for :func:`tight_layout`)."""
+    row_edges = (None, radius / 2) + ((radius / 4, 0.0) if wide else ())
+    lane_edges = ((None, None), (None, 0.2 * radius), (0.2 * radius, None)) + \
+        (((0.0, None), (None, 0.0)) if wide else ())
+    candidates = []
+    for rows in range(1, math.ceil(height / radius) + 2):
+        for row_edge in row_edges:
+            downs = _spread(rows, height, row_edge)
+            for a in range(1, math.ceil(width / radius) + 2):
+                for b in (a - 1, a, a + 1) if wide else (a, a + 1):
+                    for edges in lane_edges:
+                        layout = tuple(
+                            tuple((n, d) for n in _spread(a if i % 2 == 0 else b, width, edges[i % 2]))
+                            for i, d in enumerate(downs))
+                        candidates.append((sum(len(r) for r in layout), layout))
+    candidates.sort(key=lambda c: c[0])
+    return candidates
+
+
+def _flat(layout: tuple) -> np.ndarray:
+    return np.array([p for row in layout for p in row], dtype=float)
+
+
+@lru_cache(maxsize=32)
+def covering_layout(width: float, height: float,
+                    radius: float) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Rows (down order) of lanes (north, down offsets in m from the section's corner) covering
+    a ``width`` (north) x ``height`` (down) section within ``radius``: the staggered family's
+    fewest lanes (see the module docstring)."""
+    if not (width > 0 and height > 0 and radius > 0):
+        raise ValueError("the section and the radius must be > 0 m")
+    coarse = _lattice(width, height, LATTICE // 4 + 1)  # a lower bound, to prune
+    fine = _lattice(width, height, LATTICE)
+    best: tuple[int, float, tuple] | None = None
+    for total, layout in _staggered(width, height, radius):
+        if best is not None and total > best[0]:
+            break
+        lanes = _flat(layout)
+        if worst_distance(coarse, lanes) > radius:
+            continue
+        worst = worst_distance(fine, lanes)
+        if worst <= radius and (best is None or worst < best[1]):
+            best = (total, worst, layout)
+    assert best is not None  # one lane per radius in both directions always covers
+    return best[2]
+
+
+def _soft_worst(x: np.ndarray, points: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+    """The worst squared distance from ``points`` to the lanes ``x`` (flat north, down),
+    softened (log-sum-exp: min over lanes at temperature ``t``, max over points at ``4 t``),
+    and its gradient."""
+    lanes = x.reshape(-1, 2)
+    d2 = ((points[:, None, :] - lanes[None, :, :]) ** 2).sum(axis=-1)
+    low = d2.min(axis=1, keepdims=True)
+    e = np.exp(-(d2 - low) / t)
+    s = e.sum(axis=1, keepdims=True)
+    near = low[:, 0] - t * np.log(s[:, 0])  # soft minimum over the lanes, per point
+    top = near.max()
+    g = np.exp((near - top) / (4 * t))
+    value = top + 4 * t * np.log(g.sum())  # soft maximum over the points
+    weight = (g / g.sum())[:, None] * (e / s)  # d value / d d2, (points, lanes)
+    grad = 2 * (weight[:, :, None] * (lanes[None, :, :] - points[:, None, :])).sum(axis=0)
+    return float(value), grad.ravel()
+
+
+def _descend(lanes: np.ndarray, width: float, height: float, radius: float) -> np.ndarray:
+    """``lanes`` (n, 2) moved by the softened minimax descent (:data:`_STAGES`), kept in the
+    section."""
+    from scipy.optimize import minimize  # only a tight layout needs it
+
+    points = _lattice(width, height, LATTICE)
+    # a nudge (1 % of r, fixed seed) off the staggered symmetry, where the gradient is balanced
+    x = (lanes + np.random.default_rng(0).normal(0.0, 0.01 * radius, lanes.shape)).ravel()
+    bounds = [(0.0, width), (0.0, height)] * len(lanes)
+    for fraction, iterations in _STAGES:
+        x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2), jac=True,
+                     method="L-BFGS-B", bounds=bounds, options={"maxiter": iterations}).x
+    return x.reshape(-1, 2)
+
+
+@lru_cache(maxsize=32)
+def tight_layout(width: float, height: float, radius: float) -> tuple[tuple[float, float], ...]:
+    """Lanes (north, down offsets in m) covering the section within ``radius``: one fewer than
+    :func:`covering_layout` when a descent from one of the :data:`TIGHT_STARTS` nearest
+    staggered layouts with that many lanes covers it (checked on a lattice twice as fine),
+    else the staggered layout's lanes."""
+    staggered = _flat(covering_layout(width, height, radius))
+    check = _lattice(width, height, 2 * LATTICE - 1)
+    coarse = _lattice(width, height, LATTICE // 2 + 1)
+    fewer = [_flat(layout) for total, layout in _staggered(width, height, radius, wide=True)
+             if total == len(staggered) - 1 and all(layout)]
+    fewer.sort(key=lambda lanes: worst_distance(coarse, lanes))
+    for start in fewer[:TIGHT_STARTS]:
+        lanes = _descend(start, width, height, radius)
+        if worst_distance(check, lanes) <= radius:
+            return tuple((float(n), float(d)) for n, d in lanes)
+    return tuple((float(n), float(d)) for n, d in staggered)
+
+
+def lane_path(lanes: np.ndarray, start: np.ndarray) -> list[int]:
+    """An order of ``lanes`` (n, 2): nearest neighbour from the one nearest ``start`` (2,), then
+    2-opt moves (reverse a stretch of the path) while one shortens it."""
+    n = len(lanes)
+    d = np.linalg.norm(lanes[:, None, :] - lanes[None, :, :], axis=2)
+    path = [int(np.argmin(np.linalg.norm(lanes - start, axis=1)))]
+    left = set(range(n)) - set(path)
+    while left:
+        path.append(min(left, key=lambda j: (d[path[-1], j], j)))
+        left.remove(path[-1])
+
+    def gap(i: int, j: int) -> float:  # the leg from path[i] to path[j], none past the end
+        return float(d[path[i], path[j]]) if j < n else 0.0
+
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, n - 1):
+            for j in range(i + 1, n):
+                old = gap(i - 1, i) + gap(j, j + 1)
+                new = float(d[path[i - 1], path[j]]) + (float(d[path[i], path[j + 1]])
+                                                          if j + 1 < n else 0.0)
+                if new < old - 1e-9:
+                    path[i:j + 1] = path[i:j + 1][::-1]
+                    improved = True
+    return path

@@ -1,0 +1,64 @@
+"""Lane layouts: the freely placed tight layout and the order lanes are flown in."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.strategies.layouts import covering_layout, lane_path, tight_layout, worst_distance
+
+
+def _fine(width: float, height: float) -> np.ndarray:
+    return np.stack(np.meshgrid(np.linspace(0, width, 241), np.linspace(0, height, 241)),
+                    -1).reshape(-1, 2)
+
+
+def _staggered_count(width: float, height: float, r: float) -> int:
+    return sum(len(row) for row in covering_layout(width, height, r))
+
+
+@pytest.mark.parametrize(("width", "height", "saved"), [(800.0, 800.0, 1), (300.0, 300.0, 1),
+                                                        (200.0, 200.0, 0), (200.0, 40.0, 0)])
+def test_the_tight_layout_covers_the_section_with_a_lane_fewer_where_one_can(width, height, saved):
+    """800 m: 31 lanes where the staggered layouts need 32; a 200 m square: 3 disks of 99 m
+    cannot cover it (3 equal disks cover a square of side s at radius 0.504 s at best), so the
+    staggered 4 stay."""
+    r = 99.0
+    lanes = np.array(tight_layout(width, height, r))
+    assert len(lanes) == _staggered_count(width, height, r) - saved
+    assert worst_distance(_fine(width, height), lanes) <= r + 0.05  # a finer lattice than its own
+    assert ((lanes >= 0) & (lanes <= [width, height])).all()
+
+
+def test_a_tight_layout_is_memoised_and_the_same_every_time():
+    a = tight_layout(300.0, 300.0, 99.0)
+    tight_layout.cache_clear()
+    assert tight_layout(300.0, 300.0, 99.0) == a
+
+
+def test_a_bad_section_is_refused():
+    with pytest.raises(ValueError, match="must be > 0"):
+        tight_layout(0.0, 300.0, 99.0)
+
+
+def _length(lanes: np.ndarray, path: list[int]) -> float:
+    return float(np.linalg.norm(np.diff(lanes[path], axis=0), axis=1).sum())
+
+
+def test_the_lane_path_visits_every_lane_once_from_the_one_nearest_the_start():
+    lanes = np.array(tight_layout(800.0, 800.0, 99.0))
+    for start in ([0.0, 0.0], [800.0, 400.0]):
+        path = lane_path(lanes, np.array(start))
+        assert sorted(path) == list(range(len(lanes)))
+        assert path[0] == int(np.argmin(np.linalg.norm(lanes - start, axis=1)))
+
+
+def test_two_opt_shortens_what_nearest_neighbour_leaves():
+    """Nearest neighbour from lane 0 flies 0, 1, 4, 2, 3 (1,008 m); reversing 4, 2 gives
+    0, 1, 2, 4, 3 (905 m), the shortest of all 24 orders from lane 0."""
+    lanes = np.array([[200.0, 0.0], [0.0, 100.0], [100.0, 400.0], [400.0, 200.0],
+                      [200.0, 300.0]])
+    path = lane_path(lanes, lanes[0])
+    assert path == [0, 1, 2, 4, 3]
+    assert _length(lanes, path) == pytest.approx(904.9, abs=0.1)
+    assert _length(lanes, [0, 1, 4, 2, 3]) == pytest.approx(1008.4, abs=0.1)
