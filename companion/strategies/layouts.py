@@ -11,7 +11,8 @@ lane: a covering of a rectangle by equal disks. Three pieces:
 * :func:`tight_layout`: one lane fewer than that, placed freely. The staggered layouts with one
   lane fewer that come nearest to covering are moved by a smooth minimax descent (the largest
   distance from a lattice point to its nearest lane, both maxima softened by log-sum-exp at
-  shrinking temperatures, minimised by L-BFGS-B within the section) until one covers. When
+  shrinking temperatures, minimised by L-BFGS-B within the section) until one covers (the
+  descent stops at the first stage that leaves no point of the check lattice out). When
   none does within :data:`TIGHT_STARTS` starts, the staggered layout is kept.
 * :func:`lane_path`: an order to fly a layout's lanes in: nearest neighbour from the start,
   shortened by 2-opt moves (an open path).
@@ -127,9 +128,11 @@ def _soft_worst(x: np.ndarray, points: np.ndarray, t: float) -> tuple[float, np.
     return float(value), grad.ravel()
 
 
-def _descend(lanes: np.ndarray, width: float, height: float, radius: float) -> np.ndarray:
+def _descend(lanes: np.ndarray, width: float, height: float, radius: float,
+             check: np.ndarray) -> np.ndarray | None:
     """``lanes`` (n, 2) moved by the softened minimax descent (:data:`_STAGES`), kept in the
-    section."""
+    section, until every point of ``check`` is within ``radius`` (then the moved lanes); None
+    when the coldest stage ends with a point farther."""
     from scipy.optimize import minimize  # only a tight layout needs it
 
     points = _lattice(width, height, LATTICE)
@@ -139,7 +142,9 @@ def _descend(lanes: np.ndarray, width: float, height: float, radius: float) -> n
     for fraction, iterations in _STAGES:
         x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2), jac=True,
                      method="L-BFGS-B", bounds=bounds, options={"maxiter": iterations}).x
-    return x.reshape(-1, 2)
+        if worst_distance(check, x.reshape(-1, 2)) <= radius:
+            return x.reshape(-1, 2)
+    return None
 
 
 @lru_cache(maxsize=32)
@@ -155,8 +160,8 @@ def tight_layout(width: float, height: float, radius: float) -> tuple[tuple[floa
              if total == len(staggered) - 1 and all(layout)]
     fewer.sort(key=lambda lanes: worst_distance(coarse, lanes))
     for start in fewer[:TIGHT_STARTS]:
-        lanes = _descend(start, width, height, radius)
-        if worst_distance(check, lanes) <= radius:
+        lanes = _descend(start, width, height, radius, check)
+        if lanes is not None:
             return tuple((float(n), float(d)) for n, d in lanes)
     return tuple((float(n), float(d)) for n, d in staggered)
 
