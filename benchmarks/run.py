@@ -550,9 +550,10 @@ def speed(steps: int) -> tuple[str, dict]:
                      f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
         f"One core, section 7.1 world (seed 7), kernels: {backend()}. 'searcher built': "
-        "the strategy's set-up before the first step (the tour's segment map: every sample "
-        "point's lane and segment). 'core' = map update + suspects + decision + planning for "
-        "one step (`Searcher.step`); runner = the whole in-process mission (mission executive, "
+        "the strategy's set-up before the first step (the tour's lane layout, a numerical "
+        "descent memoised per process, so the 10 m row, the same section, reuses the 100 m "
+        "row's; and its segment map: every sample point's lane and segment). 'core' = map "
+        "update + suspects + decision + planning for one step (`Searcher.step`); runner = the whole in-process mission (mission executive, "
         "simulated sonar, autopilot and kinematics), after a 300-step flight that is not timed "
         "(kernels loaded, caches warm); wall clock and the process's CPU time (they differ when "
         f"other work shares the machine: 1-minute load average {load:.1f} on "
