@@ -149,7 +149,7 @@ TABLE3_VARIANTS = [
     ("`coverage`", "coverage", {}, ()),
     ("`lawnmower` (36 lanes)", "lawnmower", {}, ("`lawnmower`",)),
     ("`hexlanes` (33 staggered lanes: the strongest lane baseline)", "hexlanes", {}, ()),
-    ("`tour` (default: 31 freely placed lanes flown as the maps say)", "tour", {}, ()),
+    ("`tour` (default: 30 freely placed lanes flown as the maps say)", "tour", {}, ()),
 ]
 
 

@@ -12,7 +12,7 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   boustrophedon through rows from the start's depth, each lane end to end
   (``LANE_END_MARGIN`` inside the east faces). The strongest lane baseline.
 * ``tour`` (:class:`TourSearch`): lanes placed freely at ``TOUR_FRACTION`` of the range
-  (:func:`~companion.strategies.layouts.tight_layout`: 31 for the 800 m cube where the staggered
+  (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
   (:func:`~companion.strategies.layouts.lane_path`), cut into segments of
   ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
@@ -58,11 +58,11 @@ __all__ = ["COVER_FRACTION", "TOUR_FRACTION", "lane_rows", "tour_lanes", "HexLan
 COVER_FRACTION = 0.95
 """The coverage radius as a fraction of the sonar range R (see the module docstring)."""
 
-TOUR_FRACTION = 0.99
-"""The tour's coverage radius as a fraction of R. A fixed pattern needs the margin of
-:data:`COVER_FRACTION` (a tube's edge is seen from few scan positions and a miss there stays
-a miss); the tour's end game goes back for what its maps have not seen, so its lanes may lie
-farther apart."""
+TOUR_FRACTION = 1.0
+"""The tour's coverage radius as a fraction of R: every point of the section within the sonar's
+reach of a lane, exactly. A fixed pattern needs the margin of :data:`COVER_FRACTION` (a tube's
+edge is seen from few scan positions and a miss there stays a miss); the tour's end game goes
+back for what its maps have not seen, so its lanes may lie as far apart as the sonar reaches."""
 
 LANE_END_MARGIN = 20.0
 """m: lanes end this far inside the east faces (the sonar sees the rest)."""

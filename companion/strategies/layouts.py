@@ -8,12 +8,13 @@ lane: a covering of a rectangle by equal disks. Three pieces:
   depth; lanes per row alternating between two counts; rows and lanes centred in their share
   of the section or spread to its edges); the fewest lanes whose worst point, on a fine
   lattice of the section, is within ``r`` (ties: the smaller worst distance).
-* :func:`tight_layout`: one lane fewer than that, placed freely. The staggered layouts with one
+* :func:`tight_layout`: fewer lanes than that, placed freely. The staggered layouts with one
   lane fewer that come nearest to covering are moved by a smooth minimax descent (the largest
   distance from a lattice point to its nearest lane, both maxima softened by log-sum-exp at
   shrinking temperatures, minimised by L-BFGS-B within the section) until one covers (the
-  descent stops at the first stage that leaves no point of the check lattice out). When
-  none does within :data:`TIGHT_STARTS` starts, the staggered layout is kept.
+  descent stops at the first stage that leaves no point of the section out); then the
+  same with one lane fewer again, until no start covers within :data:`TIGHT_STARTS` tries
+  (starts farther than :data:`START_SLACK` times the radius are not tried).
 * :func:`lane_path`: an order to fly a layout's lanes in: nearest neighbour from the start,
   shortened by 2-opt moves (an open path).
 
@@ -27,13 +28,17 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["covering_layout", "tight_layout", "lane_path", "worst_distance"]
+__all__ = ["covering_layout", "tight_layout", "lane_path", "exact_worst", "worst_distance"]
 
 LATTICE = 81
 """Points per side of the section lattice a layout's worst distance is measured on."""
 
 TIGHT_STARTS = 3
-"""Staggered layouts with one lane fewer that :func:`tight_layout` tries to move into a cover."""
+"""Staggered layouts of each lane count that :func:`tight_layout` tries to move into a cover."""
+
+START_SLACK = 1.1
+"""A staggered layout whose worst point is farther than this times the radius (on a coarse
+lattice) is not tried as a start: a descent moves lanes a few metres, not tens."""
 
 #: (temperature as a fraction of r**2, L-BFGS-B iterations) of the descent's stages, hot to cold
 _STAGES = tuple((t, 300) for t in (0.055, 0.017, 0.0055, 0.0017, 0.00055, 0.00017))
@@ -50,6 +55,40 @@ def _spread(count: int, size: float, edge: float | None) -> list[float]:
 def _lattice(width: float, height: float, n: int) -> np.ndarray:
     return np.stack(np.meshgrid(np.linspace(0, width, n), np.linspace(0, height, n),
                                 indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def _clip(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The part of convex ``polygon`` (k, 2, in order) where ``x . normal <= offset``."""
+    side = polygon @ normal - offset
+    out = []
+    for k in range(len(polygon)):
+        a, b, sa, sb = polygon[k - 1], polygon[k], side[k - 1], side[k]
+        if (sa <= 0) != (sb <= 0):  # the edge crosses the line: keep the crossing
+            out.append(a + (b - a) * (sa / (sa - sb)))
+        if sb <= 0:
+            out.append(b)
+    return np.array(out).reshape(-1, 2)
+
+
+def exact_worst(lanes: np.ndarray, width: float, height: float) -> float:
+    """The largest distance (m) from a point of the ``width`` x ``height`` section to its
+    nearest lane, exactly: each lane's Voronoi cell clipped to the section is convex, so its
+    farthest point from the lane is one of the cell's corners."""
+    worst = 0.0
+    box = np.array([[0.0, 0.0], [width, 0.0], [width, height], [0.0, height]])
+    sq = (lanes ** 2).sum(axis=1)
+    for i, lane in enumerate(lanes):
+        cell = box
+        # nearer lane i than lane j: 2 x . (p_j - p_i) <= |p_j|^2 - |p_i|^2; nearest first
+        for j in np.argsort(((lanes - lane) ** 2).sum(axis=1))[1:]:
+            if not len(cell):
+                break
+            if 2 * np.sqrt(((cell - lane) ** 2).sum(axis=1).max()) < np.linalg.norm(lanes[j] - lane):
+                break  # the cell lies within half the way to this lane, and to every farther one
+            cell = _clip(cell, 2 * (lanes[j] - lane), float(sq[j] - sq[i]))
+        if len(cell):
+            worst = max(worst, float(np.sqrt(((cell - lane) ** 2).sum(axis=1).max())))
+    return worst
 
 
 def worst_distance(points: np.ndarray, lanes: np.ndarray) -> float:
@@ -128,11 +167,11 @@ def _soft_worst(x: np.ndarray, points: np.ndarray, t: float) -> tuple[float, np.
     return float(value), grad.ravel()
 
 
-def _descend(lanes: np.ndarray, width: float, height: float, radius: float,
-             check: np.ndarray) -> np.ndarray | None:
+def _descend(lanes: np.ndarray, width: float, height: float,
+             radius: float) -> np.ndarray | None:
     """``lanes`` (n, 2) moved by the softened minimax descent (:data:`_STAGES`), kept in the
-    section, until every point of ``check`` is within ``radius`` (then the moved lanes); None
-    when the coldest stage ends with a point farther."""
+    section, until every point of the section is within ``radius`` (:func:`exact_worst`; then
+    the moved lanes); None when the coldest stage ends with a point farther."""
     from scipy.optimize import minimize  # only a tight layout needs it
 
     points = _lattice(width, height, LATTICE)
@@ -142,28 +181,32 @@ def _descend(lanes: np.ndarray, width: float, height: float, radius: float,
     for fraction, iterations in _STAGES:
         x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2), jac=True,
                      method="L-BFGS-B", bounds=bounds, options={"maxiter": iterations}).x
-        if worst_distance(check, x.reshape(-1, 2)) <= radius:
+        if exact_worst(x.reshape(-1, 2), width, height) <= radius:
             return x.reshape(-1, 2)
     return None
 
 
 @lru_cache(maxsize=32)
 def tight_layout(width: float, height: float, radius: float) -> tuple[tuple[float, float], ...]:
-    """Lanes (north, down offsets in m) covering the section within ``radius``: one fewer than
-    :func:`covering_layout` when a descent from one of the :data:`TIGHT_STARTS` nearest
-    staggered layouts with that many lanes covers it (checked on a lattice twice as fine),
-    else the staggered layout's lanes."""
-    staggered = _flat(covering_layout(width, height, radius))
-    check = _lattice(width, height, 2 * LATTICE - 1)
+    """Lanes (north, down offsets in m) covering the section within ``radius`` (exactly,
+    :func:`exact_worst`): the fewest that a descent from one of the :data:`TIGHT_STARTS` nearest
+    staggered layouts of each count reaches, counting down from :func:`covering_layout`'s; its
+    lanes when no fewer cover."""
+    best = _flat(covering_layout(width, height, radius))
     coarse = _lattice(width, height, LATTICE // 2 + 1)
-    fewer = [_flat(layout) for total, layout in _staggered(width, height, radius, wide=True)
-             if total == len(staggered) - 1 and all(layout)]
-    fewer.sort(key=lambda lanes: worst_distance(coarse, lanes))
-    for start in fewer[:TIGHT_STARTS]:
-        lanes = _descend(start, width, height, radius, check)
-        if lanes is not None:
-            return tuple((float(n), float(d)) for n, d in lanes)
-    return tuple((float(n), float(d)) for n, d in staggered)
+    starts: dict[int, list[tuple[float, np.ndarray]]] = {}
+    for total, layout in _staggered(width, height, radius, wide=True):
+        if total < len(best) and all(layout):
+            lanes = _flat(layout)
+            starts.setdefault(total, []).append((worst_distance(coarse, lanes), lanes))
+    while True:
+        near = sorted(starts.get(len(best) - 1, []), key=lambda s: s[0])[:TIGHT_STARTS]
+        moved = (_descend(lanes, width, height, radius)
+                 for worst, lanes in near if worst <= START_SLACK * radius)
+        fewer = next((lanes for lanes in moved if lanes is not None), None)
+        if fewer is None:
+            return tuple((float(n), float(d)) for n, d in best)
+        best = fewer
 
 
 def lane_path(lanes: np.ndarray, start: np.ndarray) -> list[int]:
