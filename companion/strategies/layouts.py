@@ -6,8 +6,8 @@ lane: a covering of a rectangle by equal disks. Three pieces:
 
 * :func:`covering_layout`: the staggered (hexagon-like) layouts, searched exhaustively (rows in
   depth; lanes per row alternating between two counts; rows and lanes centred in their share
-  of the section or spread to its edges); the fewest lanes whose worst point, on a fine
-  lattice of the section, is within ``r`` (ties: the smaller worst distance).
+  of the section or spread to its edges); the fewest lanes whose worst point
+  (:func:`exact_worst`) is within ``r`` (ties: the smaller worst distance).
 * :func:`tight_layout`: fewer lanes than that, placed freely. The staggered layouts with one
   lane fewer that come nearest to covering are moved by a smooth minimax descent (the largest
   distance from a lattice point to its nearest lane, both maxima softened by log-sum-exp at
@@ -31,7 +31,7 @@ import numpy as np
 __all__ = ["covering_layout", "tight_layout", "lane_path", "exact_worst", "worst_distance"]
 
 LATTICE = 81
-"""Points per side of the section lattice a layout's worst distance is measured on."""
+"""Points per side of the section lattice the descent weighs (coarser ones prune starts)."""
 
 TIGHT_STARTS = 3
 """Staggered layouts of each lane count that :func:`tight_layout` tries to move into a cover."""
@@ -134,7 +134,6 @@ def covering_layout(width: float, height: float,
     if not (width > 0 and height > 0 and radius > 0):
         raise ValueError("the section and the radius must be > 0 m")
     coarse = _lattice(width, height, LATTICE // 4 + 1)  # a lower bound, to prune
-    fine = _lattice(width, height, LATTICE)
     best: tuple[int, float, tuple] | None = None
     for total, layout in _staggered(width, height, radius):
         if best is not None and total > best[0]:
@@ -142,7 +141,7 @@ def covering_layout(width: float, height: float,
         lanes = _flat(layout)
         if worst_distance(coarse, lanes) > radius:
             continue
-        worst = worst_distance(fine, lanes)
+        worst = exact_worst(lanes, width, height)
         if worst <= radius and (best is None or worst < best[1]):
             best = (total, worst, layout)
     assert best is not None  # one lane per radius in both directions always covers
