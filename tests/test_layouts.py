@@ -20,10 +20,10 @@ def _staggered_count(width: float, height: float, r: float) -> int:
     return sum(len(row) for row in covering_layout(width, height, r))
 
 
-@pytest.mark.parametrize(("width", "height", "saved"), [(800.0, 800.0, 2), (300.0, 300.0, 1),
+@pytest.mark.parametrize(("width", "height", "saved"), [(800.0, 800.0, 3), (300.0, 300.0, 1),
                                                         (200.0, 200.0, 0), (200.0, 40.0, 0)])
 def test_the_tight_layout_covers_the_section_with_fewer_lanes_where_it_can(width, height, saved):
-    """800 m: 30 lanes within 100 m where the staggered layouts need 32; a 200 m square: 3 disks
+    """800 m: 30 lanes within 100 m where the staggered layouts need 33; a 200 m square: 3 disks
     of 100 m cannot cover it (3 equal disks cover a square of side s at radius 0.504 s at
     best), so the staggered 4 stay."""
     r = 100.0
