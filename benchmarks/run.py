@@ -148,7 +148,10 @@ TABLE3_VARIANTS = [
      {"sonar": {"sample_spacing": 100.0}}, ()),
     ("`coverage`", "coverage", {}, ()),
     ("`lawnmower` (36 lanes)", "lawnmower", {}, ("`lawnmower`",)),
-    ("`hexlanes` (33 staggered lanes: the strongest lane baseline)", "hexlanes", {}, ()),
+    ("`hexlanes` (33 staggered lanes)", "hexlanes", {},
+     ("`hexlanes` (33 staggered lanes: the strongest lane baseline)",)),
+    ("`tightlanes` (the tour's 30 lanes end to end: the strongest lane baseline)", "tightlanes",
+     {}, ()),
     ("`tour` (default: 30 freely placed lanes flown as the maps say)", "tour", {}, ()),
 ]
 
@@ -343,7 +346,7 @@ STRESS = [
     ("Table 3, true pd 0.7 (believed 0.9)", "paper_table3.world.toml", 15,
      {"sonar": {"pd": 0.7}}),
 ]
-STRESS_STRATEGIES = ("tour", "hexlanes", "lawnmower", "paper")
+STRESS_STRATEGIES = ("tour", "tightlanes", "hexlanes", "lawnmower", "paper")
 
 
 def stress(trials: int, workers: int) -> tuple[str, dict]:
@@ -410,6 +413,7 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
     raw, rows = {}, []
     for label, strategy, told in (("`tour`, told the prior", "tour", True),
                                   ("`tour`, not told", "tour", False),
+                                  ("`tightlanes`", "tightlanes", False),
                                   ("`hexlanes`", "hexlanes", False),
                                   ("`paper`", "paper", False)):
         recs = _run_many([(s, strategy, told) for s in range(trials)], workers, _prior_job)
@@ -419,7 +423,7 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         done = [r["steps_to_all"] for r in recs if r["steps_to_all"] is not None]
         rows.append((label, statistics.fmean(per_target), missed,
                      statistics.fmean(done) if done else None, len(done), len(recs)))
-    lanes = next(r[1] for r in rows if r[0] == "`hexlanes`")
+    lanes = min(r[1] for r in rows if r[0] in ("`tightlanes`", "`hexlanes`"))  # the better lanes
     table = [f"| {label} | {mean:,.0f} | {lanes / mean:.2f}x | {missed} | "
              f"{'-' if to_all is None else f'{to_all:,.0f}'} | {n}/{total} |"
              for label, mean, missed, to_all, n, total in rows]
@@ -430,7 +434,8 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         "volume. 'Told the prior': the mission carries `[[prior]]` with that box at weight 16 "
         "((0.8 / 0.2) / (0.2 / 0.8)); the others fly the same worlds without it. 'Per-target "
         "step': the mean step at which a target was confirmed, over every target found; "
-        "'better' is the lanes' mean over this row's.",
+        "'better' is the better lane pattern's mean (of `tightlanes` and `hexlanes`) over this "
+        "row's.",
         "",
         "| strategy | per-target step (mean) | better than the lanes | targets missed | "
         "steps to all (mean) | all found |",

@@ -52,7 +52,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="serial baud rate for a device given without one (default 115200)")
     p.add_argument("--strategy", choices=sorted(STRATEGIES), default=DEFAULT_STRATEGY,
                    help="tour (default: the covering lanes flown as the maps say), paper (the "
-                        "paper's gain function), hexlanes, lawnmower or coverage (section 7.2)")
+                        "paper's gain function), hexlanes, tightlanes, lawnmower or coverage (section 7.2)")
     p.add_argument("--lockstep", action="store_true",
                    help="answer every step of a --lockstep software vehicle")
     p.add_argument("--tlog", type=Path, metavar="OUT", help="write every message sent and received")

@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial i uses seed+i")
     b.add_argument("--strategy", choices=sorted(STRATEGIES), default=DEFAULT_STRATEGY,
                    help="tour (default: the covering lanes flown as the maps say), paper (the "
-                        "paper's gain function), hexlanes, lawnmower or coverage (section 7.2)")
+                        "paper's gain function), hexlanes, tightlanes, lawnmower or coverage (section 7.2)")
     b.add_argument("--no-attraction", action="store_true", help="attraction sources off (7.3 exp. 2)")
     b.add_argument("--no-revisit", action="store_true", help="revisit pheromone off")
     b.add_argument("--max-steps", type=positive_int, help="give up after this many steps")

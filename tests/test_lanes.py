@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.config import MissionConfig
-from companion.strategies import HexLaneSearch, LawnmowerSearch, TourSearch
+from companion.strategies import HexLaneSearch, LawnmowerSearch, TightLaneSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
     ENDGAME_VISITS,
@@ -137,3 +137,13 @@ def test_a_scan_marks_exactly_the_feet_within_its_reach(reach):
         seen |= np.linalg.norm(t.feet - p, axis=1) <= reach
         np.testing.assert_array_equal(t.foot_seen, seen)
     assert seen.any() and not seen.all()
+
+
+def test_the_tight_lanes_fly_the_tours_lanes_end_to_end_in_its_order():
+    cfg = _small()
+    tight, tour = TightLaneSearch(cfg), TourSearch(cfg)
+    ends = tight.waypoints
+    assert len(ends) == 2 * len(tour.axes)
+    for i, (a, b) in enumerate(zip(ends[0::2], ends[1::2], strict=True)):
+        assert [a[0], a[2]] == [b[0], b[2]] == tour.axes[i].tolist()
+        assert (a[1] < b[1]) == (i % 2 == 0)  # each lane the other way

@@ -2,7 +2,7 @@
 lanes and the map-driven tour over them."""
 
 from companion.strategies.base import Mode, Searcher, StepInput, StepOutput
-from companion.strategies.lanes import HexLaneSearch, TourSearch
+from companion.strategies.lanes import HexLaneSearch, TightLaneSearch, TourSearch
 from companion.strategies.paper import PaperSearch
 from companion.strategies.patterns import CoverageSearch, LawnmowerSearch
 
@@ -11,6 +11,7 @@ STRATEGIES: dict[str, type[Searcher]] = {
     "coverage": CoverageSearch,
     "lawnmower": LawnmowerSearch,
     "hexlanes": HexLaneSearch,
+    "tightlanes": TightLaneSearch,
     "tour": TourSearch,
 }
 
@@ -19,4 +20,4 @@ DEFAULT_STRATEGY = "tour"
 (see the README); ``paper`` is the paper's method, by name."""
 
 __all__ = ["DEFAULT_STRATEGY", "STRATEGIES", "Mode", "Searcher", "StepInput", "StepOutput", "PaperSearch",
-           "CoverageSearch", "LawnmowerSearch", "HexLaneSearch", "TourSearch"]
+           "CoverageSearch", "LawnmowerSearch", "HexLaneSearch", "TightLaneSearch", "TourSearch"]

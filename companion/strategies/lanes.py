@@ -10,7 +10,9 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
 
 * ``hexlanes`` (:class:`HexLaneSearch`): that layout flown as a fixed pattern,
   boustrophedon through rows from the start's depth, each lane end to end
-  (``LANE_END_MARGIN`` inside the east faces). The strongest lane baseline.
+  (``LANE_END_MARGIN`` inside the east faces).
+* ``tightlanes`` (:class:`TightLaneSearch`): the tour's lanes (below) flown the same way, in the
+  tour's order: a fixed pattern without the margin, the strongest lane baseline measured.
 * ``tour`` (:class:`TourSearch`): lanes placed freely at ``TOUR_FRACTION`` of the range
   (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
@@ -53,7 +55,8 @@ from companion.strategies.base import Searcher, StepInput, StepOutput
 from companion.strategies.layouts import covering_layout, lane_path, tight_layout
 from companion.strategies.patterns import WaypointSearch, layer_order
 
-__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch", "TourSearch"]
+__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch",
+           "TightLaneSearch", "TourSearch"]
 
 COVER_FRACTION = 0.95
 """The coverage radius as a fraction of the sonar range R (see the module docstring)."""
@@ -118,13 +121,18 @@ def lane_order(cfg: MissionConfig, grid) -> list[np.ndarray]:
             for lane in sorted(rows[r], key=lambda p: p[0], reverse=j % 2 == 1)]
 
 
-def hexlane_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
-    """Lane ends of the covering layout in :func:`lane_order`, each lane the other way."""
+def _end_to_end(lanes: list[np.ndarray], grid) -> list[np.ndarray]:
+    """Lane ends of ``lanes`` (NED points: north, 0, down) in order, each lane the other way."""
     east = _lane_ends(grid)
     pts: list[np.ndarray] = []
-    for i, lane in enumerate(lane_order(cfg, grid)):
+    for i, lane in enumerate(lanes):
         pts.extend(np.array([lane[0], e, lane[2]]) for e in (east[::-1] if i % 2 else east))
     return pts
+
+
+def hexlane_waypoints(cfg: MissionConfig, grid) -> list[np.ndarray]:
+    """Lane ends of the covering layout in :func:`lane_order`, each lane the other way."""
+    return _end_to_end(lane_order(cfg, grid), grid)
 
 
 class HexLaneSearch(WaypointSearch):
@@ -135,6 +143,17 @@ class HexLaneSearch(WaypointSearch):
 
     def pattern(self) -> list[np.ndarray]:
         return hexlane_waypoints(self.cfg, self.grid)
+
+
+class TightLaneSearch(WaypointSearch):
+    """The tour's lanes (:func:`tour_lanes`) flown end to end as a fixed pattern."""
+
+    name = "tightlanes"
+    rejoin_track = True
+
+    def pattern(self) -> list[np.ndarray]:
+        return _end_to_end([np.array([n, 0.0, d]) for n, d in tour_lanes(self.cfg, self.grid)],
+                           self.grid)
 
 
 class TourSearch(Searcher):
