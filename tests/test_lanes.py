@@ -126,13 +126,15 @@ def test_the_end_game_goes_for_unseen_points_until_a_scan_has_seen_them():
 def test_a_scan_marks_exactly_the_feet_within_its_reach(reach):
     """The feet are looked up by bucket (a step's cost follows the scan, not the faces): the
     marks are those of checking every foot, for reaches within and beyond a bucket's side."""
-    t = TourSearch(MissionConfig())
+    cfg = MissionConfig()  # a 600 m cube: six buckets a side, and a quicker layout
+    t = TourSearch(dataclasses.replace(cfg, area=dataclasses.replace(cfg.area,
+                                                                    size=(600.0, 600.0, 600.0))))
     rng = np.random.default_rng(3)
-    near_a_face = rng.uniform(0.0, 800.0, (60, 3))  # one axis within the reach of a face
+    near_a_face = rng.uniform(0.0, 600.0, (60, 3))  # one axis within the reach of a face
     axis, depth = rng.integers(0, 3, 60), rng.uniform(-5.0, reach, 60)
-    near_a_face[np.arange(60), axis] = np.where(rng.random(60) < 0.5, depth, 800.0 - depth)
+    near_a_face[np.arange(60), axis] = np.where(rng.random(60) < 0.5, depth, 600.0 - depth)
     seen = np.zeros(len(t.feet), dtype=bool)
-    for p in [*near_a_face, np.array([400.0, 400.0, 400.0]), np.array([0.0, 0.0, 0.0])]:
+    for p in [*near_a_face, np.array([300.0, 300.0, 300.0]), np.array([0.0, 0.0, 0.0])]:
         t._see_feet(p, reach)
         seen |= np.linalg.norm(t.feet - p, axis=1) <= reach
         np.testing.assert_array_equal(t.foot_seen, seen)

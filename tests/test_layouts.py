@@ -50,8 +50,8 @@ def test_the_exact_worst_distance_is_a_cells_farthest_corner():
 
 def test_a_tight_layout_is_memoised_and_the_same_every_time():
     a = tight_layout(300.0, 300.0, 100.0)
-    tight_layout.cache_clear()
-    assert tight_layout(300.0, 300.0, 100.0) == a
+    assert tight_layout(300.0, 300.0, 100.0) is a
+    assert tight_layout.__wrapped__(300.0, 300.0, 100.0) == a  # worked out afresh: the same
 
 
 def test_a_bad_section_is_refused():
