@@ -81,7 +81,7 @@ def test_batch_cli_writes_json_per_trial(tmp_path):
     out = tmp_path / "r.json"
     p = _batch("--mission", "missions/paper_7_1.mission.toml", "--world",
              "missions/paper_7_1.world.toml", "--trials", "2", "--seed", "5", "--max-steps", "400",
-             "--json", str(out), "--no-revisit")
+             "--json", str(out), "--no-revisit", "--strategy", "paper")
     assert p.returncode == 0, p.stderr
     assert "steps_to_all" in p.stdout and "all found in 0/2 trials" in p.stdout
     header, trials, summaries = read_results(out)
