@@ -2,7 +2,8 @@
 
 A sonar of range R flown along a straight line sees a tube of radius R around it, so lanes
 cover the area when every point of the section lies within a coverage radius ``r`` of some
-lane: a covering of a rectangle by equal disks. Three pieces:
+lane: a covering of a rectangle by equal disks. How far the worst point is, :func:`exact_worst`
+finds exactly (a lattice reads it metres short). Three layouts and orders:
 
 * :func:`covering_layout`: the staggered (hexagon-like) layouts, searched exhaustively (rows in
   depth; lanes per row alternating between two counts; rows and lanes centred in their share
@@ -40,8 +41,9 @@ START_SLACK = 1.1
 """A staggered layout whose worst point is farther than this times the radius (on a coarse
 lattice) is not tried as a start: a descent moves lanes a few metres, not tens."""
 
-#: (temperature as a fraction of r**2, L-BFGS-B iterations) of the descent's stages, hot to cold
-_STAGES = tuple((t, 300) for t in (0.055, 0.017, 0.0055, 0.0017, 0.00055, 0.00017))
+#: the descent's stages, hot to cold: the softening temperature as a fraction of r**2
+_STAGES = (0.055, 0.017, 0.0055, 0.0017, 0.00055, 0.00017)
+_ITERATIONS = 300  # L-BFGS-B iterations a stage at most
 
 
 def _spread(count: int, size: float, edge: float | None) -> list[float]:
@@ -177,9 +179,9 @@ def _descend(lanes: np.ndarray, width: float, height: float,
     # a nudge (1 % of r, fixed seed) off the staggered symmetry, where the gradient is balanced
     x = (lanes + np.random.default_rng(0).normal(0.0, 0.01 * radius, lanes.shape)).ravel()
     bounds = [(0.0, width), (0.0, height)] * len(lanes)
-    for fraction, iterations in _STAGES:
+    for fraction in _STAGES:
         x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2), jac=True,
-                     method="L-BFGS-B", bounds=bounds, options={"maxiter": iterations}).x
+                     method="L-BFGS-B", bounds=bounds, options={"maxiter": _ITERATIONS}).x
         if exact_worst(x.reshape(-1, 2), width, height) <= radius:
             return x.reshape(-1, 2)
     return None
@@ -219,17 +221,17 @@ def lane_path(lanes: np.ndarray, start: np.ndarray) -> list[int]:
         path.append(min(left, key=lambda j: (d[path[-1], j], j)))
         left.remove(path[-1])
 
-    def gap(i: int, j: int) -> float:  # the leg from path[i] to path[j], none past the end
-        return float(d[path[i], path[j]]) if j < n else 0.0
+    def leg(a: int, b: int | None) -> float:  # lane a to lane b; nothing past the path's end
+        return 0.0 if b is None else float(d[a, b])
 
     improved = True
     while improved:
         improved = False
         for i in range(1, n - 1):
             for j in range(i + 1, n):
-                old = gap(i - 1, i) + gap(j, j + 1)
-                new = float(d[path[i - 1], path[j]]) + (float(d[path[i], path[j + 1]])
-                                                          if j + 1 < n else 0.0)
+                after = path[j + 1] if j + 1 < n else None
+                old = leg(path[i - 1], path[i]) + leg(path[j], after)
+                new = leg(path[i - 1], path[j]) + leg(path[i], after)
                 if new < old - 1e-9:
                     path[i:j + 1] = path[i:j + 1][::-1]
                     improved = True
