@@ -77,11 +77,11 @@ its outer-layer points is unseen)."""
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
 segments let the tour turn as soon as the rest of a lane is seen. Measured when the tour flew
-the 33 staggered lanes: mean steps to all 15 on Table 3, seeds 10-49, with the outer-layer rule on lattice points alone (the benchmark's Table 3
-trials with this constant changed; no shipped command sweeps it): 0.18 R 13,447, 0.2 R
-13,469, 0.22 R 13,642, 0.3 R 13,684; one-cell segments without the rule (the tour before it)
-13,771. With the faces' feet (:class:`TourSearch`) 0.2 R gives 13,809: the lattice alone lost
-a target 0.9 m from a face in 1 of 100 trials."""
+the 33 staggered lanes: mean steps to all 15 on Table 3, seeds 10-49, with the outer-layer rule
+on lattice points alone (the benchmark's Table 3 trials with this constant changed; no shipped
+command sweeps it): 0.18 R 13,447, 0.2 R 13,469, 0.22 R 13,642, 0.3 R 13,684; one-cell segments
+without the rule (the tour before it) 13,771. With the faces' feet (:class:`TourSearch`) 0.2 R
+gives 13,809: the lattice alone lost a target 0.9 m from a face in 1 of 100 trials."""
 
 _SWEEP_CANDIDATES = 512  # unseen points weighed as the end game's next goal, at most
 
