@@ -41,6 +41,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -55,6 +56,7 @@ from benchmarks import campaign, kernels, lockstep, pose_filter, resume, soak  #
 from companion.mission import load_mission  # noqa: E402
 from companion.prior import PriorRegion  # noqa: E402
 from companion.strategies import STRATEGIES  # noqa: E402
+from companion.strategies.layouts import tight_layout  # noqa: E402
 from harness.cli import _quantile, summarise  # noqa: E402
 from harness.runner import TrialResult, run_mission, run_trial  # noqa: E402
 from sim_vehicle.truth import check_truth_tables  # noqa: E402
@@ -518,9 +520,17 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
     """
     cfg = _cfg(mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
-    t0 = time.perf_counter()
-    searcher = STRATEGIES[strategy](cfg)
-    built = time.perf_counter() - t0
+    built = []
+    with tempfile.TemporaryDirectory() as empty:
+        os.environ["COMPANION_CACHE_DIR"] = empty
+        try:
+            for _ in range(2):  # a first process on this machine, then a later one
+                tight_layout.cache_clear()
+                t0 = time.perf_counter()
+                searcher = STRATEGIES[strategy](cfg)
+                built.append(time.perf_counter() - t0)
+        finally:
+            del os.environ["COMPANION_CACHE_DIR"]
     run_mission(STRATEGIES[strategy](cfg), cfg, world, seed=7, max_steps=300)
     t0, c0 = time.perf_counter(), time.process_time()
     rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
@@ -528,7 +538,8 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
     core_ms = np.array(rec.core_seconds) * 1e3
     return {
         "cells": searcher.grid.n_cells,
-        "build_s": built,
+        "build_s": built[0],
+        "build_cached_s": built[1],
         "steps": rec.steps,
         "core_p50_ms": float(np.percentile(core_ms, 50)),
         "core_p99_ms": float(np.percentile(core_ms, 99)),
@@ -546,18 +557,20 @@ def speed(steps: int) -> tuple[str, dict]:
            for strategy in ("paper", "tour")
            for cells, mission, n in (("100 m", "paper_7_1.mission.toml", steps),
                                      ("10 m", "fine_10m.mission.toml", max(steps // 10, 300)))}
-    lines = ["| cells, strategy | grid cells | searcher built (s) | steps timed | runner steps/s "
-             "(sonar + core + kinematics): wall / CPU | core p50 (ms) | core p99 (ms) | "
-             "core max (ms) |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| cells, strategy | grid cells | searcher built (s): first / cached | steps timed | "
+             "runner steps/s (sonar + core + kinematics): wall / CPU | core p50 (ms) | "
+             "core p99 (ms) | core max (ms) |", "|---|---|---|---|---|---|---|---|"]
     for k, v in raw.items():
-        lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} | {v['steps']} | "
+        lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} / {v['build_cached_s']:.2f} | "
+                     f"{v['steps']} | "
                      f"{v['steps_per_s']:,.0f} / {v['steps_per_cpu_s']:,.0f} | "
                      f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
         f"One core, section 7.1 world (seed 7), kernels: {backend()}. 'searcher built': "
         "the strategy's set-up before the first step (the tour's lane layout, a numerical "
-        "descent memoised per process, so the 10 m row, the same section, reuses the 100 m "
-        "row's; and its segment map: every sample point's lane and segment). 'core' = map "
+        "descent, and its segment map: every sample point's lane and segment), first with an "
+        "empty disk cache (the first mission over this section on a machine), then with the "
+        "layout the first kept there (every later process). 'core' = map "
         "update + suspects + decision + planning for one step (`Searcher.step`); runner = the "
         "whole in-process mission (mission executive, "
         "simulated sonar, autopilot and kinematics), after a 300-step flight that is not timed "

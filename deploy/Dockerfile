@@ -25,6 +25,8 @@ RUN useradd --system --create-home --uid 1000 --groups dialout auv \
 USER auv
 WORKDIR /var/lib/auv-companion
 VOLUME /var/lib/auv-companion
+# results worked out once and kept (a large area's lane layout), on the volume
+ENV COMPANION_CACHE_DIR=/var/lib/auv-companion/cache
 
 ENTRYPOINT ["auv-companion"]
 # the default command: the mission in the state folder, from BlueOS's MAVLink router over UDP,

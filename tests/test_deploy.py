@@ -190,3 +190,13 @@ def test_license_is_an_spdx_string_with_its_file():
     assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
     assert any(r.startswith("setuptools>=77") for r in PYPROJECT["build-system"]["requires"])
+
+
+def test_the_cache_is_kept_where_the_service_and_the_image_may_write():
+    """A home the unit protects, or a container's own layer, would lose the lane layout kept
+    there (seconds of work at every start for a large area)."""
+    service = _unit()["Service"]
+    assert service["Environment"] == f"COMPANION_CACHE_DIR=/var/cache/{service['CacheDirectory']}"
+    ins = dict(_instructions())
+    volume, (name, value) = ins["VOLUME"], ins["ENV"].split("=", 1)
+    assert name == "COMPANION_CACHE_DIR" and value.startswith(volume + "/")

@@ -10,6 +10,7 @@ import pytest
 from companion.strategies.layouts import (
     covering_layout,
     exact_worst,
+    fresh_tight_layout,
     lane_path,
     tight_layout,
     worst_distance,
@@ -51,7 +52,7 @@ def test_the_exact_worst_distance_is_a_cells_farthest_corner():
 def test_a_tight_layout_is_memoised_and_the_same_every_time():
     a = tight_layout(300.0, 300.0, 100.0)
     assert tight_layout(300.0, 300.0, 100.0) is a
-    assert tight_layout.__wrapped__(300.0, 300.0, 100.0) == a  # worked out afresh: the same
+    assert fresh_tight_layout(300.0, 300.0, 100.0) == a  # worked out afresh: the same
 
 
 def test_a_bad_section_is_refused():

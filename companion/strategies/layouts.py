@@ -19,17 +19,24 @@ finds exactly (a lattice reads it metres short). Three layouts and orders:
 * :func:`lane_path`: an order to fly a layout's lanes in: nearest neighbour from the start,
   shortened by 2-opt moves (an open path).
 
-All are pure functions of the section and the radius, deterministic, and memoised.
+All are pure functions of the section and the radius, deterministic, and memoised; a tight
+layout is also kept on disk (:mod:`companion.disk_cache`: seconds of descent for a large area,
+paid once per machine rather than once per process), and one read from there is used only if
+it still covers the section within the radius.
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["covering_layout", "tight_layout", "lane_path", "exact_worst", "worst_distance"]
+from companion.disk_cache import remembered
+
+__all__ = ["covering_layout", "tight_layout", "fresh_tight_layout", "lane_path", "exact_worst",
+           "worst_distance"]
 
 LATTICE = 81
 """Points per side of the section lattice the descent weighs (coarser ones prune starts)."""
@@ -192,7 +199,24 @@ def tight_layout(width: float, height: float, radius: float) -> tuple[tuple[floa
     """Lanes (north, down offsets in m) covering the section within ``radius`` (exactly,
     :func:`exact_worst`): the fewest that a descent from one of the :data:`TIGHT_STARTS` nearest
     staggered layouts of each count reaches, counting down from :func:`covering_layout`'s; its
-    lanes when no fewer cover."""
+    lanes when no fewer cover. Read from the disk cache when a file there still covers."""
+    if not (width > 0 and height > 0 and radius > 0):
+        raise ValueError("the section and the radius must be > 0 m")
+
+    def covers(lanes: list) -> bool:
+        xy = np.array(lanes, dtype=float)
+        return (xy.ndim == 2 and xy.shape[1] == 2 and len(xy) > 0 and bool(np.isfinite(xy).all())
+                and bool(((xy >= 0) & (xy <= [width, height])).all())
+                and exact_worst(xy, width, height) <= radius)
+
+    lanes = remembered("layouts", Path(__file__), (width, height, radius),
+                       lambda: [list(p) for p in fresh_tight_layout(width, height, radius)], covers)
+    return tuple((float(n), float(d)) for n, d in lanes)
+
+
+def fresh_tight_layout(width: float, height: float,
+                       radius: float) -> tuple[tuple[float, float], ...]:
+    """:func:`tight_layout` worked out afresh (neither memo nor disk cache)."""
     best = _flat(covering_layout(width, height, radius))
     coarse = _lattice(width, height, LATTICE // 2 + 1)
     starts: dict[int, list[tuple[float, np.ndarray]]] = {}

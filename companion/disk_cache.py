@@ -1,0 +1,61 @@
+"""Results of slow pure functions kept on disk, so that a process does not work them out again.
+
+A mission's lane layout (:func:`~companion.strategies.layouts.tight_layout`) takes seconds for
+a large area; every companion process flying the same area would pay them. :func:`remembered`
+keeps such a result as a JSON file named by a hash of the function's source and its
+arguments, so a change to the code that computes it is never answered from an older result.
+
+The directory is ``$COMPANION_CACHE_DIR``, else ``$XDG_CACHE_HOME/companion``, else
+``~/.cache/companion`` (the XDG base-directory convention). The cache only saves time: a file
+that cannot be read, does not parse or fails the caller's check is worked out afresh and
+rewritten; a directory that cannot be written leaves the result unkept. Files are written
+whole (a temporary file renamed into place), so processes sharing the directory never read
+half a file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["cache_dir", "remembered"]
+
+
+def cache_dir() -> Path:
+    """The cache directory (see the module docstring); not created here."""
+    if explicit := os.environ.get("COMPANION_CACHE_DIR"):
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "companion"
+
+
+def remembered(kind: str, source: Path, args: tuple, compute: Callable[[], Any],
+               valid: Callable[[Any], bool]) -> Any:
+    """``compute()``'s JSON-able result for ``args``, read from the cache when a file there
+    holds one that ``valid`` accepts, else computed and kept. The file is named by ``kind``
+    and a hash of ``source``'s bytes (the module that computes it) and ``repr(args)``."""
+    digest = hashlib.sha256(source.read_bytes() + repr(args).encode()).hexdigest()[:32]
+    path = cache_dir() / kind / f"{digest}.json"
+    try:
+        value = json.loads(path.read_text())
+        if valid(value):
+            return value
+    except (OSError, ValueError, TypeError, KeyError, IndexError):
+        pass  # missing, unreadable or malformed: work it out again
+    value = compute()
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(value, f)
+        os.replace(tmp, path)
+    except OSError:  # a read-only or full disk: the result is simply not kept
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+    return value

@@ -1,0 +1,23 @@
+"""One disk cache for the whole test run (every worker and every process the tests start), in a
+fresh directory: the run neither reads nor fills the user's own cache."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+_OWN = "_COMPANION_TEST_CACHE"
+
+
+def pytest_configure(config) -> None:
+    # the controller (xdist's workers, started later, inherit the environment)
+    if not hasattr(config, "workerinput") and "COMPANION_CACHE_DIR" not in os.environ:
+        os.environ["COMPANION_CACHE_DIR"] = os.environ[_OWN] = tempfile.mkdtemp(
+            prefix="companion-cache-")
+
+
+def pytest_unconfigure(config) -> None:
+    if not hasattr(config, "workerinput") and (own := os.environ.pop(_OWN, None)):
+        shutil.rmtree(own, ignore_errors=True)
+        os.environ.pop("COMPANION_CACHE_DIR", None)
