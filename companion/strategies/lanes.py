@@ -16,8 +16,9 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
 * ``tour`` (:class:`TourSearch`): lanes placed freely at ``TOUR_FRACTION`` of the range
   (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
-  (:func:`~companion.strategies.layouts.lane_path`), cut into segments of
-  ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
+  (:func:`~companion.strategies.layouts.lane_path`), ending ``TOUR_END_FRACTION`` of the range
+  inside the east faces, cut into segments of ``SEGMENT_FRACTION`` of the sonar range, flown
+  as the maps say. Each sample
   point of the status map (section 3.5) belongs to the segment whose lane is
   nearest and whose east extent holds it; a segment is done once it has been
   flown, or once ``DONE_FRACTION`` of its points have been seen by any scan (a
@@ -55,7 +56,7 @@ from companion.strategies.base import Searcher, StepInput, StepOutput
 from companion.strategies.layouts import covering_layout, lane_path, tight_layout
 from companion.strategies.patterns import WaypointSearch, layer_order
 
-__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch",
+__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "TOUR_END_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch",
            "TightLaneSearch", "TourSearch"]
 
 COVER_FRACTION = 0.95
@@ -68,7 +69,18 @@ edge is seen from few scan positions and a miss there stays a miss); the tour's 
 back for what its maps have not seen, so its lanes may lie as far apart as the sonar reaches."""
 
 LANE_END_MARGIN = 20.0
-"""m: lanes end this far inside the east faces (the sonar sees the rest)."""
+"""m: the fixed patterns' lanes end this far inside the east faces (the sonar sees the rest)."""
+
+TOUR_END_FRACTION = 0.4
+"""The tour's lanes end this fraction of the sonar range R inside the east faces (40 m for
+R = 100 m; the vehicle turns once within the goal radius of a lane's end, 25 m earlier). From
+there the sonar reaches the face within about 0.76 R of the lane; the rest of the face lies
+between neighbouring lanes, which the crossing from one lane's end to the next flies past, and
+what that misses is the end game's. Measured (Table 3, mean steps to all 15; the benchmark's
+Table 3 trials with this constant changed, no shipped command sweeps it), seeds 0-39: 0.2 R
+(the fixed patterns' margin) 13,199, max 14,347; 0.35 R 12,812, max 13,952; 0.4 R 12,784,
+max 13,933; 0.45 R 12,622, max 15,784; 0.5 R 12,680, max 16,093 (the end game's trips back
+grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731."""
 
 DONE_FRACTION = 0.9
 """A tour segment is done once this fraction of its sample points has been seen (and none of
@@ -96,9 +108,9 @@ def lane_rows(cfg: MissionConfig, grid) -> list[list[np.ndarray]]:
     return [[np.array([lo[0] + n, 0.0, lo[2] + d]) for n, d in row] for row in layout]
 
 
-def _lane_ends(grid) -> tuple[float, float]:
+def _lane_ends(grid, margin: float = LANE_END_MARGIN) -> tuple[float, float]:
     lo, hi = float(grid.lo[1]), float(grid.hi[1])
-    margin = min(LANE_END_MARGIN, (hi - lo) / 2)
+    margin = min(margin, (hi - lo) / 2)
     return lo + margin, hi - margin
 
 
@@ -165,7 +177,7 @@ class TourSearch(Searcher):
     def __init__(self, cfg: MissionConfig) -> None:
         super().__init__(cfg)
         self.axes = tour_lanes(cfg, self.grid)  # north, down
-        e0, e1 = _lane_ends(self.grid)
+        e0, e1 = _lane_ends(self.grid, TOUR_END_FRACTION * cfg.sonar.range)
         self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
         self.bounds = np.linspace(e0, e1, self.n_seg + 1)
