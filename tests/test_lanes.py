@@ -150,7 +150,10 @@ def test_the_tight_lanes_fly_the_tours_lanes_end_to_end_in_its_order():
     for i, (a, b) in enumerate(zip(ends[0::2], ends[1::2], strict=True)):
         assert [a[0], a[2]] == [b[0], b[2]] == tour.axes[i].tolist()
         assert (a[1] < b[1]) == (i % 2 == 0)  # each lane the other way
-    # the pattern flies its lanes to LANE_END_MARGIN from the faces; the tour turns earlier
+    # the pattern flies its lanes to LANE_END_MARGIN from the faces, and so does a tour that
+    # must see everything before it ends; one that knows how many targets to find turns earlier
     assert {a[1] for a in ends} == {LANE_END_MARGIN, 200.0 - LANE_END_MARGIN}
-    r = cfg.sonar.range
-    assert tour.bounds[[0, -1]].tolist() == [TOUR_END_FRACTION * r, 200.0 - TOUR_END_FRACTION * r]
+    assert tour.bounds[[0, -1]].tolist() == [LANE_END_MARGIN, 200.0 - LANE_END_MARGIN]
+    counted = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, expected_targets=3))
+    margin = TOUR_END_FRACTION * cfg.sonar.range
+    assert TourSearch(counted).bounds[[0, -1]].tolist() == [margin, 200.0 - margin]

@@ -17,8 +17,8 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
   (:func:`~companion.strategies.layouts.lane_path`), ending ``TOUR_END_FRACTION`` of the range
-  inside the east faces, cut into segments of ``SEGMENT_FRACTION`` of the sonar range, flown
-  as the maps say. Each sample
+  inside the east faces when the number of targets is known (else as the patterns' lanes),
+  cut into segments of ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
   point of the status map (section 3.5) belongs to the segment whose lane is
   nearest and whose east extent holds it; a segment is done once it has been
   flown, or once ``DONE_FRACTION`` of its points have been seen by any scan (a
@@ -80,7 +80,12 @@ what that misses is the end game's. Measured (Table 3, mean steps to all 15; the
 Table 3 trials with this constant changed, no shipped command sweeps it), seeds 0-39: 0.2 R
 (the fixed patterns' margin) 13,199, max 14,347; 0.35 R 12,812, max 13,952; 0.4 R 12,784,
 max 13,933; 0.45 R 12,622, max 15,784; 0.5 R 12,680, max 16,093 (the end game's trips back
-grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731."""
+grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731. Only with
+a known number of targets (``[mission] expected_targets``), which ends the mission once they
+are found: a mission that must see everything before it ends flies the last of each face in
+any case, and flies it cheapest in passing, at :data:`LANE_END_MARGIN` (the stress world with
+no targets at all: 13,218 steps at 20 m, 16,700 at 0.4 R, the end game going back for every
+sliver of the faces the lanes left)."""
 
 DONE_FRACTION = 0.9
 """A tour segment is done once this fraction of its sample points has been seen (and none of
@@ -177,7 +182,11 @@ class TourSearch(Searcher):
     def __init__(self, cfg: MissionConfig) -> None:
         super().__init__(cfg)
         self.axes = tour_lanes(cfg, self.grid)  # north, down
-        e0, e1 = _lane_ends(self.grid, TOUR_END_FRACTION * cfg.sonar.range)
+        # a known number of targets ends the mission once they are found: the last of a face
+        # is left to the crossings and the end game; else the search must see it all anyway
+        margin = TOUR_END_FRACTION * cfg.sonar.range if cfg.mission.expected_targets else \
+            LANE_END_MARGIN
+        e0, e1 = _lane_ends(self.grid, margin)
         self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
         self.bounds = np.linspace(e0, e1, self.n_seg + 1)
