@@ -154,7 +154,8 @@ TABLE3_VARIANTS = [
      ("`hexlanes` (33 staggered lanes: the strongest lane baseline)",)),
     ("`tightlanes` (the tour's 30 lanes end to end: the strongest lane baseline)", "tightlanes",
      {}, ()),
-    ("`tour` (default: 30 freely placed lanes flown as the maps say)", "tour", {}, ()),
+    ("`tour` (default: 30 freely placed lanes flown as the maps say, ending 0.4 R inside the "
+     "faces)", "tour", {}, ()),
 ]
 
 
