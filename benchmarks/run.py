@@ -46,6 +46,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -522,16 +523,13 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
     cfg = _cfg(mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     built = []
-    with tempfile.TemporaryDirectory() as empty:
-        os.environ["COMPANION_CACHE_DIR"] = empty
-        try:
-            for _ in range(2):  # a first process on this machine, then a later one
-                tight_layout.cache_clear()
-                t0 = time.perf_counter()
-                searcher = STRATEGIES[strategy](cfg)
-                built.append(time.perf_counter() - t0)
-        finally:
-            del os.environ["COMPANION_CACHE_DIR"]
+    with tempfile.TemporaryDirectory() as empty, mock.patch.dict(os.environ,
+                                                                 COMPANION_CACHE_DIR=empty):
+        for _ in range(2):  # a first process on this machine, then a later one
+            tight_layout.cache_clear()
+            t0 = time.perf_counter()
+            searcher = STRATEGIES[strategy](cfg)
+            built.append(time.perf_counter() - t0)
     run_mission(STRATEGIES[strategy](cfg), cfg, world, seed=7, max_steps=300)
     t0, c0 = time.perf_counter(), time.process_time()
     rec, _ = run_mission(searcher, cfg, world, seed=7, max_steps=steps, timing=True)
