@@ -2,8 +2,9 @@
 
 A mission's lane layout (:func:`~companion.strategies.layouts.tight_layout`) takes seconds for
 a large area; every companion process flying the same area would pay them. :func:`remembered`
-keeps such a result as a JSON file named by a hash of the function's source and its
-arguments, so a change to the code that computes it is never answered from an older result.
+keeps such a result as a JSON file named by a hash of the function's source, the versions of
+the libraries it uses and its arguments, so a change to the code that computes it (an upgraded
+numerical library included) is never answered from an older result.
 
 The directory is ``$COMPANION_CACHE_DIR``, else ``$XDG_CACHE_HOME/companion``, else
 ``~/.cache/companion`` (the XDG base-directory convention). The cache only saves time: a file
@@ -20,6 +21,7 @@ import json
 import os
 import tempfile
 from collections.abc import Callable
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +36,14 @@ def cache_dir() -> Path:
     return Path(base) / "companion"
 
 
-def remembered(kind: str, source: Path, args: tuple, compute: Callable[[], Any],
-               valid: Callable[[Any], bool]) -> Any:
+def remembered(kind: str, source: Path, uses: tuple[str, ...], args: tuple,
+               compute: Callable[[], Any], valid: Callable[[Any], bool]) -> Any:
     """``compute()``'s JSON-able result for ``args``, read from the cache when a file there
     holds one that ``valid`` accepts, else computed and kept. The file is named by ``kind``
-    and a hash of ``source``'s bytes (the module that computes it) and ``repr(args)``."""
-    digest = hashlib.sha256(source.read_bytes() + repr(args).encode()).hexdigest()[:32]
+    and a hash of ``source``'s bytes (the module that computes it), the installed versions of
+    the distributions ``uses`` names and ``repr(args)``."""
+    key = (tuple(version(name) for name in uses), args)
+    digest = hashlib.sha256(source.read_bytes() + repr(key).encode()).hexdigest()[:32]
     path = cache_dir() / kind / f"{digest}.json"
     try:
         value = json.loads(path.read_text())

@@ -7,17 +7,17 @@ import os
 import shutil
 import tempfile
 
-_OWN = "_COMPANION_TEST_CACHE"
+_own: str | None = None  # the directory this run made (none when the caller gave one)
 
 
 def pytest_configure(config) -> None:
     # the controller (xdist's workers, started later, inherit the environment)
+    global _own
     if not hasattr(config, "workerinput") and "COMPANION_CACHE_DIR" not in os.environ:
-        os.environ["COMPANION_CACHE_DIR"] = os.environ[_OWN] = tempfile.mkdtemp(
-            prefix="companion-cache-")
+        os.environ["COMPANION_CACHE_DIR"] = _own = tempfile.mkdtemp(prefix="companion-cache-")
 
 
 def pytest_unconfigure(config) -> None:
-    if not hasattr(config, "workerinput") and (own := os.environ.pop(_OWN, None)):
-        shutil.rmtree(own, ignore_errors=True)
+    if _own is not None:
+        shutil.rmtree(_own, ignore_errors=True)
         os.environ.pop("COMPANION_CACHE_DIR", None)

@@ -52,6 +52,15 @@ def test_a_layout_is_kept_and_read_back(cache):
     assert len(list(cache.glob("*.json"))) == 2
 
 
+def test_another_library_version_is_another_file(cache, monkeypatch):
+    """A layout worked out with another numpy or scipy (the descent's numbers may differ) is
+    not read back."""
+    from_disk(*SECTION)
+    monkeypatch.setattr("companion.disk_cache.version", lambda name: "0.0-another")
+    from_disk(*SECTION)
+    assert len(list(cache.glob("*.json"))) == 2
+
+
 @pytest.mark.parametrize("text", ["{not json", "[]", "[[1, 2, 3]]", '{"lanes": 1}',
                                   "[[150.0, 150.0]]", "[[-10.0, 100.0], [150.0, 150.0]]",
                                   "[[NaN, 100.0]]"])

@@ -12,7 +12,8 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   boustrophedon through rows from the start's depth, each lane end to end
   (``LANE_END_MARGIN`` inside the east faces).
 * ``tightlanes`` (:class:`TightLaneSearch`): the tour's lanes (below) flown the same way, in the
-  tour's order: a fixed pattern without the margin, the strongest lane baseline measured.
+  tour's order: a fixed pattern on lanes placed at R, not 0.95 R, the strongest lane baseline
+  measured.
 * ``tour`` (:class:`TourSearch`): lanes placed freely at ``TOUR_FRACTION`` of the range
   (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
@@ -84,8 +85,8 @@ grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731. 
 a known number of targets (``[mission] expected_targets``), which ends the mission once they
 are found: a mission that must see everything before it ends flies the last of each face in
 any case, and flies it cheapest in passing, at :data:`LANE_END_MARGIN` (the stress world with
-no targets at all: 13,218 steps at 20 m, 16,700 at 0.4 R, the end game going back for every
-sliver of the faces the lanes left)."""
+no targets at all, ``--only stress``: 13,218 steps at 20 m, 16,700 at 0.4 R at commit f986bef,
+the end game going back for every sliver of the faces the lanes left)."""
 
 DONE_FRACTION = 0.9
 """A tour segment is done once this fraction of its sample points has been seen (and none of

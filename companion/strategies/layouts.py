@@ -209,7 +209,7 @@ def tight_layout(width: float, height: float, radius: float) -> tuple[tuple[floa
                 and bool(((xy >= 0) & (xy <= [width, height])).all())
                 and exact_worst(xy, width, height) <= radius)
 
-    lanes = remembered("layouts", Path(__file__), (width, height, radius),
+    lanes = remembered("layouts", Path(__file__), ("numpy", "scipy"), (width, height, radius),
                        lambda: [list(p) for p in fresh_tight_layout(width, height, radius)], covers)
     return tuple((float(n), float(d)) for n, d in lanes)
 
