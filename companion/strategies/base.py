@@ -148,6 +148,12 @@ class Searcher:
         """Where the search goes next (NED m); None when it has nowhere left to go."""
         raise NotImplementedError
 
+    def steer_point(self) -> np.ndarray:
+        """Where the planner steers on the way to the (set) goal: the goal itself (a strategy
+        whose goals are points along a longer straight line may steer at the line's far end)."""
+        assert self.goal is not None
+        return self.goal
+
     def goal_reached(self, position: np.ndarray) -> bool:
         """Reached: within :attr:`MissionConfig.goal_radius` of the goal (strategies may widen it)."""
         if self.goal is None:
@@ -195,7 +201,7 @@ class Searcher:
                     self.mode = Mode.DONE
                     events.append("search has nowhere left to go")
                     return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
-            target = self.goal
+            target = self.steer_point()
         # a vehicle reported just outside the area (noise, a drift) plans from the nearest
         # point inside it, which brings it back in
         nxt = self.planner.step(self.grid.clamp(pos), self.heading, target, self.obstacles)

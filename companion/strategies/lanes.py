@@ -27,7 +27,8 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   of its points in the area's outer layer is unseen: beyond the outer layer no
   other lane's scans reach, so a hole left there would stay a hole. At each
   decision the vehicle carries on along its lane while the next segment is not
-  done; otherwise it goes to the entry of the
+  done (steering at the far end of the run of not-done segments ahead, so that
+  it flies the lane straight); otherwise it goes to the entry of the
   run of not-done segments with the most probability left per metre
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
@@ -235,6 +236,8 @@ class TourSearch(Searcher):
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
         self.entering = False
+        #: along a lane, the far end of the run of not-done segments ahead (where to steer)
+        self.run_end: np.ndarray | None = None
         self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
 
     def _point(self, lane: int, boundary: int) -> np.ndarray:
@@ -323,15 +326,36 @@ class TourSearch(Searcher):
         unseen[self.outer[~self.foot_seen]] = True
         return unseen
 
+    def steer_point(self) -> np.ndarray:
+        """Along a lane, the far end of the run ahead: the vehicle flies the lane straight, as
+        a pattern does, not bending towards each segment end it decides at."""
+        return self.run_end if self.run_end is not None else super().steer_point()
+
     def goal_reached(self, position: np.ndarray) -> bool:
+        if self.run_end is not None and self.goal is not None and self.course is not None:
+            # a segment end passed along the lane is reached however far off the lane
+            # (within the goal radius) the vehicle passed it
+            off = position - self.goal
+            if self.course[2] * off[1] >= 0 and math.hypot(off[0], off[2]) <= self.cfg.goal_radius:
+                return True
         if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
             foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
             if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
                 return True
         return super().goal_reached(position)
 
+    def _along(self, lane: int, k: int, direction: int, done: np.ndarray) -> np.ndarray:
+        """Fly segment ``k`` of ``lane`` in ``direction``: its far end is the goal; the planner
+        steers at the far end of the run of not-done segments it begins."""
+        self.course, self.entering = (lane, k, direction), False
+        last = k
+        while 0 <= last + direction < self.n_seg and not done[lane, last + direction]:
+            last += direction
+        self.run_end = self._point(lane, last + (direction > 0))
+        return self._point(lane, k + (direction > 0))
+
     def next_goal(self, step: int, position: np.ndarray) -> np.ndarray | None:
-        self.seeking = None
+        self.seeking, self.run_end = None, None
         if self.course is not None and not self.entering and not self.detoured:
             lane, k, _ = self.course
             self.flown[lane * self.n_seg + k] = True
@@ -345,8 +369,7 @@ class TourSearch(Searcher):
             lane, k, direction = self.course
             nxt = k + direction
             if not detoured and 0 <= nxt < self.n_seg and not done[lane, nxt]:
-                self.course, self.entering = (lane, nxt, direction), False
-                return self._point(lane, nxt + (direction > 0))
+                return self._along(lane, nxt, direction, done)
             # what is left of this lane, else the pattern's next lane with something left
             lanes = [lane] if not done[lane].all() else open_lanes[:1]
         else:
@@ -360,8 +383,7 @@ class TourSearch(Searcher):
         entry = self._point(lane, first + (direction < 0))
         if self.prior and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
             # going on along the lane, or next to its way in: no stop at the entry
-            self.course, self.entering = (lane, first, direction), False
-            return self._point(lane, first + (direction > 0))
+            return self._along(lane, first, direction, done)
         # the entry point first (nothing flown on the way there), then the segment's far end
         self.course, self.entering = (lane, first - direction, direction), True
         return entry
