@@ -140,19 +140,25 @@ class Companion:
     def run(self) -> CompanionResult:
         """Connect, search until done, ``max_steps`` or stopped, close the link; the result."""
         b, o = self.backend, self.opts
+        r = self.resumed
         try:
+            # the strategy's set-up (the tour's lane layout: seconds on a machine's first
+            # mission over a section) is done before the vehicle is engaged, not while it
+            # waits in GUIDED for its first setpoint and the link goes unread
+            ready = STRATEGIES[o.strategy](self.cfg) if r is None else None
             b.connect()
             # the mission as flown: any parameter a ground station set already, the vehicle's speed
             self.cfg = b.cfg = matched_speed(b.control.tuning.cfg, b.vehicle_speed())
             limit = self.cfg.mission.max_steps if o.max_steps is None else o.max_steps
-            r = self.resumed
             if r is not None and self.policy is not None:
                 self.searcher = r.searcher
                 if r.pose_filter is not None:
                     b.filter = r.pose_filter
                 b.say(f"companion: resumed at step {r.record.steps} from {self.policy.path}",
                       Severity.INFO)
-            else:
+            elif ready is not None and ready.cfg == self.cfg:
+                self.searcher = ready
+            else:  # flown otherwise than planned (the set-up itself is remembered: fast again)
                 self.searcher = STRATEGIES[o.strategy](self.cfg)
             self.executive = MissionExecutive(self.searcher, b, max_steps=limit,
                                               watchdog=o.watchdog, on_done=o.on_done,

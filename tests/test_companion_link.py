@@ -14,6 +14,7 @@ from companion.link import MessageCache, ScanAssembler, verdict_from_msg
 from companion.mission import load_mission
 from companion.observations import ContactKind
 from companion.process import Companion, CompanionOptions, matched_speed
+from companion.strategies import STRATEGIES
 from tests.test_sim_vehicle_mavlink import MISSION, free_udp_port
 
 
@@ -127,18 +128,23 @@ class ScriptedVehicle(threading.Thread):
             t += 0.25
 
 
+def flown(comp: Companion, vehicle: ScriptedVehicle):
+    """``comp``'s result against ``vehicle`` (started here, stopped whatever happens)."""
+    vehicle.start()
+    try:
+        return comp.run()
+    finally:
+        vehicle.stop.set()
+        vehicle.join(5)
+
+
 def test_watchdog_holds_at_the_estimate_when_scans_stop_and_resumes():
     port = free_udp_port()
     cfg = load_mission(MISSION)
     comp = Companion(cfg, CompanionOptions(connect=f"udpin:127.0.0.1:{port}", max_steps=6,
                                            watchdog=2.0, timeout=5.0, link_timeout=5.0))
     vehicle = ScriptedVehicle(port, gap=(3.0, 8.0), end=12.0)
-    vehicle.start()
-    try:
-        res = comp.run()
-    finally:
-        vehicle.stop.set()
-        vehicle.join(5)
+    res = flown(comp, vehicle)
     assert res.steps == 6 and res.watchdog_trips == 1
     texts = [m.text for _, m in vehicle.got if m.get_type() == "STATUSTEXT"]
     assert any("no scan" in t and "holding" in t for t in texts)
@@ -155,6 +161,25 @@ def test_watchdog_holds_at_the_estimate_when_scans_stop_and_resumes():
                          and m.autopilot == mavlink.MAV_AUTOPILOT_INVALID for m in beats)
     assert len(beats) >= 5  # ~1 Hz of vehicle time while the clock ran
     assert np.isfinite(res.path_length)
+
+
+def test_the_search_is_set_up_before_the_vehicle_is_engaged(monkeypatch):
+    """The strategy's set-up (seconds for the tour's layout on a first mission) is done before
+    the vehicle is put in GUIDED and armed: an engaged vehicle never waits through it unread."""
+    engaged_at_setup: list[bool] = []
+    port = free_udp_port()
+    comp = Companion(load_mission(MISSION), CompanionOptions(connect=f"udpin:127.0.0.1:{port}",
+                                                             max_steps=2, timeout=5.0))
+
+    class Watched(STRATEGIES["tour"]):  # type: ignore[misc,valid-type]
+        def __init__(self, cfg) -> None:
+            engaged_at_setup.append(comp.backend.ever_engaged)
+            super().__init__(cfg)
+
+    monkeypatch.setitem(STRATEGIES, "tour", Watched)
+    res = flown(comp, ScriptedVehicle(port, gap=(0.0, 0.0), end=6.0))
+    assert res.steps == 2 and engaged_at_setup == [False]
+    assert isinstance(comp.searcher, Watched)
 
 
 def test_long_statustext_goes_in_chunks_and_comes_back_whole():

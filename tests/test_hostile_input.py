@@ -147,6 +147,22 @@ def test_contacts_that_belong_to_no_scan_are_dropped(backend):
     assert backend.scans[0].complete
 
 
+def test_a_contact_or_verdict_refused_for_its_content_does_not_move_the_clock(backend):
+    """A refused message changes nothing, its stamp included: content is judged before the
+    stamp reaches the clock (found by the fuzz: a contact of no scan it could belong to moved
+    the clock forwards, where it then refused the vehicle's own next messages)."""
+    feed(backend, scan(5000, 1, count=1), SONAR)
+    dropped(backend, contact(5400, 1, 0), SONAR, "AUV_SONAR_CONTACT:time_mismatch")
+    dropped(backend, contact(5400, 1, 3), SONAR, "AUV_SONAR_CONTACT:time_mismatch")
+    dropped(backend, contact(5400, 1 + 1000, 0), SONAR, "AUV_SONAR_CONTACT:unknown_scan")
+    verdict = M.MAVLink_auv_camera_verdict_message(5400, 7, M.AUV_CAMERA_RESULT_CONFIRMED, 50.0,
+                                                   50.0, 50.0, 1.0)
+    dropped(backend, verdict, SONAR, "AUV_CAMERA_VERDICT:not_requested")
+    assert backend.cache.now_ms == 5000
+    feed(backend, contact(5000, 1, 0), SONAR)
+    assert backend.scans[0].complete
+
+
 def test_a_position_stamped_2_32_minus_1_does_not_stop_the_clock(backend):
     """It made the companion hold 2,065 times: everything after it looked stale."""
     dropped(backend, position(BIG), AP, "LOCAL_POSITION_NED:time_future")

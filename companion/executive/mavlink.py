@@ -46,10 +46,12 @@ or the engage state: the component it must come from (:data:`SOURCES`: the
 autopilot's telemetry from 1, the sonar's and camera's from 158), its fields
 (:func:`~companion.link.codec.check_fields`: finite, within the area and the
 sonar's reach, a sane range, radius and contact count; a heartbeat of
-another vehicle type than the one adopted), its stamp
+another vehicle type than the one adopted), for a contact that it can belong
+to a scan (:meth:`~companion.link.ScanAssembler.contact_fault`) and for a
+camera verdict that it answers the request outstanding, and last its stamp
 (:meth:`~companion.link.MessageCache.admit`: not far in the vehicle clock's
-future, not behind its stream's last stamp), and for a camera verdict that
-it answers the request outstanding. A message that fails is dropped and
+future, not behind its stream's last stamp), so that a message refused for
+its content never moves the clock. A message that fails is dropped and
 counted per reason in ``rejections`` (``"KIND:reason"``), told to the
 vehicle (STATUSTEXT) and the log at most once per reason every
 :data:`~companion.link.statustext.REPORT_INTERVAL` s; it changes nothing
@@ -390,6 +392,13 @@ class MavlinkBackend:
         if reason is not None:
             self._reject(kind, reason)
             return
+        # what the content alone refuses is refused before the stamp moves the clock: a
+        # refused message changes nothing but its rejection count
+        if kind == "AUV_SONAR_CONTACT" and self.assembler.refuse(msg):
+            return
+        if kind == "AUV_CAMERA_VERDICT" and (not self._looking or msg.request_id != self.request_id):
+            self._reject(kind, "not_requested", f"request {msg.request_id}")
+            return
         if not self._admit_time(msg, comp, kind):
             return
         self.cache.update(msg)
@@ -415,10 +424,7 @@ class MavlinkBackend:
                 else:
                     self._watch_stuck(msg.time_boot_ms)
             self.scans.extend(self.assembler.add(msg))
-        elif kind == "AUV_CAMERA_VERDICT":
-            if not self._looking or msg.request_id != self.request_id:
-                self._reject(kind, "not_requested", f"request {msg.request_id}")
-                return
+        elif kind == "AUV_CAMERA_VERDICT":  # a requested one (see above)
             self._looking = False
             self.verdict = verdict_from_msg(msg)
 

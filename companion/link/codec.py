@@ -340,6 +340,8 @@ class ScanAssembler:
         if kind == "AUV_SONAR_SCAN":
             out = self._add_summary(msg)
         elif kind == "AUV_SONAR_CONTACT":
+            if self.refuse(msg):
+                return []
             out = self._add_contact(msg)
         else:
             return []
@@ -474,33 +476,56 @@ class ScanAssembler:
             self.rejections.drop(f"AUV_SONAR_CONTACT:{reason}",
                                  f"scan {sid} index {index} t {time_ms} ms")
 
-    def _add_contact(self, msg: Any) -> list[AssembledScan]:
+    def contact_fault(self, msg: Any) -> str | None:
+        """Why :meth:`add` would refuse the ``AUV_SONAR_CONTACT`` ``msg`` (None: it would not).
+
+        Changes nothing: a receiver asks before the contact's stamp moves its clock, so that a
+        refused contact changes nothing but the rejection count. Refused: a stamp other than
+        its scan's (``time_mismatch``), an index beyond its scan's count (``bad_index``), a scan
+        id too far ahead of the newest summary to be waited for (``unknown_scan``)."""
         sid, i = int(msg.scan_id), int(msg.index)
         p = self._pending.get(sid)
         if p is not None:
             if msg.time_boot_ms != p.summary.time_boot_ms:
-                self._reject("time_mismatch", sid, i, msg.time_boot_ms)
-            elif i >= p.summary.contact_count:
-                self._reject("bad_index", sid, i, msg.time_boot_ms)
-            elif i in p.contacts:
-                self.duplicates += 1
-                return []
-            else:
-                p.contacts[i] = contact_from_msg(msg)
-                return self._finish_if_complete(sid)
-            return []
+                return "time_mismatch"
+            return "bad_index" if i >= p.summary.contact_count else None
         f = self._finished.get(sid)
         if f is not None:
-            if i >= f.expected:
-                self._reject("bad_index", sid, i, msg.time_boot_ms)
-            elif f.received >> i & 1:
+            return "bad_index" if i >= f.expected else None
+        if self._newest is not None:
+            d = _delta(sid, self._newest[0])
+            if d <= -ID_WINDOW:
+                return None  # an orphan of a scan long gone: counted, not refused
+            if d > MAX_PENDING:
+                return "unknown_scan"
+        e = self._early.get(sid)
+        return "time_mismatch" if e is not None and e.time_ms != msg.time_boot_ms else None
+
+    def refuse(self, msg: Any) -> bool:
+        """Count the contact ``msg`` refused if :meth:`contact_fault` finds a fault."""
+        reason = self.contact_fault(msg)
+        if reason is not None:
+            self._reject(reason, int(msg.scan_id), int(msg.index), int(msg.time_boot_ms))
+        return reason is not None
+
+    def _add_contact(self, msg: Any) -> list[AssembledScan]:
+        """A contact :meth:`contact_fault` found nothing wrong with."""
+        sid, i = int(msg.scan_id), int(msg.index)
+        p = self._pending.get(sid)
+        if p is not None:
+            if i in p.contacts:
+                self.duplicates += 1
+                return []
+            p.contacts[i] = contact_from_msg(msg)
+            return self._finish_if_complete(sid)
+        f = self._finished.get(sid)
+        if f is not None:
+            if f.received >> i & 1:
                 self.duplicates += 1
             else:
                 self.late_contacts += 1
         elif self._newest is not None and _delta(sid, self._newest[0]) <= -ID_WINDOW:
             self.orphans += 1
-        elif self._newest is not None and _delta(sid, self._newest[0]) > MAX_PENDING:
-            self._reject("unknown_scan", sid, i, msg.time_boot_ms)
         else:
             self._keep_early(sid, i, msg)
         return []
@@ -508,9 +533,6 @@ class ScanAssembler:
     def _keep_early(self, sid: int, index: int, msg: Any) -> None:
         """Keep a contact until its summary comes (bounded: the oldest waiting is dropped)."""
         e = self._early.setdefault(sid, _Early(int(msg.time_boot_ms), {}))
-        if e.time_ms != msg.time_boot_ms:
-            self._reject("time_mismatch", sid, index, msg.time_boot_ms)
-            return
         if index in e.contacts:
             self.duplicates += 1
             return
