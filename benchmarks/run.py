@@ -155,8 +155,8 @@ TABLE3_VARIANTS = [
      ("`hexlanes` (33 staggered lanes: the strongest lane baseline)",)),
     ("`tightlanes` (the tour's 30 lanes end to end: the strongest lane baseline)", "tightlanes",
      {}, ()),
-    ("`tour` (default: 30 freely placed lanes flown as the maps say, ending 0.4 R inside the "
-     "faces)", "tour", {}, ()),
+    ("`tour` (default: 30 freely placed lanes flown straight as the maps say, ending 0.4 R "
+     "inside the faces)", "tour", {}, ()),
 ]
 
 
@@ -633,6 +633,7 @@ def main() -> int:
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
     n_stress = 2 if args.quick else 4
+    n_prior = 2 if args.quick else 20  # the per-target mean has a long tail: more seeds
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)
@@ -651,7 +652,7 @@ def main() -> int:
               "table6": lambda: table6(n6, args.workers), "speed": lambda: speed(ns),
               "mismatch": lambda: mismatch(nm, args.workers),
               "stress": lambda: stress(n_stress, args.workers),
-              "prior": lambda: prior(n_stress, args.workers),
+              "prior": lambda: prior(n_prior, args.workers),
               "realworld": lambda: realworld(args.ardusub),
               "pose_filter": pose_filter.section, "resume": resume.section,
               "soak": soak.section, "kernels": kernels.section, "campaign": campaign.section,

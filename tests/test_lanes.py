@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from companion.config import MissionConfig
+from companion.prior import PriorRegion
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TightLaneSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
@@ -157,3 +158,27 @@ def test_the_tight_lanes_fly_the_tours_lanes_end_to_end_in_its_order():
     counted = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, expected_targets=3))
     margin = TOUR_END_FRACTION * cfg.sonar.range
     assert TourSearch(counted).bounds[[0, -1]].tolist() == [margin, 200.0 - margin]
+    # with a prior the runs are not flown lane after lane: no crossing sees what short ends leave
+    told = dataclasses.replace(counted, prior=(PriorRegion(16.0, lo=(0.0, 0.0, 0.0),
+                                                           hi=(100.0, 200.0, 100.0)),))
+    assert TourSearch(told).bounds[[0, -1]].tolist() == [LANE_END_MARGIN, 200.0 - LANE_END_MARGIN]
+
+
+def test_with_a_prior_a_likely_hole_a_done_segment_left_comes_before_an_unlikely_run():
+    """A likely point left unseen in a done segment competes with the runs per metre: near and
+    likely, it is gone for first; with no prior the same hole waits for the end game."""
+    cfg = _small()
+    box = PriorRegion(16.0, lo=(0.0, 0.0, 0.0), hi=(200.0, 100.0, 200.0))
+    for prior, first in (((box,), True), ((), False)):
+        t = TourSearch(dataclasses.replace(cfg, prior=prior))
+        seen = t.maps.status.seen.reshape(-1)
+        likely = t.weight > 1 if prior else t.points[:, 1] < 100.0
+        seen[likely] = True  # the likely half seen ...
+        hole = int(np.flatnonzero(likely)[len(np.flatnonzero(likely)) // 2])
+        seen[t.segment_of == t.segment_of[hole]] = False  # ... but for a segment flown past
+        t.foot_seen[:] = True
+        t.flown[t.segment_of[hole]] = True
+        goal = t.next_goal(0, t.points[hole] + [0.0, 30.0, 0.0])
+        assert (t.seeking is not None) is first
+        assert (t.segment_of[t.seeking] == t.segment_of[hole]) if first else t.course is not None
+        assert goal.tolist() == t.points[t.seeking].tolist() if first else goal[1] >= 100.0

@@ -18,7 +18,8 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   (:func:`~companion.strategies.layouts.tight_layout`: 30 for the 800 m cube where the staggered
   layout at 0.95 R has 33), in the shortest lane-to-lane order found from the start
   (:func:`~companion.strategies.layouts.lane_path`), ending ``TOUR_END_FRACTION`` of the range
-  inside the east faces when the number of targets is known (else as the patterns' lanes),
+  inside the east faces when the number of targets is known and there is no prior (else as the
+  patterns' lanes),
   cut into segments of ``SEGMENT_FRACTION`` of the sonar range, flown as the maps say. Each sample
   point of the status map (section 3.5) belongs to the segment whose lane is
   nearest and whose east extent holds it; a segment is done once it has been
@@ -34,7 +35,9 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
   its entry plus its length). Without a prior the next lane is the pattern's
   next one in that order with anything left (its nearer run); with one, the likely volume
-  comes first. Once
+  comes first, and an unseen point that a done segment left (a hole) competes with the runs,
+  scored as the end game scores it (below), so that a likely region's holes are not all left
+  to the very end. Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most), then the sample points no
@@ -82,7 +85,11 @@ what that misses is the end game's. Measured (Table 3, mean steps to all 15; the
 Table 3 trials with this constant changed, no shipped command sweeps it), seeds 0-39: 0.2 R
 (the fixed patterns' margin) 13,199, max 14,347; 0.35 R 12,812, max 13,952; 0.4 R 12,784,
 max 13,933; 0.45 R 12,622, max 15,784; 0.5 R 12,680, max 16,093 (the end game's trips back
-grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731. Only with
+grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731. Not with a
+prior: the runs are then taken in the order of their probability, not lane after lane, and no
+crossing flies past what the short ends leave (the benchmark's prior trials, seeds 0-19, with
+this choice changed: mean step at which a target is found 3,506 at 0.4 R, 3,115 at
+:data:`LANE_END_MARGIN`). Only with
 a known number of targets (``[mission] expected_targets``), which ends the mission once they
 are found: a mission that must see everything before it ends flies the last of each face in
 any case, and flies it cheapest in passing, at :data:`LANE_END_MARGIN` (the stress world with
@@ -186,8 +193,8 @@ class TourSearch(Searcher):
         self.axes = tour_lanes(cfg, self.grid)  # north, down
         # a known number of targets ends the mission once they are found: the last of a face
         # is left to the crossings and the end game; else the search must see it all anyway
-        margin = TOUR_END_FRACTION * cfg.sonar.range if cfg.mission.expected_targets else \
-            LANE_END_MARGIN
+        short = cfg.mission.expected_targets and not cfg.prior
+        margin = TOUR_END_FRACTION * cfg.sonar.range if short else LANE_END_MARGIN
         e0, e1 = _lane_ends(self.grid, margin)
         self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
         #: east coordinate of segment boundaries 0..n_seg (the lane ends outermost)
@@ -379,6 +386,10 @@ class TourSearch(Searcher):
         if best is None:
             self.course = None
             return self._endgame(position)
+        if self.prior:  # a hole a done segment left competes with the runs, per metre
+            hole = self._hole(position, among=done.reshape(-1)[self.segment_of])
+            if hole is not None and hole[0] > best[0]:
+                return self._seek(hole[1])
         _, lane, first, direction = best
         entry = self._point(lane, first + (direction < 0))
         if self.prior and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
@@ -405,19 +416,35 @@ class TourSearch(Searcher):
         self.endgame_visits[cells[k]] += 1
         return centres[k]
 
-    def _unseen(self, position: np.ndarray) -> np.ndarray | None:
-        """The sample point no scan has seen (and not gone for yet) with the most prior weight
-        unseen within sonar range of it per metre of getting there (at most
+    def _hole(self, position: np.ndarray,
+              among: np.ndarray | None = None) -> tuple[float, int] | None:
+        """(score, flat index) of the unseen sample point (not gone for yet; of ``among``'s
+        points only, when given) with the most prior weight unseen within sonar range of it per
+        metre of getting there (``sum w p`` over the distance plus R; at most
         ``_SWEEP_CANDIDATES`` points weighed, and counted); None when there is none."""
         unseen = (self._unseen_points() if self.cfg.mission.expected_targets
                   else ~self.maps.status.seen.reshape(-1))
-        left = np.flatnonzero(unseen & ~self.sought)
+        mask = unseen & ~self.sought
+        if among is not None:
+            mask &= among
+        left = np.flatnonzero(mask)
         if not left.size:
             return None
         left = left[::-(-left.size // _SWEEP_CANDIDATES)]
         pts, r = self.points[left], self.sonar.range
-        near = (np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2) <= r) @ self.weight[left]
-        k = int(np.argmax(near / (np.linalg.norm(pts - position, axis=1) + r)))
-        self.seeking = int(left[k])
-        self.sought[self.seeking] = True
-        return pts[k]
+        wp = self.weight[left] * self.maps.p[self.cell_of[left]]
+        near = (np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2) <= r) @ wp
+        score = near / (np.linalg.norm(pts - position, axis=1) + r)
+        k = int(np.argmax(score))
+        return float(score[k]), int(left[k])
+
+    def _seek(self, point: int) -> np.ndarray:
+        """Go for the sample point ``point``: reached once a scan has seen it (and its foot)."""
+        self.course, self.seeking = None, point
+        self.sought[point] = True
+        return self.points[point]
+
+    def _unseen(self, position: np.ndarray) -> np.ndarray | None:
+        """The end game's last goals: the best :meth:`_hole`; None when there is none."""
+        hole = self._hole(position)
+        return None if hole is None else self._seek(hole[1])
