@@ -72,8 +72,8 @@ def fly(planner, om, start, goal, max_steps, heading=None, check=None):
         q = planner.step(p, h, goal, om)
         if check is not None:
             check(p, q, h)
-        if np.linalg.norm(q - p) > 1e-9:
-            h = q - p
+        if np.hypot(*(q - p)[:2]) > 1e-3 or (h is None and np.linalg.norm(q - p) > 1e-9):
+            h = q - p  # a purely vertical move keeps the heading, as the searcher's does
         p = q
     return p, h, max_steps
 
@@ -624,3 +624,18 @@ def test_a_blocked_climb_turns_on_the_spot_instead_of_climbing_and_diving(headin
             h = q - p
         p = q
     assert np.linalg.norm(p - goal) <= 8.0
+
+
+def test_between_a_sphere_above_and_one_below_facing_away_the_vehicle_turns_and_goes():
+    """Found in a lane pattern's mission (the prior benchmark, tightlanes, seed 28): the sonar's
+    estimates of Table 1's Obj1 and Obj2, the vehicle between them heading away from its goal.
+    The force flipped between steep climb and dive, each a pure vertical move that keeps the
+    heading, and escape mode ended at once because the straight line to the goal was clear: it
+    climbed and dived 2 m for 60,000 steps. Escape now lasts until a step's progress is made."""
+    om = obstacle_map([((51.98, 99.91, 39.85), 14.92), ((29.83, 107.83, 104.21), 19.16)])
+    start, goal = (47.31, 98.95, 71.44), (61.34, 780.0, 66.67)
+    pl = Planner(P, GRID)
+    budget = int(np.linalg.norm(np.subtract(goal, start)) / L * 1.5)
+    p, _, n = fly(pl, om, start, goal, budget, heading=(-0.9057, 0.4152, -0.0856),
+                  check=safe_check(om))
+    assert n < budget, f"stuck at {p}"

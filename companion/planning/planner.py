@@ -60,7 +60,11 @@ Pipeline
    dropped and the vehicle flies at the goal, the safety step making it slide
    along the blocking safety spheres (for convex spheres the sliding leads
    round the obstacle). Escape ends once the straight line to the goal clears
-   every safety sphere by one step length.
+   every safety sphere by one step length and the vehicle is a step nearer the
+   goal than when escape began: repulsion alone can hold a vehicle whose line
+   is clear (between a sphere above and one below, heading away from the goal,
+   the force flips between a steep climb and a steep dive, each a pure
+   vertical move that keeps the heading, and the vehicle never turns).
 
 Limitation: a deep concave pocket formed by several overlapping obstacles
 (a cup opening towards the vehicle, wider than the vehicle's turning circle)
@@ -157,6 +161,7 @@ class Planner:
         self._goal: Vec | None = None
         self._best = math.inf
         self._stalled = 0
+        self._escaped_from = math.inf  # the distance to the goal when escape mode began
 
     def reached(self, position: VectorLike, goal: VectorLike) -> bool:
         """True when ``position`` is within ``arrive_distance`` of ``goal`` (m)."""
@@ -309,11 +314,17 @@ class Planner:
             self.escaping = True
             self.escapes += 1
             self._stalled = 0
+            self._escaped_from = dg
 
     def _wanted(
         self, p: Vec, h: Vec | None, g: Vec, spheres: Sequence[Sphere], quiet: list[Sphere]
     ) -> Vec:
-        if self.escaping and self._clear_line(p, g, quiet):
+        # escape ends on a clear line to the goal once a step's progress is made: repulsion
+        # alone can hold a vehicle where the line is clear (between a sphere above and one
+        # below, the force flips between steep climb and dive, each a pure vertical move that
+        # keeps a heading away from the goal: it would never turn)
+        if self.escaping and self._clear_line(p, g, quiet) and \
+                math.dist(p, g) < self._escaped_from - self._L:
             self.escaping = False
         f = sub(g, p) if self.escaping else _total(p, g, quiet, self.params)
         if math.hypot(*f) <= 1e-12:
