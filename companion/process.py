@@ -112,8 +112,10 @@ class Companion:
     """One companion session over one link; :meth:`run` it once.
 
     The link opens at construction, so a vehicle started afterwards is heard
-    from its first message. The searcher is made once connected, with the
-    planned speed matched to the vehicle (:func:`matched_speed`): ``cfg`` is the
+    from its first message. The searcher is made before the vehicle is engaged
+    (its set-up can take seconds) and made again once connected if the mission as
+    flown differs, with the planned speed matched to the vehicle
+    (:func:`matched_speed`) or a ground station's parameters: ``cfg`` is the
     mission as flown — unless it is resumed from ``checkpoint`` (see the module
     docstring; a checkpoint of another mission raises
     :class:`~companion.checkpoint.CheckpointError` here, before the link is
