@@ -13,8 +13,9 @@ Policy (:class:`CheckpointPolicy`): with a checkpoint file given, the
 companion resumes from it when it exists, belongs to the same mission (the
 same mission file contents, whatever ``max_steps``) and strategy, and its
 mission has not ended; a checkpoint of a finished mission is set aside and
-the search starts afresh; a checkpoint of another mission is an error
-(exit 2) rather than silently overwritten. It then writes one every
+the search starts afresh; a checkpoint of another mission, or one written by
+another version of the companion (whose searcher may lack what this version
+reads), is an error (exit 2) rather than silently overwritten. It then writes one every
 ``every`` search steps and once more when the mission ends or is stopped.
 
 The file is a pickle read back through an unpickler that builds only the
@@ -27,6 +28,7 @@ version.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import io
 import os
@@ -72,10 +74,22 @@ class Checkpoint:
         return self.record.end in ("done", "max_steps")
 
 
+@functools.cache
+def _code() -> str:
+    """A digest of the companion's own source files: the classes a checkpoint is made of."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
 def fingerprint(cfg: MissionConfig, strategy: str) -> str:
-    """A digest of the mission (all of it but ``max_steps``) and strategy a checkpoint belongs to."""
+    """A digest of the mission (all of it but ``max_steps``), the strategy and the companion's
+    code a checkpoint belongs to (a searcher pickled by other code may lack what this code's
+    reads: it is not resumed)."""
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, max_steps=0))
-    return hashlib.sha256(f"{strategy}\n{cfg!r}".encode()).hexdigest()[:16]
+    return hashlib.sha256(f"{strategy}\n{cfg!r}\n{_code()}".encode()).hexdigest()[:16]
 
 
 def save(path: Path, ckpt: Checkpoint) -> None:
@@ -143,5 +157,6 @@ class CheckpointPolicy:
         if ckpt.fingerprint != fingerprint(cfg, strategy):
             raise CheckpointError(
                 f"checkpoint {self.path}: belongs to another mission or strategy "
-                f"({ckpt.strategy}); remove it or give another --checkpoint")
+                f"({ckpt.strategy}), or to another version of the companion; remove it or give "
+                "another --checkpoint")
         return None if ckpt.finished else ckpt

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion import checkpoint
 from companion.checkpoint import MAGIC, Checkpoint, CheckpointError, CheckpointPolicy, fingerprint, load, save
 from companion.estimation.pose_filter import PoseFilter, PoseFilterParams
 from companion.executive import MissionExecutive
@@ -104,6 +105,13 @@ def test_a_checkpoint_of_another_mission_or_a_finished_one_is_not_resumed(tmp_pa
     other = load_mission(ROOT / "missions" / "sitl_small.mission.toml")
     with pytest.raises(CheckpointError, match="another mission"):
         policy.resume(other, "paper")
+    # written by another version of the companion (other source files: its searcher's classes
+    # may lack what this version reads)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(checkpoint, "_code", lambda: "another version's sources")
+        save(path, Checkpoint(fingerprint(cfg, "paper"), "paper", searcher, ex.record))
+    with pytest.raises(CheckpointError, match="another version of the companion"):
+        policy.resume(cfg, "paper")
     with pytest.raises(ValueError, match="interval"):
         CheckpointPolicy(path, every=0)
 
