@@ -340,8 +340,8 @@ class TourSearch(Searcher):
 
     def goal_reached(self, position: np.ndarray) -> bool:
         if self.run_end is not None and self.goal is not None and self.course is not None:
-            # a segment end passed along the lane is reached however far off the lane
-            # (within the goal radius) the vehicle passed it
+            # steering at the run's far end, the vehicle need not come within the goal radius
+            # of a segment end: passing it along the lane, that near the axis, reaches it
             off = position - self.goal
             if self.course[2] * off[1] >= 0 and math.hypot(off[0], off[2]) <= self.cfg.goal_radius:
                 return True
