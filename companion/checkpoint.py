@@ -31,15 +31,15 @@ import dataclasses
 import functools
 import hashlib
 import io
-import os
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from companion.config import MissionConfig
 from companion.estimation.pose_filter import PoseFilter
 from companion.executive.executive import MissionRecord
+from companion.files import write_whole
 from companion.strategies import Searcher
 
 __all__ = ["MAGIC", "CheckpointError", "Checkpoint", "CheckpointPolicy", "fingerprint", "save", "load"]
@@ -93,18 +93,13 @@ def fingerprint(cfg: MissionConfig, strategy: str) -> str:
 
 
 def save(path: Path, ckpt: Checkpoint) -> None:
-    """Write ``ckpt`` to ``path`` atomically (temporary file, fsync, rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("wb") as f:
-            f.write(MAGIC)
-            pickle.dump(ckpt, f, protocol=pickle.HIGHEST_PROTOCOL)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    """Write ``ckpt`` to ``path`` whole (:func:`~companion.files.write_whole`)."""
+
+    def write(f: IO[bytes]) -> None:
+        f.write(MAGIC)
+        pickle.dump(ckpt, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+    write_whole(Path(path), write)
 
 
 class _Unpickler(pickle.Unpickler):

@@ -11,7 +11,7 @@ The directory is ``$COMPANION_CACHE_DIR``, else ``$XDG_CACHE_HOME/companion``, e
 that cannot be read, does not parse or fails the caller's check is worked out afresh and
 rewritten; a directory that cannot be written leaves the result unkept. Files are written
 whole (a temporary file renamed into place), so processes sharing the directory never read
-half a file.
+half a file (:func:`~companion.files.write_whole`).
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
+
+from companion.files import write_whole
 
 __all__ = ["cache_dir", "remembered"]
 
@@ -52,14 +53,10 @@ def remembered(kind: str, source: Path, uses: tuple[str, ...], args: tuple,
     except (OSError, ValueError, TypeError, KeyError, IndexError):
         pass  # missing, unreadable or malformed: work it out again
     value = compute()
-    tmp = None
+    data = json.dumps(value).encode()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(value, f)
-        os.replace(tmp, path)
+        write_whole(path, lambda f: f.write(data))
     except OSError:  # a read-only or full disk: the result is simply not kept
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+        pass
     return value

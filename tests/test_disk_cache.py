@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from companion.disk_cache import cache_dir
+from companion.files import write_whole
 from companion.strategies.layouts import covering_layout, exact_worst, fresh_tight_layout, tight_layout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,3 +96,20 @@ def test_a_second_process_reads_what_the_first_kept(cache):
                             capture_output=True, text=True).stdout
     assert first == second == f"{len(fresh_tight_layout(*SECTION))}\n"
     assert path.stat().st_mtime_ns == written
+
+
+def test_a_file_written_whole_is_the_old_one_or_the_new_one(tmp_path):
+    """The cache's and the checkpoints' writer: a write that fails leaves the old file and no
+    temporary one; one that succeeds replaces it."""
+    path = tmp_path / "kept.json"
+    path.write_bytes(b"old")
+
+    def half(f):
+        f.write(b"ne")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_whole(path, half)
+    assert path.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [path]
+    write_whole(path, lambda f: f.write(b"new"))
+    assert path.read_bytes() == b"new" and sorted(tmp_path.iterdir()) == [path]
