@@ -88,8 +88,9 @@ max 13,933; 0.45 R 12,622, max 15,784; 0.5 R 12,680, max 16,093 (the end game's 
 grow the tail). Seeds 40-99, not used to choose it: 0.2 R 13,122, 0.4 R 12,731. Not with a
 prior: the runs are then taken in the order of their probability, not lane after lane, and no
 crossing flies past what the short ends leave (the benchmark's prior trials, seeds 0-19, with
-this choice changed, at commit 4bb5620: mean step at which a target is found 3,506 at 0.4 R,
-3,115 at :data:`LANE_END_MARGIN`). Only with
+this choice changed and nothing else, no shipped command sweeps it; at commit 4bb5620: mean
+step at which a target is found 3,519 at 0.4 R, 3,115 at :data:`LANE_END_MARGIN`, the latter
+the page's ``--only prior`` at commit 889fb6f). Only with
 a known number of targets (``[mission] expected_targets``), which ends the mission once they
 are found: a mission that must see everything before it ends flies the last of each face in
 any case, and flies it cheapest in passing, at :data:`LANE_END_MARGIN` (the stress world with
