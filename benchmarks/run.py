@@ -633,7 +633,9 @@ def main() -> int:
     args = ap.parse_args()
     n3, n5, n6, nm, ns = (4, 2, 2, 2, 600) if args.quick else (100, 10, 10, 20, 6000)
     n_stress = 2 if args.quick else 4
-    n_prior = 2 if args.quick else 40  # the per-target mean has a long tail: more seeds
+    # the per-target mean has a long tail: more seeds (the tour's prior constants were chosen
+    # on seeds 0-39, lanes.PRIOR_REACH; 40-79 were not used to choose them)
+    n_prior = 2 if args.quick else 80
     n3 = args.trials or n3
     # realworld only on request (--only realworld): it needs ArduSub SITL, and its lossy-link
     # missions take a wall-clock hour (every lockstep exchange waits for the delayed frames)

@@ -8,15 +8,19 @@ import numpy as np
 import pytest
 
 from companion.config import MissionConfig
+from companion.observations import Scan
 from companion.prior import PriorRegion
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TightLaneSearch, TourSearch
 from companion.strategies.lanes import (
     COVER_FRACTION,
     ENDGAME_VISITS,
     LANE_END_MARGIN,
+    PRIOR_LOOKS,
+    PRIOR_REACH,
     TOUR_END_FRACTION,
     hexlane_waypoints,
 )
+from companion.strategies.base import StepInput
 from companion.strategies.layouts import covering_layout
 from tests.test_strategies import _fly
 
@@ -171,7 +175,7 @@ def test_with_a_prior_a_likely_hole_a_done_segment_left_comes_before_an_unlikely
     box = PriorRegion(16.0, lo=(0.0, 0.0, 0.0), hi=(200.0, 100.0, 200.0))
     for prior, first in (((box,), True), ((), False)):
         t = TourSearch(dataclasses.replace(cfg, prior=prior))
-        seen = t.maps.status.seen.reshape(-1)
+        seen = t._seen()  # with a prior the tour's own record, else the status map's
         likely = t.weight > 1 if prior else t.points[:, 1] < 100.0
         seen[likely] = True  # the likely half seen ...
         hole = int(np.flatnonzero(likely)[len(np.flatnonzero(likely)) // 2])
@@ -182,3 +186,51 @@ def test_with_a_prior_a_likely_hole_a_done_segment_left_comes_before_an_unlikely
         assert (t.seeking is not None) is first
         assert (t.segment_of[t.seeking] == t.segment_of[hole]) if first else t.course is not None
         assert goal.tolist() == t.points[t.seeking].tolist() if first else goal[1] >= 100.0
+
+
+def _told(cfg: MissionConfig) -> MissionConfig:
+    return dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=(0.0, 0.0, 0.0),
+                                                       hi=(200.0, 100.0, 200.0)),))
+
+
+def test_with_a_prior_a_point_counts_as_seen_after_three_scans_had_it_well_within_range():
+    """The status map marks a point seen by one scan at the edge of range; with a prior the
+    tour counts it only once PRIOR_LOOKS scans had it within PRIOR_REACH of their position."""
+    cfg = _small()
+    here = np.array([100.0, 100.0, 100.0])
+    for told in (False, True):
+        t = TourSearch(_told(cfg) if told else cfg)
+        near = np.linalg.norm(t.points - here, axis=1) <= PRIOR_REACH * cfg.sonar.range
+        for k in range(PRIOR_LOOKS):
+            t.step(StepInput(step=k, time=float(k), position=here,
+                             scan=Scan(float(k), here, cfg.sonar.range)))
+            status = t.maps.status.seen.reshape(-1)
+            assert status[np.linalg.norm(t.points - here, axis=1) <= cfg.sonar.range].all()
+            if not told:
+                np.testing.assert_array_equal(t._seen(), status)
+            elif k < PRIOR_LOOKS - 1:
+                assert not t._seen().any()
+            else:
+                np.testing.assert_array_equal(t._seen(), near)
+        assert near.any() and not near.all()
+
+
+def test_with_a_prior_a_segment_holding_likely_points_is_done_only_when_all_are_seen():
+    cfg = _small()
+    t = TourSearch(_told(cfg))
+    seen, t.foot_seen[:] = t._seen(), True
+    seen[:] = True
+    done, _ = t._left()
+    assert done.all()
+    inner = np.ones(len(t.points), dtype=bool)
+    inner[t.outer] = False  # (an unseen outer point keeps any segment open)
+    likely = np.flatnonzero(inner & (t.weight > 1))
+    unlikely = np.flatnonzero(inner & (np.bincount(t.segment_of, weights=t.weight > 1,
+                                                   minlength=t.flown.size)[t.segment_of] == 0))
+    for point, stays_done in ((likely[len(likely) // 2], False),
+                              (unlikely[len(unlikely) // 2], True)):
+        seen[point] = False  # one unseen point: within DONE_FRACTION, but not in a likely one
+        done, _ = t._left()
+        assert bool(done.reshape(-1)[t.segment_of[point]]) is stays_done
+        assert done.sum() == done.size - (not stays_done)
+        seen[point] = True

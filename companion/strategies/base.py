@@ -38,7 +38,7 @@ import numpy as np
 from companion.config import MissionConfig
 from companion.decision.gain import DecisionRecord
 from companion.decision.suspects import Cluster, SuspectTracker
-from companion.geometry import finite_ned
+from companion.geometry import View, finite_ned
 from companion.maps.perception import PerceptionMaps
 from companion.observations import Scan, Verdict
 from companion.planning.obstacles import ObstacleMap
@@ -154,6 +154,10 @@ class Searcher:
         assert self.goal is not None
         return self.goal
 
+    def observed(self, scan: Scan, view: View) -> None:
+        """A hook: ``scan`` has been fused into the maps, ``view`` its sample points in range
+        (a strategy may keep its own record of what was seen; the default keeps none)."""
+
     def goal_reached(self, position: np.ndarray) -> bool:
         """Reached: within :attr:`MissionConfig.goal_radius` of the goal (strategies may widen it)."""
         if self.goal is None:
@@ -172,6 +176,7 @@ class Searcher:
             events.append(self._on_verdict(inp.verdict))
         if inp.scan is not None:
             view = self.maps.observe(inp.scan, inp.step)
+            self.observed(inp.scan, view)
             self.obstacles.add_contacts(inp.scan.contacts)
             self.tracker.observe(inp.scan.targets, view, inp.step, pos, inp.scan.range)
         if self._finished():

@@ -26,7 +26,10 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   flown, or once ``DONE_FRACTION`` of its points have been seen by any scan (a
   detour to a suspect, a neighbouring lane, the sonar looking ahead) and none
   of its points in the area's outer layer is unseen: beyond the outer layer no
-  other lane's scans reach, so a hole left there would stay a hole. At each
+  other lane's scans reach, so a hole left there would stay a hole (with a prior a point
+  counts as seen only once ``PRIOR_LOOKS`` scans had it within ``PRIOR_REACH`` of the range, and
+  a segment holding likely points is done only once all of them are: the likely region's
+  neighbours are flown late, and a sliver its lanes left would wait for them). At each
   decision the vehicle carries on along its lane while the next segment is not
   done (steering at the far end of the run of not-done segments ahead, so that
   it flies the lane straight); otherwise it goes to the entry of the
@@ -56,12 +59,15 @@ import numpy as np
 
 from companion import kernels
 from companion.config import MissionConfig
+from companion.geometry import View
+from companion.observations import Scan
 from companion.prior import density
 from companion.strategies.base import Searcher, StepInput, StepOutput
 from companion.strategies.layouts import covering_layout, lane_path, tight_layout
 from companion.strategies.patterns import WaypointSearch, layer_order
 
-__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "TOUR_END_FRACTION", "lane_rows", "tour_lanes", "HexLaneSearch",
+__all__ = ["COVER_FRACTION", "TOUR_FRACTION", "TOUR_END_FRACTION", "PRIOR_LOOKS", "PRIOR_REACH",
+           "lane_rows", "tour_lanes", "HexLaneSearch",
            "TightLaneSearch", "TourSearch"]
 
 COVER_FRACTION = 0.95
@@ -99,7 +105,25 @@ the end game going back for every sliver of the faces the lanes left)."""
 
 DONE_FRACTION = 0.9
 """A tour segment is done once this fraction of its sample points has been seen (and none of
-its outer-layer points is unseen)."""
+its outer-layer points is unseen); with a prior, a segment holding likely points (prior weight
+above the area's least) only once all of them have been."""
+
+PRIOR_LOOKS = 3
+"""With a prior, a sample point counts as seen once this many scans had it within
+:data:`PRIOR_REACH` (three hits make a real target a suspect, :mod:`companion.decision.suspects`)."""
+
+PRIOR_REACH = 0.85
+"""With a prior, the reach (fraction of the sonar range R) within which a scan counts towards
+:data:`PRIOR_LOOKS`: a target lies anywhere between the lattice's sample points, up to
+``h sqrt(3) / 2`` (22 m at 100 m cells) from the nearest, so a point seen at the edge of range
+says little of the volume around it. Without a prior the neighbouring lanes are flown next and
+fly past what a lane's edge left; with one the likely region is flown first and its neighbours
+late, and a target in a sliver its lanes left was found only at the end (up to step 33,396).
+Measured on the benchmark's prior trials (``--only prior``'s trials, seeds 0-39; mean step at
+which a target is found; no shipped command sweeps these): seen once at R, likely segments done
+at 90 % (the rule before) 3,045; five looks at R 2,988, and likely segments done only whole
+2,947; three looks within 0.85 R 2,879, and done whole 2,844 (these constants); 0.8 R 2,928.
+Seeds 40-79, not used to choose them: 3,181 before, 3,089 with them."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
@@ -218,8 +242,17 @@ class TourSearch(Searcher):
         #: each sample point's weight in the probability left: the mission's prior density
         self.weight = density(cfg.prior, points)
         size = np.bincount(self.segment_of, minlength=len(self.axes) * self.n_seg)
-        #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`)
+        #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`; with a prior
+        #: none, in a segment holding likely points)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
+        likely = self.weight > self.weight.min()
+        if likely.any():
+            held = np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0
+            self.allowed[held] = 0.0
+        #: with a prior, scans that had each point within :data:`PRIOR_REACH` (counted up to
+        #: :data:`PRIOR_LOOKS`), and the points that count as seen
+        self.looks = np.zeros(len(points) if cfg.prior else 0, dtype=np.uint8)
+        self.looked = np.zeros(len(points) if cfg.prior else 0, dtype=bool)
         self.flown = np.zeros(size.size, dtype=bool)
         #: the points of the area's outer layer (nearer a face than the lattice spacing), and
         #: their feet: each moved onto the faces it is near. An outer point counts as seen
@@ -252,10 +285,26 @@ class TourSearch(Searcher):
         n, d = self.axes[lane]
         return np.array([n, self.bounds[boundary], d])
 
+    def _seen(self) -> np.ndarray:
+        """(n,) bool, flat (cell, sample): the sample points that count as seen: the status
+        map's, or with a prior those :data:`PRIOR_LOOKS` scans had within :data:`PRIOR_REACH`."""
+        return self.looked if self.prior else self.maps.status.seen.reshape(-1)
+
+    def observed(self, scan: Scan, view: View) -> None:
+        """With a prior, count the scan's look at each point of ``view`` within reach."""
+        if not self.prior or not len(view.cells):
+            return
+        flat = view.cells * self.sonar.lattice.per_cell + view.samples
+        off = view.points - np.asarray(scan.position, dtype=float)
+        near = flat[(np.einsum("ij,ij->i", off, off) <= (PRIOR_REACH * self.sonar.range) ** 2)
+                    & ~self.looked[flat]]
+        self.looks[near] += 1
+        self.looked[near[self.looks[near] >= PRIOR_LOOKS]] = True
+
     def _left(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(done, probability left) per segment, shaped (lanes, segments); the probability left
         (cumulative along each lane, a leading 0) only with a prior, which alone weighs it."""
-        seen = self.maps.status.seen.reshape(-1)
+        seen = self._seen()
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
                  if kern is None else kern.count_false(seen, self.segment_of, self.flown.size))
@@ -330,7 +379,7 @@ class TourSearch(Searcher):
     def _unseen_points(self) -> np.ndarray:
         """(n,) bool: the status map's unseen sample points, and outer points whose foot no scan
         has had in range."""
-        unseen = ~self.maps.status.seen.reshape(-1)
+        unseen = ~self._seen()
         unseen[self.outer[~self.foot_seen]] = True
         return unseen
 
@@ -346,7 +395,7 @@ class TourSearch(Searcher):
             off = position - self.goal
             if self.course[2] * off[1] >= 0 and math.hypot(off[0], off[2]) <= self.cfg.goal_radius:
                 return True
-        if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
+        if self.seeking is not None and self._seen()[self.seeking]:
             foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
             if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
                 return True
@@ -424,7 +473,7 @@ class TourSearch(Searcher):
         metre of getting there (``sum w p`` over the distance plus R; at most
         ``_SWEEP_CANDIDATES`` points weighed, and counted); None when there is none."""
         unseen = (self._unseen_points() if self.cfg.mission.expected_targets
-                  else ~self.maps.status.seen.reshape(-1))
+                  else ~self._seen())
         mask = unseen & ~self.sought
         if among is not None:
             mask &= among
