@@ -11,6 +11,7 @@ from companion.config import MissionConfig
 from companion.observations import Scan
 from companion.prior import PriorRegion
 from companion.strategies import HexLaneSearch, LawnmowerSearch, TightLaneSearch, TourSearch
+from companion.strategies.base import StepInput
 from companion.strategies.lanes import (
     COVER_FRACTION,
     ENDGAME_VISITS,
@@ -20,7 +21,6 @@ from companion.strategies.lanes import (
     TOUR_END_FRACTION,
     hexlane_waypoints,
 )
-from companion.strategies.base import StepInput
 from companion.strategies.layouts import covering_layout
 from tests.test_strategies import _fly
 
