@@ -512,8 +512,9 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
     return text, raw
 
 
-def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
-    """Per-step latency of the core (map update + decision + planning) and runner speed.
+def _latency(mission: str, steps: int, strategy: str = "paper", prior: bool = False) -> dict:
+    """Per-step latency of the core (map update + decision + planning) and runner speed
+    (``prior``: the mission carries the prior benchmark's box, :data:`PRIOR_BOX`).
 
     The searcher's set-up is timed first; then a 300-step flight of another one (not
     timed), so that compiled kernels are loaded (or compiled) and caches are warm; then the
@@ -521,6 +522,8 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
     time is what the mission itself cost).
     """
     cfg = _cfg(mission)
+    if prior:
+        cfg = dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1]),))
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     built = []
     with tempfile.TemporaryDirectory() as empty, mock.patch.dict(os.environ,
@@ -540,6 +543,7 @@ def _latency(mission: str, steps: int, strategy: str = "paper") -> dict:
         "build_s": built[0],
         "build_cached_s": built[1],
         "steps": rec.steps,
+        "core_mean_ms": float(core_ms.mean()),
         "core_p50_ms": float(np.percentile(core_ms, 50)),
         "core_p99_ms": float(np.percentile(core_ms, 99)),
         "core_max_ms": float(core_ms.max()),
@@ -552,17 +556,20 @@ def speed(steps: int) -> tuple[str, dict]:
     from companion.kernels import backend
 
     load = os.getloadavg()[0]
-    raw = {f"{cells} `{strategy}`": _latency(mission, n, strategy)
-           for strategy in ("paper", "tour")
+    raw = {f"{cells} `{strategy}`{', with a prior' if prior else ''}":
+           _latency(mission, n, strategy, prior)
+           for strategy, prior in (("paper", False), ("tour", False), ("tour", True))
            for cells, mission, n in (("100 m", "paper_7_1.mission.toml", steps),
                                      ("10 m", "fine_10m.mission.toml", max(steps // 10, 300)))}
     lines = ["| cells, strategy | grid cells | searcher built (s): first / cached | steps timed | "
-             "runner steps/s (sonar + core + kinematics): wall / CPU | core p50 (ms) | "
-             "core p99 (ms) | core max (ms) |", "|---|---|---|---|---|---|---|---|"]
+             "runner steps/s (sonar + core + kinematics): wall / CPU | core mean (ms) | "
+             "core p50 (ms) | core p99 (ms) | core max (ms) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for k, v in raw.items():
         lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} / {v['build_cached_s']:.2f} | "
                      f"{v['steps']} | "
                      f"{v['steps_per_s']:,.0f} / {v['steps_per_cpu_s']:,.0f} | "
+                     f"{v['core_mean_ms']:.3f} | "
                      f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
         f"One core, section 7.1 world (seed 7), kernels: {backend()}. 'searcher built': "
@@ -575,8 +582,12 @@ def speed(steps: int) -> tuple[str, dict]:
         "simulated sonar, autopilot and kinematics), after a 300-step flight that is not timed "
         "(kernels loaded, caches warm); wall clock and the process's CPU time (they differ when "
         f"other work shares the machine: 1-minute load average {load:.1f} on "
-        f"{os.cpu_count()} CPUs at the start). Aims: >= 20,000 steps/s at 100 m cells, <= 5 ms "
-        "p99 per step at 10 m.",
+        f"{os.cpu_count()} CPUs at the start). 'With a prior': the mission carries the prior "
+        f"section's box {PRIOR_BOX[0]} .. {PRIOR_BOX[1]} at weight 16 (the tour then weighs "
+        "every way in at each decision, and a likely hole against the runs: a decision step "
+        "costs more, 'core mean' is the cost amortised over the steps). Aims: >= 20,000 "
+        "steps/s at 100 m cells, <= 5 ms p99 per step at 10 m; <= 10 ms per step at 10 m, "
+        "amortised.",
         "", *lines])
     return text, raw
 

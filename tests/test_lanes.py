@@ -234,3 +234,45 @@ def test_with_a_prior_a_segment_holding_likely_points_is_done_only_when_all_are_
         assert bool(done.reshape(-1)[t.segment_of[point]]) is stays_done
         assert done.sum() == done.size - (not stays_done)
         seen[point] = True
+
+
+def _entries_by_hand(t: TourSearch, lanes, done, mass, position):
+    """Every way into every run, one at a time (the rule :meth:`TourSearch._best_entry` applies
+    to all at once)."""
+    for lane in lanes:
+        k = 0
+        while k < t.n_seg:
+            if done[lane, k]:
+                k += 1
+                continue
+            end = k
+            while end + 1 < t.n_seg and not done[lane, end + 1]:
+                end += 1
+            for j in range(k, end + 1) if t.prior else (k,):
+                for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
+                    lo, hi = min(first, last), max(first, last)
+                    at = t._point(lane, first if direction > 0 else first + 1)
+                    cost = float(np.linalg.norm(at - position)) + t.bounds[hi + 1] - t.bounds[lo]
+                    score = -cost if mass is None else (mass[lane, hi + 1] - mass[lane, lo]) / cost
+                    yield (float(score), lane, first, direction)
+            k = end + 1
+
+
+@pytest.mark.parametrize("told", [False, True])
+def test_the_best_way_into_a_run_is_the_best_of_every_way_in_one_at_a_time(told):
+    cfg = _small()
+    t = TourSearch(_told(cfg) if told else cfg)
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        seen = t._seen()
+        seen[:] = rng.random(seen.size) < rng.uniform(0.0, 1.0)
+        t.flown[:] = rng.random(t.flown.size) < 0.3
+        done, mass = t._left()
+        lanes = sorted(rng.choice(len(t.axes), rng.integers(1, len(t.axes) + 1), replace=False))
+        here = rng.uniform(0.0, 200.0, 3)
+        want = max(_entries_by_hand(t, lanes, done, mass, here), default=None)
+        got = t._best_entry([int(i) for i in lanes], done, mass, here)
+        if want is None:
+            assert got is None
+        else:
+            assert got[1:] == want[1:] and got[0] == pytest.approx(want[0], rel=1e-12), trial

@@ -319,32 +319,41 @@ class TourSearch(Searcher):
                            minlength=self.flown.size).reshape(done.shape)
         return done, np.concatenate([np.zeros((len(mass), 1)), np.cumsum(mass, axis=1)], axis=1)
 
-    def _entries(self, lane: int, done: np.ndarray, mass: np.ndarray | None,
-                 position: np.ndarray):
-        """(score, lane, first segment, direction) of each way into each run of not-done
-        segments of ``lane``: probability left per metre of getting there and flying it with a
-        prior (``mass``: cumulative, :meth:`_left`), else minus the metres (the nearer end of
-        the run)."""
-        row, k = done[lane], 0
-        while k < self.n_seg:
-            if row[k]:
-                k += 1
-                continue
-            end = k
-            while end + 1 < self.n_seg and not row[end + 1]:
-                end += 1
-            # into the run at either end; with a prior also at any segment inside it, flying to
-            # the run's end from there (the likely part of a long run first)
-            starts = range(k, end + 1) if self.prior else (k,)
-            for j in starts:
-                for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
-                    lo, hi = min(first, last), max(first, last)
-                    entry = first if direction > 0 else first + 1
-                    cost = math.dist(self._point(lane, entry), position) + \
-                        float(self.bounds[hi + 1] - self.bounds[lo])
-                    score = -cost if mass is None else (mass[lane, hi + 1] - mass[lane, lo]) / cost
-                    yield (float(score), lane, first, direction)
-            k = end + 1
+    def _best_entry(self, lanes: list[int], done: np.ndarray, mass: np.ndarray | None,
+                    position: np.ndarray) -> tuple[float, int, int, int] | None:
+        """The best (score, lane, first segment, direction) of the ways into the runs of
+        not-done segments of ``lanes``: into a run at either end, flying to its other end; with
+        a prior also at any segment inside it, flying to the run's end from there (the likely
+        part of a long run first). Scored by the probability left per metre of getting there
+        and flying it with a prior (``mass``: cumulative, :meth:`_left`), else by minus the
+        metres (the nearer end of the run); ties go to the highest (lane, first, direction).
+        None when ``lanes`` have no run."""
+        rows = np.asarray(lanes, dtype=np.int64)
+        d = done[rows]
+        idx = np.arange(self.n_seg)
+        # each segment's run: from after the last done segment before it to before the next
+        start = np.maximum.accumulate(np.where(d, idx, -1), axis=1) + 1
+        stop = np.minimum.accumulate(np.where(d, idx, self.n_seg)[:, ::-1], axis=1)[:, ::-1] - 1
+        r, f = np.nonzero(~d)
+        if not r.size:
+            return None
+        k, e = start[r, f], stop[r, f]
+        east, west = (np.ones(r.size, dtype=bool), np.ones(r.size, dtype=bool)) if self.prior \
+            else (f == k, f == e)
+        # east: enter at f's west boundary, fly f..e; west: enter at f's east boundary, fly k..f
+        entry = np.concatenate([f[east], f[west] + 1])
+        lo = np.concatenate([f[east], k[west]])
+        hi = np.concatenate([e[east], f[west]])
+        lane = rows[np.concatenate([r[east], r[west]])]
+        first = np.concatenate([f[east], f[west]])
+        direction = np.concatenate([np.ones(east.sum(), dtype=np.int64),
+                                    -np.ones(west.sum(), dtype=np.int64)])
+        at = np.stack([self.axes[lane, 0], self.bounds[entry], self.axes[lane, 1]], axis=1)
+        cost = np.sqrt(((at - position) ** 2).sum(axis=1)) + (self.bounds[hi + 1] - self.bounds[lo])
+        score = -cost if mass is None else (mass[lane, hi + 1] - mass[lane, lo]) / cost
+        best = np.flatnonzero(score == score.max())
+        b = best[np.lexsort((direction[best], first[best], lane[best]))[-1]]
+        return float(score[b]), int(lane[b]), int(first[b]), int(direction[b])
 
     def _bucket_of(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) int: the feet's bucket (clipped into the area's) of each NED point (n, 3)."""
@@ -431,8 +440,7 @@ class TourSearch(Searcher):
             lanes = [lane] if not done[lane].all() else open_lanes[:1]
         else:
             lanes = open_lanes[:1]
-        best = max((e for lane in lanes for e in self._entries(lane, done, mass, position)),
-                   default=None)
+        best = self._best_entry(lanes, done, mass, position)
         if best is None:
             self.course = None
             return self._endgame(position)
