@@ -84,7 +84,10 @@ def _job(args: tuple) -> dict:
     mission, world, seed, strategy, changes = args
     changes = dict(changes)
     truth = changes.pop("truth", {})  # the simulated sonar/motion/camera, apart from the belief
+    prior = changes.pop("prior", None)  # PriorRegion, as a mission's [[prior]] gives them
     cfg = _cfg(mission, **changes)
+    if prior is not None:
+        cfg = dataclasses.replace(cfg, prior=tuple(prior))
     w = load_world(MISSIONS / world, cfg.area)
     w = dataclasses.replace(w, truth=check_truth_tables(truth, "benchmark"))
     try:
@@ -390,6 +393,7 @@ def stress(trials: int, workers: int) -> tuple[str, dict]:
 #: the prior benchmark's likely box: a fifth of the 800 m cube, away from the start corner
 PRIOR_BOX = ((400.0, 400.0, 0.0), (800.0, 800.0, 640.0))
 PRIOR_INSIDE = 12  # of the 15 targets: 80 % in the box, as the prior says
+EMPTY_TRIALS = 4  # the prior over the world with no targets (as the stress section's seeds)
 
 
 def _prior_job(args: tuple) -> dict:
@@ -427,6 +431,19 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         done = [r["steps_to_all"] for r in recs if r["steps_to_all"] is not None]
         rows.append((label, statistics.fmean(per_target), missed,
                      statistics.fmean(done) if done else None, len(done), len(recs)))
+    # the same prior over the world with no targets: the mission must see everything to end
+    empty, box = [], (PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1]),)
+    for label, strategy, told in (("`tour`, told the prior", "tour", True),
+                                  ("`tour`, not told", "tour", False),
+                                  ("`tightlanes`", "tightlanes", False)):
+        recs = _run_many([("paper_table3.mission.toml", "stress_empty.world.toml", s, strategy,
+                           {"mission": {"expected_targets": 0}, "prior": box if told else ()})
+                          for s in range(EMPTY_TRIALS)], workers)
+        raw[f"no targets, {label}"] = recs
+        res = _results(recs)
+        empty.append(f"{label} {statistics.fmean(r.steps for r in res):,.0f} (worst "
+                     f"{max(r.steps for r in res):,}, false confirmations "
+                     f"{sum(r.false_confirmations for r in res)})")
     lanes = min(r[1] for r in rows if r[0] in ("`tightlanes`", "`hexlanes`"))  # the better lanes
     table = [f"| {label} | {mean:,.0f} | {lanes / mean:.2f}x | {missed} | "
              f"{'-' if to_all is None else f'{to_all:,.0f}'} | {n}/{total} |"
@@ -444,7 +461,11 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         "| strategy | per-target step (mean) | better than the lanes | targets missed | "
         "steps to all (mean) | all found |",
         "|---|---|---|---|---|---|",
-        *table])
+        *table,
+        "",
+        f"The same box told over the stress world with no targets at all (no known number of "
+        f"targets: the mission ends once it is sure; seeds 0..{EMPTY_TRIALS - 1}), steps to the "
+        f"end: {'; '.join(empty)}."])
     return text, raw
 
 

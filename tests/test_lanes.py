@@ -21,7 +21,7 @@ from companion.strategies.lanes import (
     TOUR_END_FRACTION,
     hexlane_waypoints,
 )
-from companion.strategies.layouts import covering_layout
+from companion.strategies.layouts import covering_layout, lane_path
 from tests.test_strategies import _fly
 
 
@@ -248,7 +248,7 @@ def _entries_by_hand(t: TourSearch, lanes, done, mass, position):
             end = k
             while end + 1 < t.n_seg and not done[lane, end + 1]:
                 end += 1
-            for j in range(k, end + 1) if t.prior else (k,):
+            for j in range(k, end + 1) if mass is not None else (k,):
                 for first, last, direction in ((j, end, 1), (k + end - j, k, -1)):
                     lo, hi = min(first, last), max(first, last)
                     at = t._point(lane, first if direction > 0 else first + 1)
@@ -276,3 +276,29 @@ def test_the_best_way_into_a_run_is_the_best_of_every_way_in_one_at_a_time(told)
             assert got is None
         else:
             assert got[1:] == want[1:] and got[0] == pytest.approx(want[0], rel=1e-12), trial
+
+
+@pytest.mark.parametrize("expected", [0, 3])
+def test_with_a_prior_a_mission_that_must_see_everything_flies_the_rest_in_lane_order(expected):
+    """Once the best way in leads to no likely point left, a mission with no known number of
+    targets stops choosing per metre and flies the rest in the shortest lane order from there;
+    one that ends at its last target goes on choosing per metre."""
+    cfg = _told(_small())
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                               expected_targets=expected))
+    t = TourSearch(cfg)
+    here = np.array([100.0, 20.0, 100.0])
+    assert t.weighing
+    t.next_goal(0, here)  # the likely half is unseen: per metre
+    assert t.weighing
+    for seen in (t._seen(), t.maps.status.seen.reshape(-1)):
+        seen[t.weight > 1] = True  # the likely half seen (three looks, and by the status map)
+    t.foot_seen[:] = True
+    t.course = None
+    goal = t.next_goal(1, here)
+    assert t.weighing is bool(expected)
+    if not expected:
+        done, _ = t._left()
+        lanes = np.flatnonzero(~done.all(axis=1))
+        assert t.order.tolist() == lanes[lane_path(t.axes[lanes], here[[0, 2]])].tolist()
+        assert [goal[0], goal[2]] == t.axes[t.order[0]].tolist()  # into the first of them

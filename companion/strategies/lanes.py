@@ -40,7 +40,11 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   next one in that order with anything left (its nearer run); with one, the likely volume
   comes first, and an unseen point that a done segment left (a hole) competes with the runs,
   scored as the end game scores it (below), so that a likely region's holes are not all left
-  to the very end. Once
+  to the very end; a mission with no known number of targets (it must see everything) flies
+  the rest in the shortest lane order from where it is once the best way in leads to no likely
+  point left (the choice per metre leaves remnants all over the volume, each a trip of its
+  own at the end: with the prior benchmark's box over the world with no targets, seed 0,
+  33,825 steps at commit 67855f9, 18,236 with the lane order). Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most), then the sample points no
@@ -123,7 +127,9 @@ Measured on the benchmark's prior trials (``--only prior``'s trials, seeds 0-39;
 which a target is found; no shipped command sweeps these): seen once at R, likely segments done
 at 90 % (the rule before) 3,045; five looks at R 2,988, and likely segments done only whole
 2,947; three looks within 0.85 R 2,879, and done whole 2,844 (these constants); 0.8 R 2,928.
-Seeds 40-79, not used to choose them: 3,181 before, 3,089 with them."""
+Seeds 40-79, not used to choose them: 3,181 before, 3,089 with them. The end game's holes are
+the status map's unseen points (2,846: going back for every point short of three looks made a
+mission that must see everything fly to its step limit)."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
@@ -246,9 +252,9 @@ class TourSearch(Searcher):
         #: none, in a segment holding likely points)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
         likely = self.weight > self.weight.min()
-        if likely.any():
-            held = np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0
-            self.allowed[held] = 0.0
+        #: the likely points (prior weight above the area's least), flat indices
+        self.likely = np.flatnonzero(likely)
+        self.allowed[np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0] = 0.0
         #: with a prior, scans that had each point within :data:`PRIOR_REACH` (counted up to
         #: :data:`PRIOR_LOOKS`), and the points that count as seen
         self.looks = np.zeros(len(points) if cfg.prior else 0, dtype=np.uint8)
@@ -271,8 +277,10 @@ class TourSearch(Searcher):
         self._by_bucket = np.argsort(ids, kind="stable")
         self._bucket_start = np.searchsorted(ids[self._by_bucket],
                                              np.arange(int(np.prod(self._buckets)) + 1))
-        #: with a prior, runs are chosen by probability per metre (else the pattern's order)
-        self.prior = bool(cfg.prior)
+        #: with a prior, runs are chosen by probability per metre (``weighing``; else, and in
+        #: a mission that must see everything once the likely volume is seen, in ``order``)
+        self.prior = self.weighing = bool(cfg.prior)
+        self.order = np.arange(len(self.axes))
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
@@ -312,7 +320,7 @@ class TourSearch(Searcher):
                             minlength=self.flown.size)
         done = (self.flown | ((count <= self.allowed) & (holes == 0))).reshape(len(self.axes),
                                                                               self.n_seg)
-        if not self.prior:
+        if not self.weighing:
             return done, None
         unseen = ~seen
         mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
@@ -338,7 +346,7 @@ class TourSearch(Searcher):
         if not r.size:
             return None
         k, e = start[r, f], stop[r, f]
-        east, west = (np.ones(r.size, dtype=bool), np.ones(r.size, dtype=bool)) if self.prior \
+        east, west = (np.ones(r.size, dtype=bool), np.ones(r.size, dtype=bool)) if mass is not None \
             else (f == k, f == e)
         # east: enter at f's west boundary, fly f..e; west: enter at f's east boundary, fly k..f
         entry = np.concatenate([f[east], f[west] + 1])
@@ -388,7 +396,7 @@ class TourSearch(Searcher):
     def _unseen_points(self) -> np.ndarray:
         """(n,) bool: the status map's unseen sample points, and outer points whose foot no scan
         has had in range."""
-        unseen = ~self._seen()
+        unseen = ~self.maps.status.seen.reshape(-1)
         unseen[self.outer[~self.foot_seen]] = True
         return unseen
 
@@ -404,19 +412,32 @@ class TourSearch(Searcher):
             off = position - self.goal
             if self.course[2] * off[1] >= 0 and math.hypot(off[0], off[2]) <= self.cfg.goal_radius:
                 return True
-        if self.seeking is not None and self._seen()[self.seeking]:
+        if self.seeking is not None and self.maps.status.seen.reshape(-1)[self.seeking]:
             foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
             if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
                 return True
         return super().goal_reached(position)
 
+    def _run_last(self, lane: int, k: int, direction: int, done: np.ndarray) -> int:
+        """The last segment of the run of not-done segments of ``lane`` from ``k`` on in
+        ``direction``."""
+        last = k
+        while 0 <= last + direction < self.n_seg and not done[lane, last + direction]:
+            last += direction
+        return last
+
+    def _likely_left(self, lane: int, k: int, direction: int, done: np.ndarray) -> bool:
+        """Whether the run flown from segment ``k`` of ``lane`` in ``direction`` holds a likely
+        point not yet seen."""
+        ends = sorted((k, self._run_last(lane, k, direction, done)))
+        seg = self.segment_of[self.likely] - lane * self.n_seg
+        return bool((~self._seen()[self.likely] & (seg >= ends[0]) & (seg <= ends[1])).any())
+
     def _along(self, lane: int, k: int, direction: int, done: np.ndarray) -> np.ndarray:
         """Fly segment ``k`` of ``lane`` in ``direction``: its far end is the goal; the planner
         steers at the far end of the run of not-done segments it begins."""
         self.course, self.entering = (lane, k, direction), False
-        last = k
-        while 0 <= last + direction < self.n_seg and not done[lane, last + direction]:
-            last += direction
+        last = self._run_last(lane, k, direction, done)
         self.run_end = self._point(lane, last + (direction > 0))
         return self._point(lane, k + (direction > 0))
 
@@ -428,8 +449,8 @@ class TourSearch(Searcher):
         detoured, self.detoured = self.detoured, False
         done, mass = self._left()
         lanes: list[int] = []
-        open_lanes = [int(i) for i in np.flatnonzero(~done.all(axis=1))]
-        if self.prior:  # every way in is weighed at every segment end, going on along the lane too
+        open_lanes = [int(i) for i in self.order if not done[i].all()]
+        if self.weighing:  # every way in is weighed at every segment end, going on along the lane too
             lanes = open_lanes
         elif self.course is not None:
             lane, k, direction = self.course
@@ -444,13 +465,22 @@ class TourSearch(Searcher):
         if best is None:
             self.course = None
             return self._endgame(position)
-        if self.prior:  # a hole a done segment left competes with the runs, per metre
+        if self.weighing:  # a hole a done segment left competes with the runs, per metre
             hole = self._hole(position, among=done.reshape(-1)[self.segment_of])
             if hole is not None and hole[0] > best[0]:
                 return self._seek(hole[1])
         _, lane, first, direction = best
+        if self.weighing and not self.cfg.mission.expected_targets and \
+                not self._likely_left(lane, first, direction, done):
+            # a mission that must see everything: once the best way in leads to no likely point
+            # left, the rest in the shortest lane order from here (a choice per metre leaves
+            # remnants all over the volume, each a trip of its own at the end)
+            left = np.flatnonzero(~done.all(axis=1))
+            self.weighing, self.order = False, left[lane_path(self.axes[left], position[[0, 2]])]
+            self.detoured = detoured
+            return self.next_goal(step, position)
         entry = self._point(lane, first + (direction < 0))
-        if self.prior and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
+        if self.weighing and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
             # going on along the lane, or next to its way in: no stop at the entry
             return self._along(lane, first, direction, done)
         # the entry point first (nothing flown on the way there), then the segment's far end
@@ -481,7 +511,7 @@ class TourSearch(Searcher):
         metre of getting there (``sum w p`` over the distance plus R; at most
         ``_SWEEP_CANDIDATES`` points weighed, and counted); None when there is none."""
         unseen = (self._unseen_points() if self.cfg.mission.expected_targets
-                  else ~self._seen())
+                  else ~self.maps.status.seen.reshape(-1))
         mask = unseen & ~self.sought
         if among is not None:
             mask &= among
