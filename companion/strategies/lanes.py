@@ -128,8 +128,9 @@ which a target is found; no shipped command sweeps these): seen once at R, likel
 at 90 % (the rule before) 3,045; five looks at R 2,988, and likely segments done only whole
 2,947; three looks within 0.85 R 2,879, and done whole 2,844 (these constants); 0.8 R 2,928.
 Seeds 40-79, not used to choose them: 3,181 before, 3,089 with them. The end game's holes are
-the status map's unseen points (2,846: going back for every point short of three looks made a
-mission that must see everything fly to its step limit)."""
+the status map's unseen points (2,846 and 3,094, the page's ``--only prior``: going back for
+every point short of three looks made a mission that must see everything fly to its step
+limit)."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
