@@ -312,7 +312,8 @@ class TourSearch(Searcher):
 
     def _left(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(done, probability left) per segment, shaped (lanes, segments); the probability left
-        (cumulative along each lane, a leading 0) only with a prior, which alone weighs it."""
+        (cumulative along each lane, a leading 0) only while runs are chosen per metre
+        (``weighing``: with a prior)."""
         seen = self._seen()
         kern = kernels.compiled()
         count = (np.bincount(self.segment_of, weights=~seen, minlength=self.flown.size)
