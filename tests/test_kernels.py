@@ -349,3 +349,22 @@ def test_kernels_compile_uncached_with_a_warning_when_no_cache_dir_is_writable()
                 NUMBA_CACHE_DIR="/proc/no-such-dir/numba")
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == ["1", "2"]
+
+
+def test_tour_segment_sums_identical():
+    """The tour's per-segment counts and probability left (compiled) are the numpy bincounts',
+    bit for bit (the same additions in the same order)."""
+    from companion.kernels import jit
+
+    rng = np.random.default_rng(4)
+    n, segments, cells = 50_000, 700, 900
+    labels = rng.integers(0, segments, n)
+    weight = np.where(rng.random(n) < 0.3, 16.0, 1.0)
+    p, cell_of = rng.random(cells), rng.integers(0, cells, n)
+    for fraction in (0.0, 0.6, 1.0):
+        flags = rng.random(n) < fraction
+        np.testing.assert_array_equal(jit.count_false(flags, labels, segments),
+                                      np.bincount(labels, weights=~flags, minlength=segments))
+        np.testing.assert_array_equal(
+            jit.unseen_mass(flags, labels, weight, p, cell_of, segments),
+            np.bincount(labels, weights=~flags * weight * p[cell_of], minlength=segments))

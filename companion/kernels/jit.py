@@ -20,7 +20,9 @@ is the reference for what it computes:
 * :func:`phi_gather` — the gather of ``companion.decision.gain._phi_sum`` (the gain
   terms over the sonar ball of each candidate);
 * :func:`count_false` — the unseen points per lane segment of
-  :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``).
+  :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``);
+* :func:`unseen_mass` — the probability left per lane segment of the same, with a prior
+  (``sum w p`` over its unseen points: a weighted ``np.bincount``, summed in the same order).
 
 The map kernels check every index before they write anything and return an
 error code instead (the caller raises the numpy path's ValueError), so bad
@@ -41,7 +43,8 @@ import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
            "count_false", "distances", "firing", "groups", "in_view", "phi_gather", "pick_points",
-           "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe"]
+           "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe",
+           "unseen_mass"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -327,9 +330,19 @@ def count_false(flags: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
     """How many entries of each label 0..n-1 have ``flags`` False:
     ``np.bincount(labels, weights=~flags, minlength=n)`` in one pass, as integers."""
     out = np.zeros(n, dtype=np.int64)
-    for i in range(flags.shape[0]):
-        if not flags[i]:
-            out[labels[i]] += 1
+    for i in range(flags.shape[0]):  # no branch: a seen pattern at random mispredicts
+        out[labels[i]] += 1 - np.int64(flags[i])
+    return out
+
+
+@_compile
+def unseen_mass(flags: np.ndarray, labels: np.ndarray, weight: np.ndarray, p: np.ndarray,
+                cell_of: np.ndarray, n: int) -> np.ndarray:
+    """``np.bincount(labels, weights=~flags * weight * p[cell_of], minlength=n)`` in one pass,
+    each label's terms added in the same order (identical sums)."""
+    out = np.zeros(n)
+    for i in range(flags.shape[0]):  # every term, 0.0 for a seen point, as bincount adds them
+        out[labels[i]] += (1.0 - flags[i]) * weight[i] * p[cell_of[i]]
     return out
 
 

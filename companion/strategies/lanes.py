@@ -324,9 +324,10 @@ class TourSearch(Searcher):
                                                                               self.n_seg)
         if not self.weighing:
             return done, None
-        unseen = ~seen
-        mass = np.bincount(self.segment_of, weights=unseen * self.weight * self.maps.p[self.cell_of],
-                           minlength=self.flown.size).reshape(done.shape)
+        mass = (np.bincount(self.segment_of, weights=~seen * self.weight * self.maps.p[self.cell_of],
+                            minlength=self.flown.size) if kern is None else
+                kern.unseen_mass(seen, self.segment_of, self.weight, self.maps.p, self.cell_of,
+                                 self.flown.size)).reshape(done.shape)
         return done, np.concatenate([np.zeros((len(mass), 1)), np.cumsum(mass, axis=1)], axis=1)
 
     def _best_entry(self, lanes: list[int], done: np.ndarray, mass: np.ndarray | None,
