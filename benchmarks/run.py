@@ -393,6 +393,8 @@ def stress(trials: int, workers: int) -> tuple[str, dict]:
 #: the prior benchmark's likely box: a fifth of the 800 m cube, away from the start corner
 PRIOR_BOX = ((400.0, 400.0, 0.0), (800.0, 800.0, 640.0))
 PRIOR_INSIDE = 12  # of the 15 targets: 80 % in the box, as the prior says
+#: the prior a mission told it carries: the box at weight 16 ((0.8 / 0.2) / (0.2 / 0.8))
+PRIOR_TOLD = PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1])
 EMPTY_TRIALS = 4  # the prior over the world with no targets (as the stress section's seeds)
 
 
@@ -401,16 +403,14 @@ def _prior_job(args: tuple) -> dict:
     seed, strategy, told = args
     cfg = _cfg("paper_table3.mission.toml")
     if told:
-        lo, hi = PRIOR_BOX
-        cfg = dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=lo, hi=hi),))
+        cfg = dataclasses.replace(cfg, prior=(PRIOR_TOLD,))
     w = load_world(MISSIONS / "paper_table3.world.toml", cfg.area)
     rng = np.random.default_rng(10_000 + seed)
     inside = random_targets(rng, PRIOR_INSIDE, cfg.area, w, region=PRIOR_BOX, one_per_cell_of=100.0)
-    box = PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1])
     outside = np.zeros((0, 3))
     while len(outside) < 15 - PRIOR_INSIDE:
         c = random_targets(rng, 1, cfg.area, w)
-        if not box.contains(c)[0]:
+        if not PRIOR_TOLD.contains(c)[0]:
             outside = np.vstack([outside, c])
     world = dataclasses.replace(w, random=None, targets=np.vstack([inside, outside]))
     return run_trial(cfg, world, seed=seed, strategy=strategy).to_json()
@@ -432,12 +432,12 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         rows.append((label, statistics.fmean(per_target), missed,
                      statistics.fmean(done) if done else None, len(done), len(recs)))
     # the same prior over the world with no targets: the mission must see everything to end
-    empty, box = [], (PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1]),)
+    empty = []
     for label, strategy, told in (("`tour`, told the prior", "tour", True),
                                   ("`tour`, not told", "tour", False),
                                   ("`tightlanes`", "tightlanes", False)):
         recs = _run_many([("paper_table3.mission.toml", "stress_empty.world.toml", s, strategy,
-                           {"mission": {"expected_targets": 0}, "prior": box if told else ()})
+                           {"mission": {"expected_targets": 0}, "prior": (PRIOR_TOLD,) if told else ()})
                           for s in range(EMPTY_TRIALS)], workers)
         raw[f"no targets, {label}"] = recs
         res = _results(recs)
@@ -544,7 +544,7 @@ def _latency(mission: str, steps: int, strategy: str = "paper", prior: bool = Fa
     """
     cfg = _cfg(mission)
     if prior:
-        cfg = dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1]),))
+        cfg = dataclasses.replace(cfg, prior=(PRIOR_TOLD,))
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     built = []
     with tempfile.TemporaryDirectory() as empty, mock.patch.dict(os.environ,

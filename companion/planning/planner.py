@@ -319,10 +319,7 @@ class Planner:
     def _wanted(
         self, p: Vec, h: Vec | None, g: Vec, spheres: Sequence[Sphere], quiet: list[Sphere]
     ) -> Vec:
-        # escape ends on a clear line to the goal once a step's progress is made: repulsion
-        # alone can hold a vehicle where the line is clear (between a sphere above and one
-        # below, the force flips between steep climb and dive, each a pure vertical move that
-        # keeps a heading away from the goal: it would never turn)
+        # escape ends on a clear line once a step's progress is made (the module docstring)
         if self.escaping and self._clear_line(p, g, quiet) and \
                 math.dist(p, g) < self._escaped_from - self._L:
             self.escaping = False

@@ -43,8 +43,9 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   to the very end; a mission with no known number of targets (it must see everything) flies
   the rest in the shortest lane order from where it is once the best way in leads to no likely
   point left (the choice per metre leaves remnants all over the volume, each a trip of its
-  own at the end: with the prior benchmark's box over the world with no targets, seed 0,
-  33,825 steps at commit 67855f9, 18,236 with the lane order). Once
+  own at the end: the prior benchmark's box over the world with no targets, seed 0, measured
+  once, took 33,825 steps at commit 67855f9 and takes 18,236 with the lane order; ``--only
+  prior`` gives the mean over seeds 0-3). Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most), then the sample points no
@@ -253,8 +254,10 @@ class TourSearch(Searcher):
         #: none, in a segment holding likely points)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
         likely = self.weight > self.weight.min()
-        #: the likely points (prior weight above the area's least), flat indices
+        #: the likely points (prior weight above the area's least), flat indices, and their
+        #: segments
         self.likely = np.flatnonzero(likely)
+        self.likely_segment = self.segment_of[self.likely]
         self.allowed[np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0] = 0.0
         #: with a prior, scans that had each point within :data:`PRIOR_REACH` (counted up to
         #: :data:`PRIOR_LOOKS`), and the points that count as seen
@@ -349,8 +352,8 @@ class TourSearch(Searcher):
         if not r.size:
             return None
         k, e = start[r, f], stop[r, f]
-        east, west = (np.ones(r.size, dtype=bool), np.ones(r.size, dtype=bool)) if mass is not None \
-            else (f == k, f == e)
+        every = mass is not None  # with a prior every way in, else each run's two ends
+        east, west = every | (f == k), every | (f == e)
         # east: enter at f's west boundary, fly f..e; west: enter at f's east boundary, fly k..f
         entry = np.concatenate([f[east], f[west] + 1])
         lo = np.concatenate([f[east], k[west]])
@@ -432,9 +435,9 @@ class TourSearch(Searcher):
     def _likely_left(self, lane: int, k: int, direction: int, done: np.ndarray) -> bool:
         """Whether the run flown from segment ``k`` of ``lane`` in ``direction`` holds a likely
         point not yet seen."""
-        ends = sorted((k, self._run_last(lane, k, direction, done)))
-        seg = self.segment_of[self.likely] - lane * self.n_seg
-        return bool((~self._seen()[self.likely] & (seg >= ends[0]) & (seg <= ends[1])).any())
+        lo, hi = sorted((k, self._run_last(lane, k, direction, done)))
+        seg = self.likely_segment - lane * self.n_seg
+        return bool((~self._seen()[self.likely] & (seg >= lo) & (seg <= hi)).any())
 
     def _along(self, lane: int, k: int, direction: int, done: np.ndarray) -> np.ndarray:
         """Fly segment ``k`` of ``lane`` in ``direction``: its far end is the goal; the planner
