@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from benchmarks.soak import TO_VEHICLE, fuzzed_mission
@@ -70,6 +70,8 @@ def deliver(msg: Any) -> None:
 
 @FUZZ
 @given(msg=messages(KINDS), src=sources((US,)))
+# a camera request near float32's limits: its distance from the vehicle is beyond float32
+@example(msg=M.MAVLink_auv_camera_request_message(0, 0, 0, 0, 0.0, 2.4e38, 2.4e38), src=US)
 def test_any_message_with_any_fields(msg, src):
     for m in decode_all(packed(msg, src)):
         deliver(m)

@@ -79,6 +79,10 @@ def for_me(msg: Any, sysid: int, component: int) -> bool:
     return ts in (0, sysid) and tc in (0, component)
 
 
+#: the largest finite value a MAVLink float field carries
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 def _ms(now: float) -> int:
     return int(round(now * 1000.0)) & 0xFFFFFFFF
 
@@ -395,6 +399,8 @@ class SensorNode:
         p = self.position(now)
         verdict = None if p is None else self.suite.verdict(p, q, now)
         distance = math.inf if p is None else float(np.linalg.norm(q - p))
+        if distance > _FLOAT32_MAX:  # a request near float32's limits: farther than it can say
+            distance = math.inf
         if verdict is None:
             result, where = M.AUV_CAMERA_RESULT_OUT_OF_RANGE, q
         else:
