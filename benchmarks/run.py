@@ -375,17 +375,21 @@ def stress(trials: int, workers: int) -> tuple[str, dict]:
                 f"| {label} | `{strategy}` | {found}/{len(recs)} | "
                 f"{f'{statistics.fmean(done):,.0f}' if done else '-'} | "
                 f"{f'{max(done):,}' if done else '-'} | "
+                f"{statistics.fmean(r.unseen for r in res) if res else 0:,.1f} | "
                 f"{sum(r.false_confirmations for r in res)} | {sum(r.collisions for r in res)} |")
     text = "\n".join([
         f"Worlds the project ships (`missions/stress_*.world.toml`) and Table 3 with a sonar "
         f"worse than believed; mission `paper_table3` (800 m cube, start (0, 0, 0), limit 60,000 "
         f"steps), seeds 0..{trials - 1} (the vehicle's noise; the random targets where the world "
         "draws them). 'Steps' is the step the last target was confirmed, or, with no targets, "
-        "the step the search ended by itself (mean and worst over the trials that got there).",
+        "the step the search ended by itself (mean and worst over the trials that got there). "
+        "'Unseen at the end': the status map's sample points (64 a cell, 32,768 in all) no scan "
+        "ever had in range when the mission ended (mean over the trials; with targets the "
+        "mission ends at the last one, and what is left unseen then is no loss).",
         "",
         "| world | strategy | all found (or ended) | steps (mean) | steps (worst) | "
-        "false confirmations | collisions |",
-        "|---|---|---|---|---|---|---|",
+        "unseen at the end (sample points) | false confirmations | collisions |",
+        "|---|---|---|---|---|---|---|---|",
         *rows])
     return text, raw
 

@@ -145,6 +145,7 @@ class TrialResult:
     left_area: int
     uncertainty: list[float] = field(default_factory=list)
     coverage: float = 0.0
+    unseen: int = 0
     stall_goals: int = 0
     turn_violations: int = 0
     infeasible_setpoints: int = 0
@@ -228,6 +229,7 @@ def run_trial(
         left_area=safety.area_exits,
         uncertainty=rec.uncertainty,
         coverage=round(rec.coverage, 4),
+        unseen=rec.unseen,
         stall_goals=rec.stall_goals,
         turn_violations=rec.turn_violations,
         infeasible_setpoints=backend.infeasible,

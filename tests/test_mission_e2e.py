@@ -66,6 +66,10 @@ def test_baselines_start_and_stay_safe(paper_7_1, strategy):
     # the pattern keeps the vehicle moving at cruise speed (no stall at waypoints)
     assert r.path_length >= 0.95 * cfg.step_length * r.steps
     assert r.uncertainty[-1] < r.uncertainty[0] - 30  # a 3000-step sweep sees ~60 cells
+    # the points never in view: more than a searched cell may leave of its own, fewer than all
+    per, left = 64, (1.0 - cfg.status.searched_fraction) * 64
+    searched = round(r.coverage * 512)
+    assert (512 - searched) * left < r.unseen < (512 - searched) * per + searched * left + 1
 
 
 def _cli(*args: str, package: str = "companion") -> subprocess.CompletedProcess:

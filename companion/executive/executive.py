@@ -79,7 +79,8 @@ class MissionRecord:
     backend ended it), "aborted" (the operator aborted it) or "stopped"
     (interrupted); ``last_time``: vehicle time
     (s) of the last search step; ``found``: confirmed target
-    positions (NED m); ``uncertainty``: total uncertainty every
+    positions (NED m); ``unseen``: the status map's sample points never in
+    view at the end; ``uncertainty``: total uncertainty every
     :data:`UNCERTAINTY_EVERY` steps; ``records``: every step (when kept);
     ``core_seconds``: wall time of each search step (when timed).
     """
@@ -90,6 +91,7 @@ class MissionRecord:
     found: list[list[float]] = field(default_factory=list)
     false_suspects: int = 0
     coverage: float = 0.0
+    unseen: int = 0
     uncertainty: list[float] = field(default_factory=list)
     incomplete_scans: int = 0
     paused_steps: int = 0
@@ -255,5 +257,6 @@ class MissionExecutive:
         r.found = [np.round(p, 2).tolist() for p in s.found]
         r.false_suspects = s.tracker.false_suspects
         r.coverage = float(s.maps.coverage)
+        r.unseen = int(s.maps.status.seen.size - s.maps.status.counts.sum())
         r.stall_goals = s.stall_goals
         r.turn_violations = s.planner.turn_violations
