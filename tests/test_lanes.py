@@ -21,7 +21,7 @@ from companion.strategies.lanes import (
     TOUR_END_FRACTION,
     hexlane_waypoints,
 )
-from companion.strategies.layouts import covering_layout, lane_path
+from companion.strategies.layouts import covering_layout
 from tests.test_strategies import _fly
 
 
@@ -172,6 +172,7 @@ def test_with_a_prior_a_likely_hole_a_done_segment_left_comes_before_an_unlikely
     """A likely point left unseen in a done segment competes with the runs per metre: near and
     likely, it is gone for first; with no prior the same hole waits for the end game."""
     cfg = _small()
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, expected_targets=3))
     box = PriorRegion(16.0, lo=(0.0, 0.0, 0.0), hi=(200.0, 100.0, 200.0))
     for prior, first in (((box,), True), ((), False)):
         t = TourSearch(dataclasses.replace(cfg, prior=prior))
@@ -189,8 +190,10 @@ def test_with_a_prior_a_likely_hole_a_done_segment_left_comes_before_an_unlikely
 
 
 def _told(cfg: MissionConfig) -> MissionConfig:
+    """``cfg`` told the west half is likely, with a known number of targets (runs per metre)."""
     return dataclasses.replace(cfg, prior=(PriorRegion(16.0, lo=(0.0, 0.0, 0.0),
-                                                       hi=(200.0, 100.0, 200.0)),))
+                                                       hi=(200.0, 100.0, 200.0)),),
+                               mission=dataclasses.replace(cfg.mission, expected_targets=3))
 
 
 def test_with_a_prior_a_point_counts_as_seen_after_three_scans_had_it_well_within_range():
@@ -279,26 +282,22 @@ def test_the_best_way_into_a_run_is_the_best_of_every_way_in_one_at_a_time(told)
 
 
 @pytest.mark.parametrize("expected", [0, 3])
-def test_with_a_prior_a_mission_that_must_see_everything_flies_the_rest_in_lane_order(expected):
-    """Once the best way in leads to no likely point left, a mission with no known number of
-    targets stops choosing per metre and flies the rest in the shortest lane order from there;
-    one that ends at its last target goes on choosing per metre."""
-    cfg = _told(_small())
+def test_with_a_prior_a_mission_that_must_see_everything_flies_the_likely_lanes_first(expected):
+    """A told mission with no known number of targets flies whole lanes, those in the likely
+    volume first, each group in the shortest order (from the start, then from the last likely
+    lane); one that ends at its last target chooses its runs per metre."""
+    far = PriorRegion(16.0, lo=(100.0, 0.0, 0.0), hi=(200.0, 200.0, 200.0))  # north half
+    cfg = dataclasses.replace(_small(), prior=(far,))
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
                                                                expected_targets=expected))
     t = TourSearch(cfg)
-    here = np.array([100.0, 20.0, 100.0])
-    assert t.weighing
-    t.next_goal(0, here)  # the likely half is unseen: per metre
-    assert t.weighing
-    for seen in (t._seen(), t.maps.status.seen.reshape(-1)):
-        seen[t.weight > 1] = True  # the likely half seen (three looks, and by the status map)
-    t.foot_seen[:] = True
-    t.course = None
-    goal = t.next_goal(1, here)
+    assert t.axes.tolist() == [[50.0, 50.0], [150.0, 50.0], [150.0, 150.0], [50.0, 150.0]]
     assert t.weighing is bool(expected)
-    if not expected:
-        done, _ = t._left()
-        lanes = np.flatnonzero(~done.all(axis=1))
-        assert t.order.tolist() == lanes[lane_path(t.axes[lanes], here[[0, 2]])].tolist()
-        assert [goal[0], goal[2]] == t.axes[t.order[0]].tolist()  # into the first of them
+    goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
+    if expected:
+        assert t.order.tolist() == [0, 1, 2, 3]  # the unused pattern order
+        assert goal[0] == 150.0  # per metre: into the likely half
+    else:
+        assert t.order.tolist() == [1, 2, 3, 0]  # the north lanes, then the nearer of the rest
+        assert [goal[0], goal[2]] == [150.0, 50.0]  # lane 1, at its nearer end
+        assert goal[1] == t.bounds[0]

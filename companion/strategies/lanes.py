@@ -40,12 +40,12 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   next one in that order with anything left (its nearer run); with one, the likely volume
   comes first, and an unseen point that a done segment left (a hole) competes with the runs,
   scored as the end game scores it (below), so that a likely region's holes are not all left
-  to the very end; a mission with no known number of targets (it must see everything) flies
-  the rest in the shortest lane order from where it is once the best way in leads to no likely
-  point left (the choice per metre leaves remnants all over the volume, each a trip of its
-  own at the end: the prior benchmark's box over the world with no targets, seed 0, measured
-  once, took 33,825 steps at commit 67855f9 and takes 18,236 with the lane order; ``--only
-  prior`` gives the mean over seeds 0-3). Once
+  to the very end. A mission with no known number of targets (it must see everything) does
+  not choose per metre: it flies whole lanes, those mostly in the likely volume first
+  (``LIKELY_LANE_SHARE``), then the rest, each group in the shortest lane order (the choice per
+  metre flies the likely parts of many lanes and leaves the rest of each a trip of its own at
+  the end: the prior benchmark's box over the world with no targets, ``--only prior``, seeds
+  0-3, took 18,340 steps that way and 13,426 this way). Once
   every segment is done, the cells still at least as likely as the prior (seen
   too briefly for a suspect to form: a small area seen whole by the first scan)
   are visited (``ENDGAME_VISITS`` times at most), then the sample points no
@@ -72,6 +72,7 @@ from companion.strategies.layouts import covering_layout, lane_path, tight_layou
 from companion.strategies.patterns import WaypointSearch, layer_order
 
 __all__ = ["COVER_FRACTION", "TOUR_FRACTION", "TOUR_END_FRACTION", "PRIOR_LOOKS", "PRIOR_REACH",
+           "LIKELY_LANE_SHARE",
            "lane_rows", "tour_lanes", "HexLaneSearch",
            "TightLaneSearch", "TourSearch"]
 
@@ -132,6 +133,21 @@ Seeds 40-79, not used to choose them: 3,181 before, 3,089 with them. The end gam
 the status map's unseen points (2,846 and 3,094, the page's ``--only prior``: going back for
 every point short of three looks made a mission that must see everything fly to its step
 limit)."""
+
+LIKELY_LANE_SHARE = 0.5
+"""With a prior and no known number of targets (the mission must see everything), the lanes
+whose share of likely points is at least this fraction of the largest lane's share are flown
+first, whole, lane after lane (:meth:`TourSearch._likely_first`); then the others. Choosing runs
+per metre instead, as with a known number of targets, flies the likely parts of many lanes and
+leaves the rest of each a trip of its own. Measured on the stress world with no targets, told
+the prior benchmark's box (``--only prior``'s rows for it, seeds 0-3), steps to the end: per
+metre until no likely point was left, then lane after lane (the rule before) 18,340; likely
+lanes first 13,426 (not told: 13,215). The price is the likely targets' discovery: on the prior
+trials (seeds 0-7) with no known number of targets (the benchmark's prior trials with
+``expected_targets = 0``; no shipped command runs these), mean step at which a target is found
+3,190 before, 3,944 with this rule, and the step the last is found 13,246 before, 11,166 with
+it. Every lane holding some likely point first (a share above 0; seeds 0-1 of the world with no
+targets, 0-7 of the trials): 13,498 steps to the end, targets found at 4,371 on average."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
@@ -253,11 +269,8 @@ class TourSearch(Searcher):
         #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`; with a prior
         #: none, in a segment holding likely points)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
+        #: the likely points: prior weight above the area's least
         likely = self.weight > self.weight.min()
-        #: the likely points (prior weight above the area's least), flat indices, and their
-        #: segments
-        self.likely = np.flatnonzero(likely)
-        self.likely_segment = self.segment_of[self.likely]
         self.allowed[np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0] = 0.0
         #: with a prior, scans that had each point within :data:`PRIOR_REACH` (counted up to
         #: :data:`PRIOR_LOOKS`), and the points that count as seen
@@ -281,10 +294,13 @@ class TourSearch(Searcher):
         self._by_bucket = np.argsort(ids, kind="stable")
         self._bucket_start = np.searchsorted(ids[self._by_bucket],
                                              np.arange(int(np.prod(self._buckets)) + 1))
-        #: with a prior, runs are chosen by probability per metre (``weighing``; else, and in
-        #: a mission that must see everything once the likely volume is seen, in ``order``)
-        self.prior = self.weighing = bool(cfg.prior)
-        self.order = np.arange(len(self.axes))
+        #: with a prior and a known number of targets, runs are chosen by probability per
+        #: metre (``weighing``); else lane after lane in ``order``: with a prior (a mission
+        #: that must see everything) the likely lanes first (:meth:`_likely_first`)
+        self.prior = bool(cfg.prior)
+        self.weighing = self.prior and bool(cfg.mission.expected_targets)
+        self.order = (self._likely_first(likely) if self.prior and not self.weighing
+                      else np.arange(len(self.axes)))
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
         #: (+1 east, -1 west), or, when ``entering``, the near end of segment k + direction
         self.course: tuple[int, int, int] | None = None
@@ -292,6 +308,22 @@ class TourSearch(Searcher):
         #: along a lane, the far end of the run of not-done segments ahead (where to steer)
         self.run_end: np.ndarray | None = None
         self.endgame_visits = np.zeros(self.grid.n_cells, dtype=np.int64)
+
+    def _likely_first(self, likely: np.ndarray) -> np.ndarray:
+        """The lanes whose share of ``likely`` points (bool, flat (cell, sample)) is at least
+        :data:`LIKELY_LANE_SHARE` of the largest share, in the shortest order from the start
+        (:func:`lane_path`), then the others in the shortest order from the last of them."""
+        lane = self.segment_of // self.n_seg
+        n = len(self.axes)
+        share = np.bincount(lane, weights=likely, minlength=n) / np.bincount(lane, minlength=n)
+        if not share.max() > 0:
+            return np.arange(n)
+        first = np.flatnonzero(share >= LIKELY_LANE_SHARE * share.max())
+        first = first[lane_path(self.axes[first], np.asarray(self.cfg.area.start)[[0, 2]])]
+        rest = np.setdiff1d(np.arange(n), first)
+        if not len(rest):
+            return first
+        return np.concatenate([first, rest[lane_path(self.axes[rest], self.axes[first[-1]])]])
 
     def _point(self, lane: int, boundary: int) -> np.ndarray:
         n, d = self.axes[lane]
@@ -432,13 +464,6 @@ class TourSearch(Searcher):
             last += direction
         return last
 
-    def _likely_left(self, lane: int, k: int, direction: int, done: np.ndarray) -> bool:
-        """Whether the run flown from segment ``k`` of ``lane`` in ``direction`` holds a likely
-        point not yet seen."""
-        lo, hi = sorted((k, self._run_last(lane, k, direction, done)))
-        seg = self.likely_segment - lane * self.n_seg
-        return bool((~self._seen()[self.likely] & (seg >= lo) & (seg <= hi)).any())
-
     def _along(self, lane: int, k: int, direction: int, done: np.ndarray) -> np.ndarray:
         """Fly segment ``k`` of ``lane`` in ``direction``: its far end is the goal; the planner
         steers at the far end of the run of not-done segments it begins."""
@@ -476,15 +501,6 @@ class TourSearch(Searcher):
             if hole is not None and hole[0] > best[0]:
                 return self._seek(hole[1])
         _, lane, first, direction = best
-        if self.weighing and not self.cfg.mission.expected_targets and \
-                not self._likely_left(lane, first, direction, done):
-            # a mission that must see everything: once the best way in leads to no likely point
-            # left, the rest in the shortest lane order from here (a choice per metre leaves
-            # remnants all over the volume, each a trip of its own at the end)
-            left = np.flatnonzero(~done.all(axis=1))
-            self.weighing, self.order = False, left[lane_path(self.axes[left], position[[0, 2]])]
-            self.detoured = detoured
-            return self.next_goal(step, position)
         entry = self._point(lane, first + (direction < 0))
         if self.weighing and float(np.linalg.norm(entry - position)) <= self.cfg.goal_radius:
             # going on along the lane, or next to its way in: no stop at the entry
