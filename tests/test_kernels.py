@@ -368,3 +368,20 @@ def test_tour_segment_sums_identical():
         np.testing.assert_array_equal(
             jit.unseen_mass(flags, labels, weight, p, cell_of, segments),
             np.bincount(labels, weights=~flags * weight * p[cell_of], minlength=segments))
+
+
+@pytest.mark.parametrize("reach", [40.0, 100.0, 150.0])
+def test_tour_feet_in_reach_identical(reach):
+    """The feet a scan marks seen (compiled) are the numpy search's, scan after scan."""
+    from companion.strategies import TourSearch
+
+    cfg = load_mission(MISSIONS / "paper_table3.mission.toml")
+    a, b = TourSearch(cfg), TourSearch(cfg)
+    rng = np.random.default_rng(9)
+    for i, p in enumerate(rng.uniform(-20.0, 820.0, (200, 3))):
+        kernels.set_backend("numba")
+        a._see_feet(p, reach)
+        kernels.set_backend("numpy")
+        b._see_feet(p, reach)
+        np.testing.assert_array_equal(a.foot_seen, b.foot_seen, err_msg=str(i))
+    assert 0 < a.foot_seen.sum() < a.foot_seen.size

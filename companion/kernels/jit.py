@@ -22,7 +22,9 @@ is the reference for what it computes:
 * :func:`count_false` — the unseen points per lane segment of
   :class:`companion.strategies.lanes.TourSearch` (a weighted ``np.bincount``);
 * :func:`unseen_mass` — the probability left per lane segment of the same, with a prior
-  (``sum w p`` over its unseen points: a weighted ``np.bincount``, summed in the same order).
+  (``sum w p`` over its unseen points: a weighted ``np.bincount``, summed in the same order);
+* :func:`feet_in_reach` — the same tour's feet on the faces that a scan had in range (its
+  bucketed search, one pass).
 
 The map kernels check every index before they write anything and return an
 error code instead (the caller raises the numpy path's ValueError), so bad
@@ -42,9 +44,9 @@ import numba  # type: ignore[import-untyped,import-not-found]
 import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
-           "count_false", "distances", "firing", "groups", "in_view", "phi_gather", "pick_points",
-           "probability_update", "shunting_steps", "status_update", "target_cells", "tracker_observe",
-           "unseen_mass"]
+           "count_false", "distances", "feet_in_reach", "firing", "groups", "in_view", "phi_gather",
+           "pick_points", "probability_update", "shunting_steps", "status_update", "target_cells",
+           "tracker_observe", "unseen_mass"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -344,6 +346,40 @@ def unseen_mass(flags: np.ndarray, labels: np.ndarray, weight: np.ndarray, p: np
     for i in range(flags.shape[0]):  # every term, 0.0 for a seen point, as bincount adds them
         out[labels[i]] += (1.0 - flags[i]) * weight[i] * p[cell_of[i]]
     return out
+
+
+@_compile
+def feet_in_reach(feet: np.ndarray, seen: np.ndarray, order: np.ndarray, start: np.ndarray,
+                  buckets: np.ndarray, lo: np.ndarray, hi: np.ndarray, side: float,
+                  position: np.ndarray, reach: float) -> None:
+    """Mark ``seen`` the feet (m, 3) within ``reach`` of ``position``, as
+    ``TourSearch._see_feet`` does with numpy: none when every face of the area ``lo..hi`` is
+    beyond reach, else those of the buckets (cubes of ``side``, a grid of ``buckets``) a foot in
+    reach can lie in (``order``: the foot indices sorted by flat bucket, ``start``: each flat
+    bucket's first position in ``order``); the same squared distances."""
+    near = math.inf
+    for a in range(3):
+        near = min(near, position[a] - lo[a], hi[a] - position[a])
+    if near > reach:
+        return
+    k = math.ceil(reach / side)
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        b = min(max(np.int64(math.floor((position[a] - lo[a]) / side)), 0), buckets[a] - 1)
+        first[a], last[a] = max(b - k, 0), min(b + k, buckets[a] - 1)
+    r2 = reach * reach
+    for i in range(first[0], last[0] + 1):
+        for j in range(first[1], last[1] + 1):
+            row = (i * buckets[1] + j) * buckets[2]
+            for n in range(start[row + first[2]], start[row + last[2] + 1]):
+                f = order[n]
+                if not seen[f]:
+                    x = feet[f, 0] - position[0]
+                    y = feet[f, 1] - position[1]
+                    z = feet[f, 2] - position[2]
+                    if x * x + y * y + z * z <= r2:
+                        seen[f] = True
 
 
 @_compile

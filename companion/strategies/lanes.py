@@ -417,6 +417,12 @@ class TourSearch(Searcher):
         foot in reach can lie in (a foot ``reach`` away is at most ``ceil(reach / side)``
         buckets away on each axis); none when every face is out of reach (feet lie on faces)."""
         lo, hi = self.grid.lo, self.grid.hi
+        kern = kernels.compiled()
+        if kern is not None:
+            kern.feet_in_reach(self.feet, self.foot_seen, self._by_bucket, self._bucket_start,
+                               self._buckets, lo, hi, self._side,
+                               np.asarray(position, dtype=float), float(reach))
+            return
         if min(float((position - lo).min()), float((hi - position).min())) > reach:
             return
         k, b = math.ceil(reach / self._side), self._bucket_of(position[None, :])[0]
