@@ -5,22 +5,22 @@
 
 ``lockstep``: ``python -m companion run --lockstep`` against ``python -m sim_vehicle
 --lockstep`` on ``missions/small`` (300 m cube, 100 m cells; vehicle seed fixed), clean
-loopback UDP, the processes started as ``harness up`` starts them. Steps/s is the
-mission's steps over the wall time between the first and the last sonar scan in the
-companion's telemetry log (the loop alone: start-up, connecting and engaging are not in
-it); each figure is the best of ``ROUNDS`` missions. The log also gives the messages per
-step each way, by type, and the median wall time of each side's turn (scan to answer,
-answer to the next scan: :func:`turnarounds`). Each process's CPU time (``os.wait4``; the least of the
-missions) less that of a ``SHORT``-step mission (the least of ``ROUNDS``: the start-up's
-CPU time varies by tenths of a second), per further step, is its CPU per step (start-up
-and connecting cancel out). Two more missions, whole and short, run both processes under ``cProfile``
-for the breakdown of each one's loop per step (again the difference of the two):
-waiting for the other (in ``select``), reading and decoding, acting on what was read,
-encoding and sending, and, of the companion, the search core (``Searcher.step``), of the
-vehicle, the sonar and the safety checks. The profiler slows both (its figures are for
-the shares, not the speed). Each mission's result (steps, end, targets, path, the
-vehicle's final position) is kept, so a change of the link can be checked not to change
-the mission.
+loopback UDP, the processes started as ``harness up`` starts them. Steps/s is the mission's
+steps over the wall time from the first sonar scan after the companion's first answer to the
+last scan, in the companion's telemetry log (the loop alone: start-up, connecting, engaging
+and the first search step's one-offs are not in it); each figure is the best of ``ROUNDS``
+missions. The log also gives the messages per step each way, by type, and the median wall
+time of each side's turn (scan to answer, answer to the next scan: :func:`turnarounds`).
+Each process's CPU time (``os.wait4``; the least of the missions) less that of a
+``SHORT``-step mission (the least of ``ROUNDS``: the start-up's CPU time varies by tenths of
+a second), per further step, is its CPU per step (start-up and connecting cancel out). Two
+more missions, whole and short, run both processes under ``cProfile`` for the breakdown of
+each one's loop per step (again the difference of the two): waiting for the other (in
+``select``), reading and decoding, acting on what was read, encoding and sending, and, of
+the companion, the search core (``Searcher.step``), of the vehicle, the sonar and the safety
+checks. The profiler slows both (its figures are for the shares, not the speed). Each
+mission's result (steps, end, targets, path, the vehicle's final position) is kept, so a
+change of the link can be checked not to change the mission.
 
 All of them run with a byte-code cache written by a first run (as the start-up's).
 
@@ -48,6 +48,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from sim_vehicle.mavlink.runner import LOCKSTEP_RESEND  # noqa: E402
 
 MISSIONS = ROOT / "missions"
 MISSION = "small"
@@ -98,7 +100,14 @@ def log_figures(path: Path) -> dict:
     frames = read_tlog(path)
     names = _names()
     scan_id = next(i for i, n in names.items() if n == "AUV_SONAR_SCAN")
-    scans = [t for t, c, m in frames if m == scan_id and c != COMPANION_COMPONENT]
+    answers = {i for i, n in names.items()
+               if n in ("SET_POSITION_TARGET_LOCAL_NED", "AUV_STEP_DONE")}
+    every = [t for t, c, m in frames if m == scan_id and c != COMPANION_COMPONENT]
+    # engaged: the scans after the companion's first answer (before it, the vehicle sends the
+    # first step's scan again and again; the first answer waits for one-offs)
+    answered = next((t for t, c, m in frames if m in answers and c == COMPANION_COMPONENT),
+                    every[0])
+    scans = [t for t in every if t > answered] or every[-1:]
     steps = len(scans) - 1
     span = (scans[-1] - scans[0]) / 1e6
     first, last = scans[0], scans[-1]
@@ -106,10 +115,13 @@ def log_figures(path: Path) -> dict:
     sent = Counter(names.get(m, str(m)) for c, m in inside if c == COMPANION_COMPONENT)
     got = Counter(names.get(m, str(m)) for c, m in inside if c != COMPANION_COMPONENT)
     per = max(steps, 1)
-    answers = {i for i, n in names.items()
-               if n in ("SET_POSITION_TARGET_LOCAL_NED", "AUV_STEP_DONE")}
     think, turn = turnarounds(frames, scan_id, answers)
-    return {"scans": steps + 1, "loop_s": round(span, 3), "steps_per_s": round(steps / span, 1),
+    before = [t for t in every if t < answered]
+    return {"scans": steps + 1, "loop_s": round(span, 3),
+            "steps_per_s": round(steps / span, 1) if span else 0.0,
+            "engaging_scans": len(before),
+            "engaging_s": round((answered - every[0]) / 1e6, 3),
+            "first_answer_ms": round((answered - before[-1]) / 1e3, 1) if before else 0.0,
             "companion_turn_ms": round(statistics.median(think) / 1e3, 3),
             "vehicle_turn_ms": round(statistics.median(turn) / 1e3, 3),
             "to_vehicle_per_step": round(sum(sent.values()) / per, 2),
@@ -327,8 +339,15 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"`python -m companion run --lockstep` against `python -m sim_vehicle --lockstep`, "
         f"`missions/{MISSION}` (300 m cube, 100 m cells, 3 targets), vehicle seed {SEED}, clean "
         "loopback UDP, the two processes taking turns. Steps/s: the mission's steps over the wall "
-        "time from its first to its last sonar scan in the companion's telemetry log (start-up "
-        f"and engaging excluded); best of {rounds} missions (load average "
+        "time from the first sonar scan after the companion's first answer to the last scan, in "
+        "the companion's telemetry log (start-up and engaging excluded: until the companion's "
+        "first answer the vehicle sends the first step's scan again every "
+        f"{LOCKSTEP_RESEND:g} s, {best['engaging_scans']} sends in {best['engaging_s']:.2f} s, "
+        "and the first answer, "
+        f"{best['first_answer_ms']:.0f} ms after its scan, waits for "
+        "one-offs, such as the compiled kernels loaded from numba's cache at the first scan, "
+        "0.11 s of an in-process mission's first step); best of "
+        f"{rounds} missions (load average "
         f"{raw['load'][0]:.1f} at the start, {raw['load'][1]:.1f} at the end, on "
         f"{os.cpu_count()} cores shared with other processes). "
         f"Every mission {'ended the same' if same else 'did NOT end the same'}: "
