@@ -269,7 +269,7 @@ class TourSearch(Searcher):
         #: unseen points a segment may keep and be done (:data:`DONE_FRACTION`; with a prior
         #: none, in a segment holding likely points)
         self.allowed = (1.0 - DONE_FRACTION) * np.maximum(size, 1)
-        #: the likely points: prior weight above the area's least
+        # the likely points: prior weight above the area's least
         likely = self.weight > self.weight.min()
         self.allowed[np.bincount(self.segment_of, weights=likely, minlength=size.size) > 0] = 0.0
         #: with a prior, scans that had each point within :data:`PRIOR_REACH` (counted up to
