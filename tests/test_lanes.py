@@ -15,6 +15,7 @@ from companion.strategies.base import StepInput
 from companion.strategies.lanes import (
     COVER_FRACTION,
     ENDGAME_VISITS,
+    ENTRY_REACH,
     LANE_END_MARGIN,
     PRIOR_LOOKS,
     PRIOR_REACH,
@@ -301,3 +302,24 @@ def test_with_a_prior_a_mission_that_must_see_everything_flies_the_likely_lanes_
         assert t.order.tolist() == [1, 2, 3, 0]  # the north lanes, then the nearer of the rest
         assert [goal[0], goal[2]] == [150.0, 50.0]  # lane 1, at its nearer end
         assert goal[1] == t.bounds[0]
+
+
+@pytest.mark.parametrize("expected", [0, 3])
+def test_a_way_into_a_lane_is_reached_on_the_lanes_axis_when_the_mission_must_see_everything(
+        expected):
+    """With no known number of targets a way in is reached only on the lane's axis (within
+    ENTRY_REACH of the goal radius of it), not within the goal radius of the entry point; with
+    a known number of targets as any goal."""
+    cfg = _small()
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                               expected_targets=expected))
+    t = TourSearch(cfg)
+    t.goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
+    assert t.entering
+    r = cfg.goal_radius
+    beside = t.goal + [0.8 * r, 0.0, 0.0]  # within the goal radius, off the axis
+    assert t.goal_reached(beside) is bool(expected)
+    on_axis = t.goal + [0.0, 0.0, 0.9 * ENTRY_REACH * r]
+    assert t.goal_reached(on_axis)
+    along = t.goal + [0.0, 1.2 * r, 0.4 * ENTRY_REACH * r]  # on the axis, farther along it
+    assert t.goal_reached(along) is not bool(expected)

@@ -72,7 +72,7 @@ from companion.strategies.layouts import covering_layout, lane_path, tight_layou
 from companion.strategies.patterns import WaypointSearch, layer_order
 
 __all__ = ["COVER_FRACTION", "TOUR_FRACTION", "TOUR_END_FRACTION", "PRIOR_LOOKS", "PRIOR_REACH",
-           "LIKELY_LANE_SHARE",
+           "LIKELY_LANE_SHARE", "ENTRY_REACH",
            "lane_rows", "tour_lanes", "HexLaneSearch",
            "TightLaneSearch", "TourSearch"]
 
@@ -148,6 +148,22 @@ trials (seeds 0-7) with no known number of targets (the benchmark's prior trials
 3,190 before, 3,944 with this rule, and the step the last is found 13,246 before, 11,166 with
 it. Every lane holding some likely point first (a share above 0; seeds 0-1 of the world with no
 targets, 0-7 of the trials): 13,498 steps to the end, targets found at 4,371 on average."""
+
+ENTRY_REACH = 0.5
+"""In a mission that must see everything (no known number of targets), a way into a lane is
+reached only once the vehicle is within this fraction of the goal radius of the lane's axis
+(not within the goal radius of the entry point, as any other goal): the vehicle comes onto the
+lane before it turns along it, instead of cutting the corner from the last lane's end, and its
+turn at a lane's end sees the faces there as it passes. Measured on the stress world with no
+targets (the benchmark's stress trials with this rule changed; no shipped command sweeps it),
+mean steps to the end, seeds 0-3 / 4-7: the goal radius (25 m, the rule before) 13,215 /
+13,219; 0.44 (11 m) 13,235 (0-7); 0.48 (12 m) 13,181 / 13,171; 0.5 (12.5 m) 13,171 (0-7); 0.54
+(13.5 m) 13,148 (0-3); 0.58 (14.5 m) 13,140 (0-3); 0.6 (15 m) 13,544 (0-3); 0.8 (20 m) 13,610
+(0-3): the turns' geometry is sensitive to it, and half the goal radius lies inside the range
+that works. With targets and no known number of them (Table 3 worlds, seeds 0-15, steps until
+the last is found): 13,376 before, 13,356 with it. Only there: with a known number of targets
+the lanes end short of the faces and the end game sees what the crossings leave (Table 3,
+seeds 0-99, with the rule at 0.48: 12,873 against 12,691)."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
@@ -243,6 +259,8 @@ class TourSearch(Searcher):
         # a known number of targets ends the mission once they are found: the last of a face
         # is left to the crossings and the end game; else the search must see it all anyway
         short = cfg.mission.expected_targets and not cfg.prior
+        #: no known number of targets: the search must see everything (:data:`ENTRY_REACH`)
+        self.see_all = not cfg.mission.expected_targets
         margin = TOUR_END_FRACTION * cfg.sonar.range if short else LANE_END_MARGIN
         e0, e1 = _lane_ends(self.grid, margin)
         self.n_seg = max(1, math.ceil((e1 - e0) / (SEGMENT_FRACTION * cfg.sonar.range)))
@@ -460,6 +478,11 @@ class TourSearch(Searcher):
             foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
             if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
                 return True
+        if self.see_all and self.entering and self.course is not None and self.goal is not None \
+                and not self.planner.unreachable:
+            # a way in: on the lane's axis (the planner moved a goal it cannot reach: as any)
+            n, d = self.axes[self.course[0]]
+            return math.hypot(position[0] - n, position[2] - d) <= ENTRY_REACH * self.cfg.goal_radius
         return super().goal_reached(position)
 
     def _run_last(self, lane: int, k: int, direction: int, done: np.ndarray) -> int:
