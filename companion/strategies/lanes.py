@@ -33,7 +33,9 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   decision the vehicle carries on along its lane while the next segment is not
   done (steering at the far end of the run of not-done segments ahead, so that
   it flies the lane straight); otherwise it goes to the entry of the
-  run of not-done segments with the most probability left per metre
+  run of not-done segments (in a mission that must see everything, reached only on the
+  lane's axis, ``ENTRY_REACH``: the turn from one lane's end to the next then sees the
+  faces between them) with the most probability left per metre
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
   its entry plus its length). Without a prior the next lane is the pattern's
@@ -135,19 +137,20 @@ every point short of three looks made a mission that must see everything fly to 
 limit)."""
 
 LIKELY_LANE_SHARE = 0.5
-"""With a prior and no known number of targets (the mission must see everything), the lanes
-whose share of likely points is at least this fraction of the largest lane's share are flown
-first, whole, lane after lane (:meth:`TourSearch._likely_first`); then the others. Choosing runs
-per metre instead, as with a known number of targets, flies the likely parts of many lanes and
+"""With a prior and no known number of targets (the mission must see everything), the lanes whose
+share of likely points is at least this fraction of the largest lane's share are flown first,
+whole, lane after lane (:meth:`TourSearch._likely_first`); then the others. Choosing runs per
+metre instead, as with a known number of targets, flies the likely parts of many lanes and
 leaves the rest of each a trip of its own. Measured on the stress world with no targets, told
 the prior benchmark's box (``--only prior``'s rows for it, seeds 0-3), steps to the end: per
 metre until no likely point was left, then lane after lane (the rule before) 18,340; likely
-lanes first 13,426 (not told: 13,215). The price is the likely targets' discovery: on the prior
-trials (seeds 0-7) with no known number of targets (the benchmark's prior trials with
-``expected_targets = 0``; no shipped command runs these), mean step at which a target is found
-3,190 before, 3,944 with this rule, and the step the last is found 13,246 before, 11,166 with
-it. Every lane holding some likely point first (a share above 0; seeds 0-1 of the world with no
-targets, 0-7 of the trials): 13,498 steps to the end, targets found at 4,371 on average."""
+lanes first 13,426 (not told: 13,215; both before :data:`ENTRY_REACH`). The price is the likely
+targets' discovery: on the prior trials (seeds 0-7) with no known number of targets (the
+benchmark's prior trials with ``expected_targets = 0``; no shipped command runs these), mean
+step at which a target is found 3,190 before, 3,944 with this rule, and the step the last is
+found 13,246 before, 11,166 with it. Every lane holding some likely point first (a share above
+0; seeds 0-1 of the world with no targets, 0-7 of the trials): 13,498 steps to the end, targets
+found at 4,371 on average."""
 
 ENTRY_REACH = 0.5
 """In a mission that must see everything (no known number of targets), a way into a lane is
