@@ -323,3 +323,5 @@ def test_a_way_into_a_lane_is_reached_on_the_lanes_axis_when_the_mission_must_se
     assert t.goal_reached(on_axis)
     along = t.goal + [0.0, 1.2 * r, 0.4 * ENTRY_REACH * r]  # on the axis, farther along it
     assert t.goal_reached(along) is not bool(expected)
+    t.planner.unreachable = True  # the planner moved the way in out of an obstacle: as any goal
+    assert t.goal_reached(beside)
