@@ -307,21 +307,20 @@ def test_with_a_prior_a_mission_that_must_see_everything_flies_the_likely_lanes_
 @pytest.mark.parametrize("expected", [0, 3])
 def test_a_way_into_a_lane_is_reached_on_the_lanes_axis_when_the_mission_must_see_everything(
         expected):
-    """With no known number of targets a way in is reached only on the lane's axis (within
-    ENTRY_REACH of the goal radius of it), not within the goal radius of the entry point; with
-    a known number of targets as any goal."""
+    """With no known number of targets a way in is reached only within the goal radius of the
+    entry point and near the lane's axis (ENTRY_REACH of the sonar range); with a known number
+    of targets within the goal radius, as any goal."""
     cfg = _small()
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
                                                                expected_targets=expected))
     t = TourSearch(cfg)
     t.goal = t.next_goal(0, np.asarray(cfg.area.start, dtype=float))
     assert t.entering
-    r = cfg.goal_radius
-    beside = t.goal + [0.8 * r, 0.0, 0.0]  # within the goal radius, off the axis
+    r, reach = cfg.goal_radius, ENTRY_REACH * cfg.sonar.range
+    assert reach < r
+    beside = t.goal + [0.0, 0.0, 0.5 * (reach + r)]  # within the goal radius, off the axis
     assert t.goal_reached(beside) is bool(expected)
-    on_axis = t.goal + [0.0, 0.0, 0.9 * ENTRY_REACH * r]
-    assert t.goal_reached(on_axis)
-    along = t.goal + [0.0, 1.2 * r, 0.4 * ENTRY_REACH * r]  # on the axis, farther along it
-    assert t.goal_reached(along) is not bool(expected)
+    assert t.goal_reached(t.goal + [0.0, 0.5 * r, 0.9 * reach])  # near the axis, in the radius
+    assert not t.goal_reached(t.goal + [0.0, 1.2 * r, 0.0])  # on the axis, farther along it
     t.planner.unreachable = True  # the planner moved the way in out of an obstacle: as any goal
     assert t.goal_reached(beside)

@@ -152,7 +152,7 @@ found 13,246 before, 11,166 with it. Every lane holding some likely point first 
 0; seeds 0-1 of the world with no targets, 0-7 of the trials): 13,498 steps to the end, targets
 found at 4,371 on average."""
 
-ENTRY_REACH = 0.5
+ENTRY_REACH = 0.125
 """In a mission that must see everything (no known number of targets), a way into a lane is
 reached only once the vehicle is within this fraction of the goal radius of the lane's axis
 (not within the goal radius of the entry point, as any other goal): the vehicle comes onto the
@@ -483,9 +483,11 @@ class TourSearch(Searcher):
                 return True
         if self.see_all and self.entering and self.course is not None and self.goal is not None \
                 and not self.planner.unreachable:
-            # a way in: on the lane's axis (the planner moved a goal it cannot reach: as any)
+            # a way in: on the lane's axis too (the planner moved a goal it cannot reach: as any)
             n, d = self.axes[self.course[0]]
-            return math.hypot(position[0] - n, position[2] - d) <= ENTRY_REACH * self.cfg.goal_radius
+            reach = min(ENTRY_REACH * self.cfg.sonar.range, self.cfg.goal_radius)
+            return math.hypot(position[0] - n, position[2] - d) <= reach and \
+                super().goal_reached(position)
         return super().goal_reached(position)
 
     def _run_last(self, lane: int, k: int, direction: int, done: np.ndarray) -> int:
