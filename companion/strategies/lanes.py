@@ -33,8 +33,8 @@ lanes for the same worst-case distance (:mod:`~companion.strategies.layouts`).
   decision the vehicle carries on along its lane while the next segment is not
   done (steering at the far end of the run of not-done segments ahead, so that
   it flies the lane straight); otherwise it goes to the entry of the
-  run of not-done segments (in a mission that must see everything, reached only on the
-  lane's axis, ``ENTRY_REACH``: the turn from one lane's end to the next then sees the
+  run of not-done segments (in a mission that must see everything, reached only near the
+  lane's axis too, ``ENTRY_REACH``: the turn from one lane's end to the next then sees the
   faces between them) with the most probability left per metre
   (``sum w p`` of the run's unseen points: Eq. 16-17's map weighted by the
   mission's prior density ``w``, :mod:`companion.prior`, over the distance to
@@ -154,19 +154,25 @@ found at 4,371 on average."""
 
 ENTRY_REACH = 0.125
 """In a mission that must see everything (no known number of targets), a way into a lane is
-reached only once the vehicle is within this fraction of the goal radius of the lane's axis
-(not within the goal radius of the entry point, as any other goal): the vehicle comes onto the
-lane before it turns along it, instead of cutting the corner from the last lane's end, and its
-turn at a lane's end sees the faces there as it passes. Measured on the stress world with no
-targets (the benchmark's stress trials with this rule changed; no shipped command sweeps it),
-mean steps to the end, seeds 0-3 / 4-7: the goal radius (25 m, the rule before) 13,215 /
-13,219; 0.44 (11 m) 13,235 (0-7); 0.48 (12 m) 13,181 / 13,171; 0.5 (12.5 m) 13,171 (0-7); 0.54
-(13.5 m) 13,148 (0-3); 0.58 (14.5 m) 13,140 (0-3); 0.6 (15 m) 13,544 (0-3); 0.8 (20 m) 13,610
-(0-3): the turns' geometry is sensitive to it, and half the goal radius lies inside the range
-that works. With targets and no known number of them (Table 3 worlds, seeds 0-15, steps until
-the last is found): 13,376 before, 13,356 with it. Only there: with a known number of targets
-the lanes end short of the faces and the end game sees what the crossings leave (Table 3,
-seeds 0-99, with the rule at 0.48: 12,873 against 12,691)."""
+reached only once the vehicle is also within this fraction of the sonar range R of the lane's
+axis (or of the goal radius, if that is less; 12.5 m at R = 100 m, where the goal radius of
+100 m cells is 25 m): the vehicle comes onto the lane before it turns along it, instead of
+cutting the corner from the last lane's end, and its turn at a lane's end sees the faces there
+as it passes (before, it turned at the goal radius and then flew on into the lane's last 20 m
+segment and back to see them). Measured on the stress world with no targets (the benchmark's
+stress trials with this constant changed; no shipped command sweeps it), mean steps to the
+end, seeds 0-3: 1.0 (the goal radius: the rule before) 13,215; 0.11 13,230; 0.12 13,169;
+0.125 13,164 (seeds 4-7: 13,168; tightlanes 13,183 and 13,184); 0.135 13,144; 0.145 13,138;
+0.15 13,527; 0.2 13,615: the turns' geometry is sensitive to it, and 0.125 lies inside the
+range that works. On the lane's axis at any distance along it instead, at half the goal
+radius: 13,171 (seeds 0-7), but at 10 m cells (a 5 m goal radius) that made the same world
+16,842 steps against 14,220 (here the rule is the goal radius's there). With targets and no
+known number of them (Table 3 worlds, seeds 0-15, steps until the last is found): 13,376 before,
+13,362 with it; the dense obstacle field, seeds 0-3: 13,488 and 13,506; ``missions/small`` over
+the world with no targets, seeds 0-3: 891 and 891 (tightlanes 891). Only there: with a known
+number of targets the lanes end short of the faces and the end game sees what the crossings
+leave (Table 3, seeds 0-99, with the axis rule at 12 m, any distance along: 12,873 against
+12,691)."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
