@@ -155,24 +155,24 @@ found at 4,371 on average."""
 ENTRY_REACH = 0.125
 """In a mission that must see everything (no known number of targets), a way into a lane is
 reached only once the vehicle is also within this fraction of the sonar range R of the lane's
-axis (or of the goal radius, if that is less; 12.5 m at R = 100 m, where the goal radius of
-100 m cells is 25 m): the vehicle comes onto the lane before it turns along it, instead of
-cutting the corner from the last lane's end, and its turn at a lane's end sees the faces there
-as it passes (before, it turned at the goal radius and then flew on into the lane's last 20 m
-segment and back to see them). Measured on the stress world with no targets (the benchmark's
-stress trials with this constant changed; no shipped command sweeps it), mean steps to the
-end, seeds 0-3: 1.0 (the goal radius: the rule before) 13,215; 0.11 13,230; 0.12 13,169;
-0.125 13,164 (seeds 4-7: 13,168; tightlanes 13,183 and 13,184); 0.135 13,144; 0.145 13,138;
-0.15 13,527; 0.2 13,615: the turns' geometry is sensitive to it, and 0.125 lies inside the
-range that works. On the lane's axis at any distance along it instead, at half the goal
-radius: 13,171 (seeds 0-7), but at 10 m cells (a 5 m goal radius) that made the same world
-16,842 steps against 14,220 (here the rule is the goal radius's there). With targets and no
-known number of them (Table 3 worlds, seeds 0-15, steps until the last is found): 13,376 before,
-13,362 with it; the dense obstacle field, seeds 0-3: 13,488 and 13,506; ``missions/small`` over
-the world with no targets, seeds 0-3: 891 and 891 (tightlanes 891). Only there: with a known
-number of targets the lanes end short of the faces and the end game sees what the crossings
-leave (Table 3, seeds 0-99, with the axis rule at 12 m, any distance along: 12,873 against
-12,691)."""
+axis, as well as within the goal radius of the entry (12.5 m at R = 100 m, where the goal
+radius of 100 m cells is 25 m; where the goal radius is the smaller, it alone counts): the
+vehicle comes onto the lane before it turns along it, instead of cutting the corner from the
+last lane's end, and its turn at a lane's end sees the faces there as it passes (before, it
+turned at the goal radius and then flew on into the lane's last 20 m segment and back to see
+them). Measured on the stress world with no targets (the benchmark's stress trials with this
+constant changed; no shipped command sweeps it), mean steps to the end, seeds 0-3: 1.0 (the
+goal radius: the rule before) 13,215; 0.11 13,230; 0.12 13,169; 0.125 13,164 (seeds 4-7:
+13,168; tightlanes 13,183 and 13,184); 0.135 13,144; 0.145 13,138; 0.15 13,527; 0.2 13,615: the
+turns' geometry is sensitive to it, and 0.125 lies inside the range that works. On the lane's
+axis at any distance along it instead, at half the goal radius: 13,171 (seeds 0-7), but at 10 m
+cells (a 5 m goal radius) that made the same world 16,842 steps against 14,220 (here the rule
+is the goal radius's there). With targets and no known number of them (Table 3 worlds, seeds
+0-15, steps until the last is found): 13,376 before, 13,362 with it; the dense obstacle field,
+seeds 0-3: 13,488 and 13,506; ``missions/small`` over the world with no targets, seeds 0-3: 891
+and 891 (tightlanes 891). Only there: with a known number of targets the lanes end short of the
+faces and the end game sees what the crossings leave (Table 3, seeds 0-99, with the axis rule
+at 12 m, any distance along: 12,873 against 12,691)."""
 
 SEGMENT_FRACTION = 0.2
 """A tour segment's length as a fraction of the sonar range R (20 m for R = 100 m). Short
@@ -325,7 +325,7 @@ class TourSearch(Searcher):
         #: metre (``weighing``); else lane after lane in ``order``: with a prior (a mission
         #: that must see everything) the likely lanes first (:meth:`_likely_first`)
         self.prior = bool(cfg.prior)
-        self.weighing = self.prior and bool(cfg.mission.expected_targets)
+        self.weighing = self.prior and not self.see_all
         self.order = (self._likely_first(likely) if self.prior and not self.weighing
                       else np.arange(len(self.axes)))
         #: (lane, segment k, direction): the goal is the far end of segment k in direction
@@ -395,11 +395,11 @@ class TourSearch(Searcher):
     def _best_entry(self, lanes: list[int], done: np.ndarray, mass: np.ndarray | None,
                     position: np.ndarray) -> tuple[float, int, int, int] | None:
         """The best (score, lane, first segment, direction) of the ways into the runs of
-        not-done segments of ``lanes``: into a run at either end, flying to its other end; with
-        a prior also at any segment inside it, flying to the run's end from there (the likely
-        part of a long run first). Scored by the probability left per metre of getting there
-        and flying it with a prior (``mass``: cumulative, :meth:`_left`), else by minus the
-        metres (the nearer end of the run); ties go to the highest (lane, first, direction).
+        not-done segments of ``lanes``: into a run at either end, flying to its other end; while
+        runs are chosen per metre (``mass`` given) also at any segment inside it, flying to the
+        run's end from there (the likely part of a long run first). Scored by the probability
+        left per metre of getting there and flying it (``mass``: cumulative, :meth:`_left`),
+        else by minus the metres (the nearer end of the run); ties go to the highest (lane, first, direction).
         None when ``lanes`` have no run."""
         rows = np.asarray(lanes, dtype=np.int64)
         d = done[rows]
@@ -411,7 +411,7 @@ class TourSearch(Searcher):
         if not r.size:
             return None
         k, e = start[r, f], stop[r, f]
-        every = mass is not None  # with a prior every way in, else each run's two ends
+        every = mass is not None  # per metre every way in, else each run's two ends
         east, west = every | (f == k), every | (f == e)
         # east: enter at f's west boundary, fly f..e; west: enter at f's east boundary, fly k..f
         entry = np.concatenate([f[east], f[west] + 1])
@@ -487,28 +487,22 @@ class TourSearch(Searcher):
             foot = np.searchsorted(self.outer, self.seeking)  # its foot too, if it has one
             if foot == len(self.outer) or self.outer[foot] != self.seeking or self.foot_seen[foot]:
                 return True
-        if self.see_all and self.entering and self.course is not None and self.goal is not None \
+        reached = super().goal_reached(position)
+        if reached and self.see_all and self.entering and self.course is not None \
                 and not self.planner.unreachable:
-            # a way in: on the lane's axis too (the planner moved a goal it cannot reach: as any)
+            # a way in: near the lane's axis too (a goal the planner moved out of an obstacle:
+            # as any goal)
             n, d = self.axes[self.course[0]]
-            reach = min(ENTRY_REACH * self.cfg.sonar.range, self.cfg.goal_radius)
-            return math.hypot(position[0] - n, position[2] - d) <= reach and \
-                super().goal_reached(position)
-        return super().goal_reached(position)
-
-    def _run_last(self, lane: int, k: int, direction: int, done: np.ndarray) -> int:
-        """The last segment of the run of not-done segments of ``lane`` from ``k`` on in
-        ``direction``."""
-        last = k
-        while 0 <= last + direction < self.n_seg and not done[lane, last + direction]:
-            last += direction
-        return last
+            return math.hypot(position[0] - n, position[2] - d) <= ENTRY_REACH * self.cfg.sonar.range
+        return reached
 
     def _along(self, lane: int, k: int, direction: int, done: np.ndarray) -> np.ndarray:
         """Fly segment ``k`` of ``lane`` in ``direction``: its far end is the goal; the planner
         steers at the far end of the run of not-done segments it begins."""
         self.course, self.entering = (lane, k, direction), False
-        last = self._run_last(lane, k, direction, done)
+        last = k
+        while 0 <= last + direction < self.n_seg and not done[lane, last + direction]:
+            last += direction
         self.run_end = self._point(lane, last + (direction > 0))
         return self._point(lane, k + (direction > 0))
 
