@@ -400,12 +400,15 @@ PRIOR_INSIDE = 12  # of the 15 targets: 80 % in the box, as the prior says
 #: the prior a mission told it carries: the box at weight 16 ((0.8 / 0.2) / (0.2 / 0.8))
 PRIOR_TOLD = PriorRegion(16.0, lo=PRIOR_BOX[0], hi=PRIOR_BOX[1])
 EMPTY_TRIALS = 4  # the prior over the world with no targets (as the stress section's seeds)
+UNKNOWN_TRIALS = 8  # the prior trials again, with no known number of targets
 
 
 def _prior_job(args: tuple) -> dict:
-    """One Table 3 trial whose targets follow the prior: 12 in :data:`PRIOR_BOX`, 3 outside it."""
-    seed, strategy, told = args
-    cfg = _cfg("paper_table3.mission.toml")
+    """One Table 3 trial whose targets follow the prior: 12 in :data:`PRIOR_BOX`, 3 outside it
+    (``args``: seed, strategy, told, and optionally ``expected_targets`` for the mission)."""
+    seed, strategy, told, *expected = args
+    cfg = _cfg("paper_table3.mission.toml",
+               **({"mission": {"expected_targets": expected[0]}} if expected else {}))
     if told:
         cfg = dataclasses.replace(cfg, prior=(PRIOR_TOLD,))
     w = load_world(MISSIONS / "paper_table3.world.toml", cfg.area)
@@ -448,6 +451,18 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         empty.append(f"{label} {statistics.fmean(r.steps for r in res):,.0f} (worst "
                      f"{max(r.steps for r in res):,}, false confirmations "
                      f"{sum(r.false_confirmations for r in res)})")
+    # the prior trials with no known number of targets: the mission must see everything
+    unknown = []
+    for label, strategy, told in (("`tour`, told the prior", "tour", True),
+                                  ("`tour`, not told", "tour", False),
+                                  ("`tightlanes`", "tightlanes", False)):
+        recs = _run_many([(s, strategy, told, 0) for s in range(UNKNOWN_TRIALS)], workers,
+                         _prior_job)
+        raw[f"no known number, {label}"] = recs
+        found = [f for r in recs for f in r["found_steps"] if f is not None]
+        last = [r["steps_to_all"] for r in recs if r["steps_to_all"] is not None]
+        unknown.append(f"{label} {statistics.fmean(found):,.0f} (the last found at "
+                       f"{statistics.fmean(last):,.0f}; all found in {len(last)}/{len(recs)})")
     lanes = min(r[1] for r in rows if r[0] in ("`tightlanes`", "`hexlanes`"))  # the better lanes
     table = [f"| {label} | {mean:,.0f} | {lanes / mean:.2f}x | {missed} | "
              f"{'-' if to_all is None else f'{to_all:,.0f}'} | {n}/{total} |"
@@ -469,7 +484,11 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
         "",
         f"The same box told over the stress world with no targets at all (no known number of "
         f"targets: the mission ends once it is sure; seeds 0..{EMPTY_TRIALS - 1}), steps to the "
-        f"end: {'; '.join(empty)}."])
+        f"end: {'; '.join(empty)}.",
+        "",
+        f"The prior trials (seeds 0..{UNKNOWN_TRIALS - 1}) with no known number of targets "
+        "(`expected_targets = 0`: told the prior, the tour flies whole lanes, the likely ones "
+        f"first), per-target step (mean): {'; '.join(unknown)}."])
     return text, raw
 
 

@@ -145,12 +145,12 @@ leaves the rest of each a trip of its own. Measured on the stress world with no 
 the prior benchmark's box (``--only prior``'s rows for it, seeds 0-3), steps to the end: per
 metre until no likely point was left, then lane after lane (the rule before) 18,340; likely
 lanes first 13,426 (not told: 13,215; both before :data:`ENTRY_REACH`). The price is the likely
-targets' discovery: on the prior trials (seeds 0-7) with no known number of targets (the
-benchmark's prior trials with ``expected_targets = 0``; no shipped command runs these), mean
-step at which a target is found 3,190 before, 3,944 with this rule, and the step the last is
-found 13,246 before, 11,166 with it. Every lane holding some likely point first (a share above
-0; seeds 0-1 of the world with no targets, 0-7 of the trials): 13,498 steps to the end, targets
-found at 4,371 on average."""
+targets' discovery: on the prior trials (seeds 0-7) with no known number of targets (``--only
+prior``'s last line; the rule before: the same trials at commit d42cfac), mean step at which a
+target is found 3,190 before, 3,944 with this rule (3,962 with :data:`ENTRY_REACH` too), and
+the step the last is found 13,246 before, 11,166 with it (11,189). Every lane holding some
+likely point first (a share above 0; seeds 0-1 of the world with no targets, 0-7 of the
+trials): 13,498 steps to the end, targets found at 4,371 on average."""
 
 ENTRY_REACH = 0.125
 """In a mission that must see everything (no known number of targets), a way into a lane is
