@@ -41,7 +41,6 @@ state of the ``rng`` passed in: the same state gives the same scan.
 from __future__ import annotations
 
 import math
-from types import ModuleType
 
 import numpy as np
 
@@ -82,70 +81,76 @@ class SimSonar:
         if not (isinstance(time, (int, float)) and math.isfinite(time)):
             raise ValueError(f"scan time must be a finite number of seconds, got {time!r}")
         sp = self.params
-        R = sp.range
         kern = compiled()
+        if kern is not None:  # the whole scan in one call: the same draws, the same contacts
+            view = self.lattice.in_view(p)
+            cells, start, count = view.groups
+            g, w = self.grid, self.world
+            targets, centres, radii = kern.sonar_scan(
+                rng, p, sp.range, sp.pd, sp.pf, sp.position_sigma, sp.radius_sigma,
+                MIN_OBSTACLE_RADIUS, w.targets, self._target_cells, cells, start, count,
+                view.points, self.lattice.h / 2.0, g.lo, float(g.cell),
+                np.asarray(g.shape, dtype=np.int64), w.obstacle_centres, w.obstacle_radii,
+                _REDRAWS)
+        else:
+            targets, centres, radii = self._scan(p, rng)
+        contacts = [Contact(t, sp.position_sigma) for t in targets]
+        contacts += [
+            Contact(position=c, sigma=sp.position_sigma, kind=ContactKind.OBSTACLE, radius=float(r))
+            for c, r in zip(centres, radii, strict=True)
+        ]
+        return Scan(time=float(time), position=p, range=sp.range, contacts=tuple(contacts))
 
+    def _scan(self, p: np.ndarray, rng: np.random.Generator
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The numpy reference of a scan from ``p``: the TARGET contacts (k, 3) in their random
+        order, the OBSTACLE contacts' centres (m, 3) and radii (m,)."""
+        sp = self.params
+        R = sp.range
         # Eq. 3 + Eq. 7: each target within R is detected with probability pd
-        in_range = distances(self.world.targets, p, kern) <= R
+        in_range = distances(self.world.targets, p) <= R
         seen = self.world.targets[in_range]
         hit = rng.random(len(seen)) < sp.pd
         real = seen[hit] + rng.normal(0.0, sp.position_sigma, size=(int(hit.sum()), 3))
 
-        false = self._false_contacts(p, self._target_cells[in_range], rng, kern)
+        false = self._false_contacts(p, self._target_cells[in_range], rng)
         targets = np.concatenate([real, false])[rng.permutation(len(real) + len(false))]
-        contacts = [Contact(t, sp.position_sigma) for t in targets]
 
         # obstacles whose surface is within R, each detected with probability pd
         w = self.world
-        near = distances(w.obstacle_centres, p, kern) - w.obstacle_radii <= R
+        near = distances(w.obstacle_centres, p) - w.obstacle_radii <= R
         centres, radii = w.obstacle_centres[near], w.obstacle_radii[near]
         hit = rng.random(len(centres)) < sp.pd
         n = int(hit.sum())
         centres = centres[hit] + rng.normal(0.0, sp.position_sigma, size=(n, 3))
         radii = np.maximum(radii[hit] + rng.normal(0.0, sp.radius_sigma, size=n),
                            MIN_OBSTACLE_RADIUS)
-        contacts += [
-            Contact(position=c, sigma=sp.position_sigma, kind=ContactKind.OBSTACLE, radius=float(r))
-            for c, r in zip(centres, radii, strict=True)
-        ]
-        return Scan(time=float(time), position=p, range=R, contacts=tuple(contacts))
+        return targets, centres, radii
 
-    def _false_contacts(
-        self, p: np.ndarray, held: np.ndarray, rng: np.random.Generator, kern: ModuleType | None
-    ) -> np.ndarray:
-        """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids).
-
-        With the compiled kernels (``kern``) the arithmetic between the random
-        draws is compiled; the draws, and so the contacts, are the same.
-        """
+    def _false_contacts(self, p: np.ndarray, held: np.ndarray,
+                        rng: np.random.Generator) -> np.ndarray:
+        """Eq. 8: at most one false contact (k, 3) per in-view cell not in ``held`` (flat ids)."""
         view = self.lattice.in_view(p)
         cells, start, count = view.groups  # points are grouped by cell, cells sorted
         draw = rng.random(len(cells))
-        pf = self.params.pf
-        if kern is not None:
-            fire = kern.firing(cells, draw, pf, held)
-            # a uniformly chosen in-view sample point of each firing cell
-            centre = kern.pick_points(view.points, start, count, fire, rng.random(len(fire)))
-        else:
-            fire = np.flatnonzero((draw < pf) & ~np.isin(cells, held) if len(held) else draw < pf)
-            pick = start[fire] + np.minimum(
-                (rng.random(len(fire)) * count[fire]).astype(np.int64), count[fire] - 1
-            )
-            centre = view.points[pick]
+        fire = np.flatnonzero((draw < self.params.pf) & ~np.isin(cells, held) if len(held)
+                              else draw < self.params.pf)
+        # a uniformly chosen in-view sample point of each firing cell
+        pick = start[fire] + np.minimum(
+            (rng.random(len(fire)) * count[fire]).astype(np.int64), count[fire] - 1
+        )
+        centre = view.points[pick]
         half = self.lattice.h / 2.0
         out = centre + rng.uniform(-half, half, size=centre.shape)
         for _ in range(_REDRAWS):
-            bad = distances(out, p, kern) > self.params.range
+            bad = distances(out, p) > self.params.range
             if not bad.any():
                 break
             out[bad] = centre[bad] + rng.uniform(-half, half, size=(int(bad.sum()), 3))
         else:
-            bad = distances(out, p, kern) > self.params.range
+            bad = distances(out, p) > self.params.range
             out[bad] = centre[bad]
         g = self.grid
-        if kern is not None:
-            return kern.clip_to_cells(out, cells[fire], g.lo, float(g.cell),  # type: ignore[no-any-return]
-                                      np.asarray(g.shape, dtype=np.int64))
         lo = g.lo + g.unflat(cells[fire]) * g.cell
         return np.clip(out, lo, np.nextafter(lo + g.cell, -np.inf))
 

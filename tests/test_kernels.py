@@ -183,8 +183,8 @@ def test_views_identical_anywhere(spacing):
 
 @pytest.mark.parametrize("mission", ["paper_7_1.mission.toml", "fine_10m.mission.toml"])
 def test_sonar_identical_draw_for_draw(mission):
-    """The simulated sonar's scans, contact for contact, from the same random state (its
-    compiled arithmetic between the draws changes neither the draws nor the contacts)."""
+    """The simulated sonar's scans, contact for contact, from the same random state, and the
+    random state after them (the compiled scan draws what the numpy one draws, in order)."""
     cfg = load_mission(MISSIONS / mission)
     world = load_world(MISSIONS / "paper_7_1.world.toml", cfg.area)
     sonar = SimSonar(Truth.of(cfg).sonar, cfg.area, world)
@@ -193,10 +193,13 @@ def test_sonar_identical_draw_for_draw(mission):
     spots += [t + rng.normal(0.0, 30.0, 3) for t in world.targets[:10]]
     kinds = set()
     for i, pos in enumerate(spots):
-        scans = {}
+        scans, after = {}, {}
         for b in kernels.BACKENDS:
             kernels.set_backend(b)
-            scans[b] = sonar.scan(pos, float(i), np.random.default_rng(i))
+            draws = np.random.default_rng(i)
+            scans[b] = sonar.scan(pos, float(i), draws)
+            after[b] = draws.random(4)
+        np.testing.assert_array_equal(after["numba"], after["numpy"])
         a, b = scans["numba"], scans["numpy"]
         assert len(a.contacts) == len(b.contacts)
         for x, y in zip(a.contacts, b.contacts, strict=True):

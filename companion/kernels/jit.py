@@ -13,8 +13,9 @@ is the reference for what it computes:
   :attr:`companion.geometry.View.groups`;
 * :func:`target_cells` — :func:`companion.maps.probability.target_cells`;
 * :func:`tracker_observe` — :meth:`companion.decision.suspects.SuspectTracker.observe`;
-* :func:`distances`, :func:`firing`, :func:`pick_points`, :func:`clip_to_cells` — the
-  arithmetic of :class:`sim_vehicle.sonar.SimSonar` between its random draws;
+* :func:`sonar_scan` — a scan of :class:`sim_vehicle.sonar.SimSonar` (its draws from the
+  same numpy Generator, in the same order), of :func:`distances`, :func:`firing`,
+  :func:`pick_points` and :func:`clip_to_cells`;
 * :func:`shunting_steps` — :func:`companion.maps.diffusion.shunting_steps` (Eq. 21 steps
   of the revisit map);
 * :func:`phi_gather` — the gather of ``companion.decision.gain._phi_sum`` (the gain
@@ -45,8 +46,8 @@ import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
            "count_false", "distances", "feet_in_reach", "firing", "groups", "in_view", "phi_gather",
-           "pick_points", "probability_update", "shunting_steps", "status_update", "target_cells",
-           "tracker_observe", "unseen_mass"]
+           "pick_points", "probability_update", "shunting_steps", "sonar_scan", "status_update",
+           "target_cells", "tracker_observe", "unseen_mass"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -325,6 +326,55 @@ def clip_to_cells(out: np.ndarray, cells: np.ndarray, lo: np.ndarray, cell: floa
             rest //= shape[a]
             res[i, a] = min(max(out[i, a], low), np.nextafter(low + cell, -np.inf))
     return res
+
+
+@_compile
+def _redraw_out_of_range(out: np.ndarray, centre: np.ndarray, p: np.ndarray, R: float,
+                         half: float, rng: Any, redraws: int) -> None:
+    """The false contacts' redraws: each of ``out`` beyond ``R`` of ``p`` drawn again in its
+    sub-cube around ``centre`` (all such at once, in order, ``redraws`` times), then the
+    sample point itself."""
+    for _ in range(redraws):
+        bad = distances(out, p) > R
+        n = int(bad.sum())
+        if n == 0:
+            return
+        new = centre[bad] + rng.uniform(-half, half, size=(n, 3))
+        out[bad] = new
+    bad = distances(out, p) > R
+    out[bad] = centre[bad]
+
+
+@_compile
+def sonar_scan(rng: Any, p: np.ndarray, R: float, pd: float, pf: float, sigma: float,
+               radius_sigma: float, min_radius: float, targets: np.ndarray,
+               target_cells: np.ndarray, cells: np.ndarray, start: np.ndarray, count: np.ndarray,
+               points: np.ndarray, half: float, lo: np.ndarray, cell: float, shape: np.ndarray,
+               obstacle_centres: np.ndarray, obstacle_radii: np.ndarray,
+               redraws: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One scan of :class:`sim_vehicle.sonar.SimSonar` from ``p`` once its view is known
+    (``cells``, ``start``, ``count``: the view's groups; ``points``: its points): the TARGET
+    contacts in their random order, the OBSTACLE contacts' centres and radii. The same draws
+    from the numpy Generator ``rng``, in the same order, as the numpy code (numba's Generator
+    methods are numpy's algorithms on the same bit generator): the same contacts, and the same
+    state of ``rng`` after."""
+    near = distances(targets, p) <= R
+    seen, held = targets[near], target_cells[near]
+    hit = rng.random(seen.shape[0]) < pd
+    real = seen[hit] + rng.normal(0.0, sigma, size=(int(hit.sum()), 3))
+    fire = firing(cells, rng.random(cells.shape[0]), pf, held)
+    centre = pick_points(points, start, count, fire, rng.random(fire.shape[0]))
+    out = centre + rng.uniform(-half, half, size=centre.shape)
+    _redraw_out_of_range(out, centre, p, R, half, rng, redraws)
+    found = np.concatenate((real, clip_to_cells(out, cells[fire], lo, cell, shape)))
+    found = found[rng.permutation(found.shape[0])]
+    near = distances(obstacle_centres, p) - obstacle_radii <= R
+    centres, radii = obstacle_centres[near], obstacle_radii[near]
+    hit = rng.random(centres.shape[0]) < pd
+    n = int(hit.sum())
+    centres = centres[hit] + rng.normal(0.0, sigma, size=(n, 3))
+    radii = np.maximum(radii[hit] + rng.normal(0.0, radius_sigma, size=n), min_radius)
+    return found, centres, radii
 
 
 @_compile

@@ -195,6 +195,8 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
             now = clock.now
             if clock.t_ms % step_ms == 0:
                 vehicle.send_due(now)
+                if opts.lockstep:  # the companion reads the telemetry while the sonar scans
+                    link.flush()
                 sensors.send_scan(now)
                 if now % 1.0 == 0.0 and not (
                         opts.lockstep and time.monotonic() - sensor_beat < LOCKSTEP_SENSOR_BEAT_WALL):
