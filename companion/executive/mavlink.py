@@ -92,19 +92,21 @@ lockstep the vehicle waits for each answer, so there is no latency.
 per step, after the answer; nothing of it can be acted on before the next
 scan, and a vehicle second passes in a few wall milliseconds. So a lockstep
 companion asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, whenever it engages the
-vehicle: a rebooted vehicle starts with its own rates) for the position and
-attitude once per planner step instead of the software vehicle's 4 Hz, and
-for the streams it does not use (global position, system status and time)
+vehicle: a rebooted vehicle starts with its own rates) for the position once
+per planner step instead of the software vehicle's 4 Hz, and for the attitude
+and the streams it does not use (global position, system status and time)
 every :data:`LOCKSTEP_SLOW_STEPS` steps (still tens of times per wall second
-for a ground station); and it sends its own heartbeat and live values once
-per vehicle second but at most every :data:`LOCKSTEP_BEAT_WALL` wall s (ten
-times a second: ground stations time links out in wall seconds). Each step
-then carries well under half the messages (measured on ``missions/small``:
-18.3 -> 6.9 to the companion, 6.0 -> 1.1 to the vehicle). The search does not
-change: the planner and the map use the scan's own pose, the step's yaw is the
-same in every report of a step, and the watchdog's pose age stays below a
-step. A vehicle that refuses a rate (or does not stream that message) keeps
-its own; that is said in the log.
+for a ground station; the attitude's yaw is read only while the vehicle has
+not moved yet, and a vehicle sends a stream whose rate was just set at once,
+so the first scan after engaging comes with one); and it sends its own
+heartbeat and live values once per vehicle second but at most every
+:data:`LOCKSTEP_BEAT_WALL` wall s (ten times a second: ground stations time
+links out in wall seconds). Each step then carries well under half the
+messages (measured on ``missions/small``: 18.3 -> 5.1 to the companion, 6.0
+-> 1.1 to the vehicle). The search does not change: the planner and the map
+use the scan's own pose, and the watchdog's pose age stays below a step. A
+vehicle that refuses a rate (or does not stream that message) keeps its own;
+that is said in the log.
 
 **Setpoints** carry velocity feed-forward (type_mask 0x0DC0): the planned
 position at the end of the coming step, with the step's planned velocity
@@ -215,7 +217,8 @@ LOCKSTEP_STUCK = 3.0
 #: planner steps between two messages of the streams a lockstep companion does not use
 LOCKSTEP_SLOW_STEPS = 10
 #: lockstep: the interval (planner steps) asked for each stream (see the module docstring)
-LOCKSTEP_STREAMS = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1, mavlink.MAVLINK_MSG_ID_ATTITUDE: 1,
+LOCKSTEP_STREAMS = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1,
+                    mavlink.MAVLINK_MSG_ID_ATTITUDE: LOCKSTEP_SLOW_STEPS,
                     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: LOCKSTEP_SLOW_STEPS,
                     mavlink.MAVLINK_MSG_ID_SYS_STATUS: LOCKSTEP_SLOW_STEPS,
                     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: LOCKSTEP_SLOW_STEPS}

@@ -195,6 +195,13 @@ class Autopilot:
         return (self.armed and self.mode == SubMode.GUIDED and not self.failsafe
                 and now - self.setpoint_time >= self.loss_timeout - 1e-9)
 
+    def loss_at(self) -> float:
+        """Vehicle s from which :meth:`loss_due` may hold, as things are (inf: it cannot fire
+        before something changes: a setpoint, a mode change, disarming)."""
+        if self.armed and self.mode == SubMode.GUIDED and not self.failsafe:
+            return self.setpoint_time + self.loss_timeout - 1e-6
+        return math.inf
+
     def update(self, now: float, position: np.ndarray) -> str:
         """Run the failsafe check at vehicle time ``now``; returns a STATUSTEXT or ""."""
         if self.loss_due(now):

@@ -54,6 +54,7 @@ from sim_vehicle.mavlink.nodes import (
 from sim_vehicle.mavlink.routing import Router
 from sim_vehicle.mavlink.sensors import SensorSuite
 from sim_vehicle.mavlink.simulation import Simulation, rng_streams
+from sim_vehicle.mavlink.streams import StreamSchedule
 from sim_vehicle.randomness import link_rng
 from sim_vehicle.truth import Truth
 from sim_vehicle.world import World
@@ -188,8 +189,9 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         sensors.heartbeat()
 
     last_beat, sensor_beat = time.monotonic(), -math.inf
+    end = math.inf if opts.duration is None else opts.duration + 1e-9
     try:
-        while opts.duration is None or clock.now <= opts.duration + 1e-9:
+        while clock.now <= end:
             if not opts.lockstep:  # in lockstep messages are handled at step starts only
                 dispatch(0.0)
             now = clock.now
@@ -227,6 +229,8 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                 vehicle.check_safety(now)
             writer.flush()
             clock.t_ms += clock.tick_ms
+            if opts.lockstep:
+                _pass_quiet_ticks(clock, step_ms, sim, vehicle.streams, end)
             while (left := clock.wall_left()) > 0:
                 dispatch(min(left, 0.05))
     except KeyboardInterrupt:
@@ -237,6 +241,21 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
             each.close()
     return _report(sim.summary() | {"scans": suite.scan_id, "seed": opts.seed,
                                     "rejected": rejections.as_dict()}, opts)
+
+
+def _pass_quiet_ticks(clock: _Clock, step_ms: int, sim: Simulation, streams: StreamSchedule,
+                      end: float) -> None:
+    """Lockstep: move ``clock`` on over the ticks before the next step start (and ``end``, vehicle
+    s) at which neither the setpoint-loss failsafe nor a stream can fall due, noting each for
+    the safety checks: all that such a tick does in lockstep (no message is read within a
+    step), without going through the loop for each."""
+    quiet = min(streams.quiet_until - 1e-6, sim.autopilot.loss_at())
+    t = clock.t_ms
+    stop = -(-t // step_ms) * step_ms
+    while t < stop and (now := t / 1000.0) < quiet and now <= end:  # as clock.now
+        sim.note_safety(now)
+        t += clock.tick_ms
+    clock.t_ms = t
 
 
 def _report(summary: dict, opts: RunOptions) -> dict:

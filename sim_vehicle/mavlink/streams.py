@@ -78,6 +78,12 @@ class StreamSchedule:
             self.set_interval(m, us, now)
         return True
 
+    @property
+    def quiet_until(self) -> float:
+        """Vehicle s before which no stream is due (:meth:`due` is empty for ``now`` below
+        it by more than a nanosecond)."""
+        return self._soonest
+
     def due(self, now: float) -> list[int]:
         """Messages due at ``now`` (s); each is then scheduled one interval later."""
         if now + 1e-9 < self._soonest:  # most ticks: nothing is due
