@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from companion.config import AreaParams
+from companion.kernels import compiled
 from sim_vehicle.world import World
 
 __all__ = ["AREA_TOLERANCE", "SafetyMonitor"]
@@ -55,14 +56,16 @@ class SafetyMonitor:
         if not len(ps):
             return []
         w = self.world
-        if w.obstacle_radii.size:  # as sim_vehicle.world.clearance, for every position at once
+        kern = compiled()
+        if kern is not None:  # the same in one compiled pass
+            c, inside, outside = kern.safety_pass(ps, w.obstacle_centres, w.obstacle_radii,
+                                                  self.lo, self.hi)
+        else:  # as sim_vehicle.world.clearance, for every position at once
             c = (np.linalg.norm(w.obstacle_centres[None, :, :] - ps[:, None, :], axis=2)
-                 - w.obstacle_radii).min(axis=1)
-            self.min_clearance = min(self.min_clearance, float(c.min()))
-        else:
-            c = np.full(len(ps), math.inf)
-        inside = c < 0.0
-        outside = (ps < self.lo).any(axis=1) | (ps > self.hi).any(axis=1)
+                 - w.obstacle_radii).min(axis=1, initial=math.inf)
+            inside = c < 0.0
+            outside = (ps < self.lo).any(axis=1) | (ps > self.hi).any(axis=1)
+        self.min_clearance = min(self.min_clearance, float(c.min()))
         enters = inside & ~np.concatenate(([self._inside_obstacle], inside[:-1]))
         leaves = outside & ~np.concatenate(([self._outside], outside[:-1]))
         self._inside_obstacle, self._outside = bool(inside[-1]), bool(outside[-1])

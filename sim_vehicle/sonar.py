@@ -74,6 +74,8 @@ class SimSonar:
         self.lattice = SampleLattice(self.grid, truth.sample_spacing, truth.range)
         cells = self.grid.ned_to_flat(world.targets.reshape(-1, 3))
         self._target_cells = np.asarray(cells, dtype=np.int64).reshape(-1)
+        g = self.grid
+        self._cells = (g.lo, float(g.cell), np.asarray(g.shape, dtype=np.int64))
 
     def scan(self, position: np.ndarray, time: float, rng: np.random.Generator) -> Scan:
         """One scan from NED ``position`` (m) at vehicle ``time`` (s)."""
@@ -84,13 +86,11 @@ class SimSonar:
         kern = compiled()
         if kern is not None:  # the whole scan in one call: the same draws, the same contacts
             view = self.lattice.in_view(p)
-            cells, start, count = view.groups
-            g, w = self.grid, self.world
+            w = self.world
             targets, centres, radii = kern.sonar_scan(
                 rng, p, sp.range, sp.pd, sp.pf, sp.position_sigma, sp.radius_sigma,
-                MIN_OBSTACLE_RADIUS, w.targets, self._target_cells, cells, start, count,
-                view.points, self.lattice.h / 2.0, g.lo, float(g.cell),
-                np.asarray(g.shape, dtype=np.int64), w.obstacle_centres, w.obstacle_radii,
+                MIN_OBSTACLE_RADIUS, w.targets, self._target_cells, *view.groups, view.points,
+                self.lattice.h / 2.0, *self._cells, w.obstacle_centres, w.obstacle_radii,
                 _REDRAWS)
         else:
             targets, centres, radii = self._scan(p, rng)

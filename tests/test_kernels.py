@@ -32,6 +32,7 @@ from companion.mission import load_mission
 from companion.observations import Contact, ContactKind, Scan
 from companion.sonar_model import SonarModel
 from harness.runner import run_trial
+from sim_vehicle.safety import SafetyMonitor
 from sim_vehicle.sonar import SimSonar
 from sim_vehicle.truth import Truth
 from sim_vehicle.world import load_world
@@ -209,6 +210,28 @@ def test_sonar_identical_draw_for_draw(mission):
     assert kinds == {ContactKind.TARGET, ContactKind.OBSTACLE}
 
 
+@pytest.mark.parametrize("world", ["paper_7_1.world.toml", "stress_obstacles.world.toml"])
+def test_safety_checks_identical(world):
+    """The ground-truth safety checks, compiled and numpy, over paths that run into obstacles
+    and out of the area: the same counts, closest approach and descriptions, one position at a
+    time and a step's ticks at once."""
+    cfg = load_mission(MISSIONS / "paper_7_1.mission.toml")
+    w = load_world(MISSIONS / world, cfg.area)
+    rng = np.random.default_rng(4)
+    through = [w.obstacle_centres[i] + t * rng.normal(0.0, 1.0, 3) * w.obstacle_radii[i]
+               for i in rng.integers(0, len(w.obstacle_radii), 40) for t in (3.0, 0.5, 0.0, 2.0)]
+    path = np.vstack([through, rng.uniform(-20.0, 820.0, (200, 3))])
+    seen = {}
+    for b in kernels.BACKENDS:
+        kernels.set_backend(b)
+        monitor = SafetyMonitor(w, cfg.area)
+        texts = [monitor.check(p) for p in path[:100]]
+        texts += [monitor.check_many(path[i:i + 20]) for i in range(100, len(path), 20)]
+        seen[b] = (texts, monitor.collisions, monitor.area_exits, monitor.min_clearance)
+    assert seen["numba"] == seen["numpy"]
+    assert seen["numpy"][1] > 0 and seen["numpy"][2] > 0
+
+
 def test_suspects_identical_with_hundreds_of_contacts_a_scan():
     """The 10 m regime: hundreds of contacts a scan against thousands of clusters, where
     the kernel looks for each contact's cluster in buckets instead of over every pair."""
@@ -309,6 +332,7 @@ import sys
 from companion import kernels
 from companion.mission import load_mission
 from harness.runner import run_trial
+from sim_vehicle.safety import SafetyMonitor
 from sim_vehicle.sonar import SimSonar
 from sim_vehicle.truth import Truth
 from sim_vehicle.world import load_world

@@ -16,6 +16,8 @@ is the reference for what it computes:
 * :func:`sonar_scan` — a scan of :class:`sim_vehicle.sonar.SimSonar` (its draws from the
   same numpy Generator, in the same order), of :func:`distances`, :func:`firing`,
   :func:`pick_points` and :func:`clip_to_cells`;
+* :func:`safety_pass` — the ground-truth safety checks of
+  :meth:`sim_vehicle.safety.SafetyMonitor.check_many`;
 * :func:`shunting_steps` — :func:`companion.maps.diffusion.shunting_steps` (Eq. 21 steps
   of the revisit map);
 * :func:`phi_gather` — the gather of ``companion.decision.gain._phi_sum`` (the gain
@@ -46,8 +48,8 @@ import numpy as np
 
 __all__ = ["OK", "BAD_SHAPE", "BAD_CELL", "BAD_SAMPLE", "BAD_DETECTED", "clip_to_cells",
            "count_false", "distances", "feet_in_reach", "firing", "groups", "in_view", "phi_gather",
-           "pick_points", "probability_update", "shunting_steps", "sonar_scan", "status_update",
-           "target_cells", "tracker_observe", "unseen_mass"]
+           "pick_points", "probability_update", "safety_pass", "shunting_steps", "sonar_scan",
+           "status_update", "target_cells", "tracker_observe", "unseen_mass"]
 
 #: Error codes of the map kernels (nothing was written when one is returned).
 OK, BAD_SHAPE, BAD_CELL, BAD_SAMPLE, BAD_DETECTED = 0, 1, 2, 3, 4
@@ -375,6 +377,26 @@ def sonar_scan(rng: Any, p: np.ndarray, R: float, pd: float, pf: float, sigma: f
     centres = centres[hit] + rng.normal(0.0, sigma, size=(n, 3))
     radii = np.maximum(radii[hit] + rng.normal(0.0, radius_sigma, size=n), min_radius)
     return found, centres, radii
+
+
+@_compile
+def safety_pass(ps: np.ndarray, centres: np.ndarray, radii: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of each position of ``ps`` (n, 3): its least distance to an obstacle surface (inf with
+    none), whether it is inside one, whether it is outside the box ``lo`` .. ``hi``
+    (:meth:`sim_vehicle.safety.SafetyMonitor.check_many`; the distances as
+    :func:`distances`)."""
+    n = ps.shape[0]
+    clearance = np.full(n, np.inf)
+    outside = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        p = ps[i]
+        for j in range(centres.shape[0]):
+            d0, d1, d2 = centres[j, 0] - p[0], centres[j, 1] - p[1], centres[j, 2] - p[2]
+            clearance[i] = min(clearance[i], math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radii[j])
+        for a in range(3):
+            outside[i] |= p[a] < lo[a] or p[a] > hi[a]
+    return clearance, clearance < 0.0, outside
 
 
 @_compile
