@@ -20,7 +20,8 @@ each one's loop per step (again the difference of the two): waiting for the othe
 the companion, the search core (``Searcher.step``), of the vehicle, the sonar and the safety
 checks. The profiler slows both (its figures are for the shares, not the speed). Each
 mission's result (steps, end, targets, path, the vehicle's final position) is kept, so a
-change of the link can be checked not to change the mission.
+change of the link can be checked not to change the mission. A bare loopback round trip
+between two processes (:func:`round_trip_ms`) gives the floor of a step's two wake-ups.
 
 All of them run with a byte-code cache written by a first run (as the start-up's).
 
@@ -58,6 +59,8 @@ ROUNDS = 3
 #: steps of the short mission whose CPU time is taken as the processes' fixed cost
 SHORT = 100
 STARTS = 5
+#: bare loopback round trips timed (:func:`round_trip_ms`)
+ROUND_TRIPS = 2000
 COMPANION_COMPONENT = 191
 #: the commands timed by ``startup`` (after ``python``)
 COMMANDS: dict[str, tuple[str, ...]] = {
@@ -311,6 +314,7 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True, env=env)
         raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
                                         max_steps=SHORT, env=env)
+    raw["round_trip_ms"] = round(round_trip_ms(), 4)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
     raw["cpu_ms_per_step"] = {
@@ -366,7 +370,9 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"Median wall time of a step's two turns: from the scan to the answer "
         f"{best['companion_turn_ms']:.2f} ms (the companion), from the answer to the next scan "
         f"{best['vehicle_turn_ms']:.2f} ms (the vehicle, both wake-ups, loopback), as the "
-        "companion's telemetry log stamps them.",
+        "companion's telemetry log stamps them. A bare loopback round trip between two Python "
+        "processes (each waits in `select`, then reads and sends one 200-byte datagram), the "
+        f"floor of those wake-ups: {raw['round_trip_ms']:.3f} ms (mean of {ROUND_TRIPS:,}).",
         "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
         f"of a {SHORT}-step run (start-up, connecting), per further step (the least of "
@@ -383,6 +389,35 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         "|---|---|---|---|---|---|---|---|",
         *rows])
     return text, raw
+
+
+def round_trip_ms(n: int = ROUND_TRIPS) -> float:
+    """Mean wall ms of a bare loopback UDP round trip between this process and a forked echo
+    (each side waits in ``select``, then ``recvfrom`` and ``sendto`` one 200-byte datagram):
+    the floor of a lockstep step's two wake-ups."""
+    import select
+    import socket
+
+    here, there = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for sock in (here, there):
+        sock.bind(("127.0.0.1", 0))
+    if (child := os.fork()) == 0:  # the echo
+        try:
+            for _ in range(n):
+                select.select([there], [], [], 5.0)
+                there.sendto(there.recvfrom(2048)[0], here.getsockname())
+        finally:
+            os._exit(0)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        here.sendto(bytes(200), there.getsockname())
+        select.select([here], [], [], 5.0)
+        here.recvfrom(2048)
+    elapsed = time.perf_counter() - t0
+    os.waitpid(child, 0)
+    for sock in (here, there):
+        sock.close()
+    return 1e3 * elapsed / n
 
 
 def _outcome(r: dict) -> tuple:
