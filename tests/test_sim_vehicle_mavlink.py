@@ -329,6 +329,48 @@ def test_lockstep_counts_a_collision_between_step_starts(tmp_path):
     assert sum(t.startswith("COLLISION #1") for t in texts) == 1
 
 
+def test_lockstep_failsafe_fires_at_its_own_tick_inside_a_step():
+    """With the position once a step and the other fast streams off, nothing falls due inside
+    a step and its ticks are passed over in one go; the setpoint-loss failsafe still
+    fires at its own tick: a target set at 0 s and never renewed (the steps answered with
+    AUV_STEP_DONE alone), SIM_SP_LOSS_T 2.5 s, stops the vehicle 5 m on at 2 m/s, halfway
+    through the step from 2 s (at the next step start it would be 6 m)."""
+    proc, gcs = start_vehicle("--lockstep", "--param", "SIM_WP_ACCEL=0",
+                              "--param", "SIM_SP_LOSS_T=2.5", "--param", "SIM_POS_NOISE=0",
+                              "--param", "SIM_POS_OUTL_P=0", "--param", "SIM_POS_DROP_P=0")
+    start = np.array(load_mission(MISSION).area.start, dtype=float)
+    north, texts = {}, []
+    try:
+        answered = -1
+        while answered < 6000:
+            m = wait(gcs, ["AUV_SONAR_SCAN", "LOCAL_POSITION_NED", "STATUSTEXT"])
+            if m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            elif m.get_type() == "LOCAL_POSITION_NED":
+                north[m.time_boot_ms] = m.x - start[0]
+            elif m.time_boot_ms > answered:
+                if m.time_boot_ms == 0:
+                    gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                              1, 0, 0, 0, 0, 0, 0)
+                    gcs.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                          SubMode.GUIDED)
+                    for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6),
+                                             (mavlink.MAVLINK_MSG_ID_ATTITUDE, -1),
+                                             (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, -1)):
+                        gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                  msg_id, interval, 0, 0, 0, 0, 0)
+                    send_setpoint(gcs, start + (100.0, 0.0, 0.0), t_ms=0)
+                gcs.mav.auv_step_done_send(m.time_boot_ms, 1, 1)
+                answered = m.time_boot_ms
+    finally:
+        stop(proc)
+        gcs.close()
+    assert any(t.startswith("setpoint lost 2.5 s") for t in texts), texts
+    assert {t: round(x, 3) for t, x in north.items() if t in (2000, 3000, 4000, 5000)} == \
+        {2000: 4.0, 3000: 5.0, 4000: 5.0, 5000: 5.0}, north
+    assert all(t % 1000 == 0 for t in north if t >= 1000)  # once a step, as asked
+
+
 # --- the plain cores ---------------------------------------------------------------------------
 
 def test_param_store_rejects_out_of_range_and_keeps_value():

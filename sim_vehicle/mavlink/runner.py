@@ -219,6 +219,8 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                         sensors.resend_scan()
                         writer.flush()
                         asked = wall
+                if opts.lockstep:  # a stream whose rate was set while waiting: at once
+                    vehicle.send_due(now)
                 vehicle.begin_step(now)
             else:
                 vehicle.check_setpoints(now)
