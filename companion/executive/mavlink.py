@@ -179,6 +179,7 @@ from companion.link.cache import NO_CLOCK, REBOOT
 from companion.link.codec import FieldLimits, check_fields, ned
 from companion.link.commands import GUIDED
 from companion.link.statustext import Rejections, StatusTextAssembler
+from companion.link.transport import LOCKSTEP_SPIN
 from companion.observations import Verdict
 from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 
@@ -321,7 +322,8 @@ class MavlinkBackend:
         self.cache = MessageCache()
         self.cmd: Commands | None = None
         self.link = Transport(opts.connect, system=opts.sysid or 1, component=COMPANION_COMPONENT,
-                              tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud)
+                              tlog=opts.tlog, signing_key=opts.signing_key, baud=opts.baud,
+                              spin=LOCKSTEP_SPIN if opts.lockstep else 0.0)
         self.link.listeners.append(self._on_message)
         self.control = GroundControl(self.link.mav, Tuning(cfg, LiveParams(watchdog=opts.watchdog)),
                                      system=lambda: self.link.system,

@@ -54,6 +54,7 @@ in :mod:`companion.executive`.
 from __future__ import annotations
 
 import logging
+import os
 import select
 import struct
 import time
@@ -65,8 +66,8 @@ from companion.dialect import connect, mavlink, mavutil
 from companion.link.errors import LinkTimeout
 from companion.link.signing import sign
 
-__all__ = ["Transport", "Listener", "drain", "split_url", "keep_old_log", "REOPEN_BACKOFF",
-           "BURST_BYTES"]
+__all__ = ["Transport", "Listener", "drain", "split_url", "keep_old_log", "wait_readable",
+           "REOPEN_BACKOFF", "BURST_BYTES", "LOCKSTEP_SPIN"]
 
 log = logging.getLogger(__name__)
 
@@ -77,20 +78,42 @@ _NETWORK = ("udp", "tcp", "uds:", "unix:", "ws")
 REOPEN_BACKOFF = (0.5, 30.0)
 #: bytes: the most one write of corked output carries (a UDP payload within a 1500-byte MTU)
 BURST_BYTES = 1472
+#: wall s a lockstep process keeps looking for the other's next frames before it sleeps
+#: (:func:`wait_readable`): a turn takes under a millisecond, and a process that sleeps through
+#: it wakes up late and with cold caches (measured on ``missions/small``, two cores: 622-735
+#: lockstep steps/s sleeping at once, 792-847 looking for 2 ms first)
+LOCKSTEP_SPIN = 0.002
 
 
-def drain(conn: Any, timeout: float) -> list[Any]:
+def wait_readable(fds: Sequence[int], timeout: float, spin: float = 0.0) -> None:
+    """Wait at most ``timeout`` wall s for one of ``fds`` to be readable; for the first
+    ``spin`` s of it by looking without sleeping, the core yielded between looks to any other
+    process that can run (:data:`LOCKSTEP_SPIN`), then asleep in ``select``."""
+    if spin > 0.0:
+        start = time.monotonic()
+        while not select.select(fds, [], [], 0.0)[0]:
+            if (waited := time.monotonic() - start) >= min(spin, timeout):
+                timeout -= waited
+                break
+            os.sched_yield()
+        else:
+            return
+    select.select(fds, [], [], max(timeout, 0.0))
+
+
+def drain(conn: Any, timeout: float, spin: float = 0.0) -> list[Any]:
     """Every message ``conn`` holds after waiting at most ``timeout`` s for data to arrive
     (returns as soon as something did); BAD_DATA is dropped.
 
     A UDP link is read a datagram at a time, every frame of it decoded at once (a sender may
     pack several: :data:`BURST_BYTES`); pymavlink's own per-message bookkeeping of what it
     received (its table of last messages, loss counts by sequence) is then not kept, as
-    nothing here reads it. Other links go through pymavlink's ``recv_msg``."""
+    nothing here reads it. Other links go through pymavlink's ``recv_msg``. ``spin``: see
+    :func:`wait_readable`."""
     fd = getattr(conn, "fd", None)
     if timeout > 0:
         if fd is not None:
-            select.select([fd], [], [], timeout)
+            wait_readable([fd], timeout, spin)
         else:  # pragma: no cover - transports without a selectable descriptor
             time.sleep(timeout)
     out = []
@@ -163,7 +186,9 @@ class Transport:
     with ``baud``, ``udpin:``/``udpout:``, ``tcp:``); ``tlog``: path of the
     telemetry log to write (None: no log); ``signing_key``: sign everything
     sent and accept only messages signed with it (:mod:`companion.link.signing`;
-    None: no signing).
+    None: no signing); ``spin``: wall s of each wait for input spent looking
+    before sleeping (:func:`wait_readable`; a lockstep companion's
+    :data:`LOCKSTEP_SPIN`).
 
     **Routing** (the MAVLink routing rules, as a companion computer between an
     autopilot, its sensors and ground stations does it): every message heard
@@ -178,11 +203,12 @@ class Transport:
 
     def __init__(self, urls: str | Sequence[str], *, system: int, component: int,
                  tlog: Path | None = None, signing_key: bytes | None = None,
-                 baud: int = 115200) -> None:
+                 baud: int = 115200, spin: float = 0.0) -> None:
         self.urls = [urls] if isinstance(urls, str) else list(urls)
         if not self.urls:
             raise ValueError("need at least one connection")
         self._baud, self._key = baud, signing_key
+        self.spin = spin  # wall s of each wait in pump spent looking before sleeping
         self._outbox = _Outbox()
         self.mav: mavlink.MAVLink = mavlink.MAVLink(self._outbox, srcSystem=system,
                                                      srcComponent=component)
@@ -372,7 +398,7 @@ class Transport:
         if timeout > 0:
             fds = [fd for _, link in live if (fd := getattr(link, "fd", None)) is not None]
             if fds:
-                select.select(fds, [], [], timeout)
+                wait_readable(fds, timeout, self.spin)
             else:  # no selectable descriptor: pymavlink's own, or every link is down
                 time.sleep(timeout)
         out = []

@@ -21,14 +21,13 @@ companion is woken once a step instead of once per message.
 
 from __future__ import annotations
 
-import select
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from companion.dialect import connect, mavlink
 from companion.link.signing import sign
-from companion.link.transport import BURST_BYTES, drain
+from companion.link.transport import BURST_BYTES, drain, wait_readable
 from sim_vehicle.mavlink.delay import DelayLine
 
 __all__ = ["Link", "DelayedWriter", "poll_links"]
@@ -71,28 +70,29 @@ class Link:
             self.conn.write(bytes(self._burst))
             self._burst.clear()
 
-    def poll(self, timeout: float) -> list[Any]:
-        """Messages received within ``timeout`` s (returns as soon as something arrived); the
-        burst sent so far is written first."""
+    def poll(self, timeout: float, spin: float = 0.0) -> list[Any]:
+        """Messages received within ``timeout`` s (returns as soon as something arrived; the
+        first ``spin`` s looking without sleeping: :func:`~companion.link.transport.wait_readable`);
+        the burst sent so far is written first."""
         self.flush()
-        return drain(self.conn, timeout)
+        return drain(self.conn, timeout, spin)
 
     def close(self) -> None:
         self.flush()
         self.conn.close()
 
 
-def poll_links(links: Sequence[Link], timeout: float) -> list[tuple[int, Any]]:
+def poll_links(links: Sequence[Link], timeout: float, spin: float = 0.0) -> list[tuple[int, Any]]:
     """(link index, message) for everything received on ``links`` within ``timeout`` wall s
-    (returns as soon as something arrived on any of them)."""
+    (returns as soon as something arrived on any of them; ``spin``: as :meth:`Link.poll`)."""
     if len(links) == 1:
-        return [(0, m) for m in links[0].poll(timeout)]
+        return [(0, m) for m in links[0].poll(timeout, spin)]
     for link in links:
         link.flush()
     if timeout > 0:
         fds = [fd for link in links if (fd := getattr(link.conn, "fd", None)) is not None]
         if fds:
-            select.select(fds, [], [], timeout)
+            wait_readable(fds, timeout, spin)
         else:  # pragma: no cover - transports without a selectable descriptor
             time.sleep(timeout)
     return [(i, m) for i, link in enumerate(links) for m in link.poll(0.0)]

@@ -42,6 +42,7 @@ from companion.config import MissionConfig
 from companion.dialect import mavlink as M
 from companion.link.cache import REBOOT, MessageCache
 from companion.link.statustext import Rejections, send_statustext
+from companion.link.transport import LOCKSTEP_SPIN
 from sim_vehicle.mavlink.delay import DelayLine
 from sim_vehicle.mavlink.link import DelayedWriter, Link, poll_links
 from sim_vehicle.mavlink.nodes import (
@@ -167,16 +168,17 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
         if links[i] is sensor_link:
             sensors.handle(msg, clock.now)
 
-    def dispatch(wait: float) -> None:
-        """Handle what arrives within ``wait`` wall s (returning once something did), sending
-        delayed sensor frames as they fall due meanwhile."""
+    def dispatch(wait: float, spin: float = 0.0) -> None:
+        """Handle what arrives within ``wait`` wall s (returning once something did; the first
+        ``spin`` s looking without sleeping), sending delayed sensor frames as they fall due
+        meanwhile."""
         deadline = time.monotonic() + wait
         while True:
             writer.flush()
             timeout = deadline - time.monotonic()
             if (due := writer.wall_to_next()) is not None:
                 timeout = min(timeout, due)
-            got = poll_links(links, max(timeout, 0.0))
+            got = poll_links(links, max(timeout, 0.0), spin)
             for i, msg in got:
                 receive(i, msg)
             if got or time.monotonic() >= deadline:
@@ -210,7 +212,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                     vehicle.check_noted_safety()  # while the companion plans
                 asked = time.monotonic()
                 while opts.lockstep and not vehicle.gate.answered:
-                    dispatch(0.05)
+                    dispatch(0.05, LOCKSTEP_SPIN)
                     wall = time.monotonic()
                     if wall - last_beat >= _HEARTBEAT_WALL:
                         heartbeats()
