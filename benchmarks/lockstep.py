@@ -15,13 +15,15 @@ Each process's CPU time (``os.wait4``; the least of the missions) less that of a
 ``SHORT``-step mission (the least of ``ROUNDS``: the start-up's CPU time varies by tenths of
 a second), per further step, is its CPU per step (start-up and connecting cancel out). Two
 more missions, whole and short, run both processes under ``cProfile`` for the breakdown of
-each one's loop per step (again the difference of the two): waiting for the other (in
-``select``), reading and decoding, acting on what was read, encoding and sending, and, of
-the companion, the search core (``Searcher.step``), of the vehicle, the sonar and the safety
-checks. The profiler slows both (its figures are for the shares, not the speed). Each
-mission's result (steps, end, targets, path, the vehicle's final position) is kept, so a
-change of the link can be checked not to change the mission. A bare loopback round trip
-between two processes (:func:`round_trip_ms`) gives the floor of a step's two wake-ups.
+each one's loop per step (again the difference of the two): waiting for the other (looking
+for its frames for ``LOCKSTEP_SPIN``, then asleep in ``select``: the looking is CPU time, so
+each process's CPU per step includes it), reading and decoding, acting on what was read,
+encoding and sending, and, of the companion, the search core (``Searcher.step``), of the
+vehicle, the sonar and the safety checks. The profiler slows both (its figures are for the
+shares, not the speed). Each mission's result (steps, end, targets, path, the vehicle's
+final position) is kept, so a change of the link can be checked not to change the mission.
+A bare loopback round trip between two processes (:func:`round_trip_ms`) gives the floor of
+a step's two wake-ups.
 
 All of them run with a byte-code cache written by a first run (as the start-up's).
 
@@ -50,6 +52,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from companion.link.transport import LOCKSTEP_SPIN  # noqa: E402
 from sim_vehicle.mavlink.runner import LOCKSTEP_RESEND  # noqa: E402
 
 MISSIONS = ROOT / "missions"
@@ -274,6 +277,7 @@ sys.exit(code)
 #: its own; the loop is the first row, each later row is taken out of "other" (the loop's rest)
 COMPANION_PARTS = (
     ("loop", "companion/executive/executive.py", "run", "cum"),
+    ("waiting", "companion/link/transport.py", "wait_readable", "cum"),
     ("search core", "companion/strategies/base.py", "step", "cum"),
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "companion/executive/mavlink.py", "_on_message", "cum"),
@@ -281,6 +285,7 @@ COMPANION_PARTS = (
 )
 VEHICLE_PARTS = (
     ("loop", "sim_vehicle/mavlink/runner.py", "run_vehicle", "cum"),
+    ("waiting", "companion/link/transport.py", "wait_readable", "cum"),
     ("sonar scan", "sim_vehicle/mavlink/sensors.py", "scan", "cum"),
     ("read + decode", "companion/link/transport.py", "drain", "cum"),
     ("act on messages", "sim_vehicle/mavlink/nodes.py", "handle", "cum"),
@@ -333,7 +338,7 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
     rows = []
     for proc in ("companion", "vehicle"):
         p = prof[proc]
-        rows.append(f"| {proc} | {p['loop']:.2f} | " + " | ".join(
+        rows.append(f"| {proc} | {p['loop']:.2f} | {p['waiting']:.2f} | " + " | ".join(
             f"{p[k]:.2f}" for k in ("read + decode", "act on messages", "encode + send")) +
             f" | {p.get('search core', p.get('sonar scan', 0.0)):.2f} | "
             f"{p.get('safety checks', 0.0):.2f} | {p['other']:.2f} |")
@@ -376,17 +381,19 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         "",
         f"CPU per step: each process's CPU time (user + system) over the whole run, less that "
         f"of a {SHORT}-step run (start-up, connecting), per further step (the least of "
-        f"{rounds} runs each); with both at 100 % "
-        "of one core each, taking turns, the ceiling is 1000 / (companion + vehicle) steps/s.",
+        f"{rounds} runs each). It includes each wait's first {LOCKSTEP_SPIN * 1e3:g} ms, spent "
+        "looking for the other's frames without sleeping (`LOCKSTEP_SPIN`; the core is yielded "
+        "to any other process between looks): a process busy for the other's whole turn; the "
+        "work alone is the profile's loop less its waiting, below.",
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",
         "",
         "Where each process's CPU goes in a step (CPU ms per step under `cProfile`, its "
         f"overhead included: a whole and a {SHORT}-step mission, per further step).",
         "",
-        "| process | loop | read + decode | act on messages | encode + send | "
-        "search core / sonar | safety checks | other |",
-        "|---|---|---|---|---|---|---|---|",
+        "| process | loop | waiting (looking for the other's frames) | read + decode | "
+        "act on messages | encode + send | search core / sonar | safety checks | other |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows])
     return text, raw
 

@@ -88,7 +88,11 @@ LOCKSTEP_SPIN = 0.002
 def wait_readable(fds: Sequence[int], timeout: float, spin: float = 0.0) -> None:
     """Wait at most ``timeout`` wall s for one of ``fds`` to be readable; for the first
     ``spin`` s of it by looking without sleeping, the core yielded between looks to any other
-    process that can run (:data:`LOCKSTEP_SPIN`), then asleep in ``select``."""
+    process that can run (:data:`LOCKSTEP_SPIN`), then asleep in ``select`` (with no ``fds``,
+    a transport without a selectable descriptor: asleep for ``timeout``)."""
+    if not fds:
+        time.sleep(max(timeout, 0.0))
+        return
     if spin > 0.0:
         start = time.monotonic()
         while not select.select(fds, [], [], 0.0)[0]:
@@ -101,21 +105,13 @@ def wait_readable(fds: Sequence[int], timeout: float, spin: float = 0.0) -> None
     select.select(fds, [], [], max(timeout, 0.0))
 
 
-def drain(conn: Any, timeout: float, spin: float = 0.0) -> list[Any]:
-    """Every message ``conn`` holds after waiting at most ``timeout`` s for data to arrive
-    (returns as soon as something did); BAD_DATA is dropped.
+def drain(conn: Any) -> list[Any]:
+    """Every message ``conn`` holds now (BAD_DATA dropped), without waiting.
 
     A UDP link is read a datagram at a time, every frame of it decoded at once (a sender may
     pack several: :data:`BURST_BYTES`); pymavlink's own per-message bookkeeping of what it
     received (its table of last messages, loss counts by sequence) is then not kept, as
-    nothing here reads it. Other links go through pymavlink's ``recv_msg``. ``spin``: see
-    :func:`wait_readable`."""
-    fd = getattr(conn, "fd", None)
-    if timeout > 0:
-        if fd is not None:
-            wait_readable([fd], timeout, spin)
-        else:  # pragma: no cover - transports without a selectable descriptor
-            time.sleep(timeout)
+    nothing here reads it. Other links go through pymavlink's ``recv_msg``."""
     out = []
     if isinstance(conn, mavutil.mavudp):
         parse = conn.mav.parse_buffer
@@ -395,16 +391,13 @@ class Transport:
         self.flush()
         self._reopen_due()
         live = [(i, link) for i, link in enumerate(self.links) if i not in self.down]
-        if timeout > 0:
-            fds = [fd for _, link in live if (fd := getattr(link, "fd", None)) is not None]
-            if fds:
-                wait_readable(fds, timeout, self.spin)
-            else:  # no selectable descriptor: pymavlink's own, or every link is down
-                time.sleep(timeout)
+        if timeout > 0:  # no selectable descriptor (pymavlink's own, every link down): asleep
+            wait_readable([fd for _, link in live if (fd := getattr(link, "fd", None)) is not None],
+                          timeout, self.spin)
         out = []
         for i, link in live:
             try:
-                msgs = drain(link, 0.0)
+                msgs = drain(link)
             except OSError as exc:  # a serial port that went away, a TCP reset
                 self._lost(i, exc)
                 continue

@@ -21,7 +21,6 @@ companion is woken once a step instead of once per message.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -70,12 +69,10 @@ class Link:
             self.conn.write(bytes(self._burst))
             self._burst.clear()
 
-    def poll(self, timeout: float, spin: float = 0.0) -> list[Any]:
-        """Messages received within ``timeout`` s (returns as soon as something arrived; the
-        first ``spin`` s looking without sleeping: :func:`~companion.link.transport.wait_readable`);
-        the burst sent so far is written first."""
-        self.flush()
-        return drain(self.conn, timeout, spin)
+    def poll(self, timeout: float) -> list[Any]:
+        """Messages received within ``timeout`` s (returns as soon as something arrived); the
+        burst sent so far is written first."""
+        return [m for _, m in poll_links([self], timeout)]
 
     def close(self) -> None:
         self.flush()
@@ -84,18 +81,15 @@ class Link:
 
 def poll_links(links: Sequence[Link], timeout: float, spin: float = 0.0) -> list[tuple[int, Any]]:
     """(link index, message) for everything received on ``links`` within ``timeout`` wall s
-    (returns as soon as something arrived on any of them; ``spin``: as :meth:`Link.poll`)."""
-    if len(links) == 1:
-        return [(0, m) for m in links[0].poll(timeout, spin)]
+    (returns as soon as something arrived on any of them; the first ``spin`` s looking
+    without sleeping: :func:`~companion.link.transport.wait_readable`); each link's burst so
+    far is written first."""
     for link in links:
         link.flush()
     if timeout > 0:
-        fds = [fd for link in links if (fd := getattr(link.conn, "fd", None)) is not None]
-        if fds:
-            wait_readable(fds, timeout, spin)
-        else:  # pragma: no cover - transports without a selectable descriptor
-            time.sleep(timeout)
-    return [(i, m) for i, link in enumerate(links) for m in link.poll(0.0)]
+        wait_readable([fd for link in links if (fd := getattr(link.conn, "fd", None)) is not None],
+                      timeout, spin)
+    return [(i, m) for i, link in enumerate(links) for m in drain(link.conn)]
 
 
 class DelayedWriter:
