@@ -607,13 +607,13 @@ def speed(steps: int) -> tuple[str, dict]:
                                      ("10 m", "fine_10m.mission.toml", max(steps // 10, 300)))}
     lines = ["| cells, strategy | grid cells | searcher built (s): first / cached | steps timed | "
              "runner steps/s (sonar + core + kinematics): wall / CPU | core mean (ms) | "
-             "core p50 (ms) | core p99 (ms) | core max (ms) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "the rest of a step, mean (ms) | core p50 (ms) | core p99 (ms) | core max (ms) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for k, v in raw.items():
         lines.append(f"| {k} | {v['cells']:,} | {v['build_s']:.2f} / {v['build_cached_s']:.2f} | "
                      f"{v['steps']} | "
                      f"{v['steps_per_s']:,.0f} / {v['steps_per_cpu_s']:,.0f} | "
-                     f"{v['core_mean_ms']:.3f} | "
+                     f"{v['core_mean_ms']:.3f} | {1e3 / v['steps_per_s'] - v['core_mean_ms']:.3f} | "
                      f"{v['core_p50_ms']:.3f} | {v['core_p99_ms']:.3f} | {v['core_max_ms']:.1f} |")
     text = "\n".join([
         f"One core, section 7.1 world (seed 7), kernels: {backend()}. 'searcher built': "
@@ -629,9 +629,11 @@ def speed(steps: int) -> tuple[str, dict]:
         f"{os.cpu_count()} CPUs at the start). 'With a prior': the mission carries the prior "
         f"section's box {PRIOR_BOX[0]} .. {PRIOR_BOX[1]} at weight 16 (the tour then weighs "
         "every way in at each decision, and a likely hole against the runs: a decision step "
-        "costs more, 'core mean' is the cost amortised over the steps). Aims: >= 20,000 "
-        "steps/s at 100 m cells, <= 5 ms p99 per step at 10 m; <= 10 ms per step at 10 m, "
-        "amortised.",
+        "costs more, 'core mean' is the cost amortised over the steps). 'The rest of a step': "
+        "the runner's wall time per step less the core's mean (the simulated sonar, the "
+        "autopilot and kinematics, the safety checks, the mission executive). Aims: >= 20,000 "
+        "steps/s at 100 m cells (0.05 ms for the whole step), <= 5 ms p99 per step at 10 m; "
+        "<= 10 ms per step at 10 m, amortised.",
         "", *lines])
     return text, raw
 
