@@ -22,7 +22,14 @@ exits) of a step's ticks (its start included) are made at the next step's
 start, in one pass over the true positions of those ticks, once that step's
 telemetry and scan have gone out:
 the companion plans meanwhile, instead of waiting for them. The counts are
-the same; only a collision's STATUSTEXT comes after the next scan.
+the same; only a collision's STATUSTEXT comes after the next scan. Also for
+speed in lockstep, with the same outcome: a step's telemetry is written
+before the sonar scans (the companion reads it meanwhile); the ticks within
+a step at which neither a stream nor the setpoint-loss failsafe can fall due
+are passed over at once (:func:`_pass_quiet_ticks`); a stream whose rate was
+set while the vehicle waited is sent at that step start; and the wait for
+the answer looks for it without sleeping for its first
+:data:`~companion.link.transport.LOCKSTEP_SPIN` s.
 """
 
 from __future__ import annotations
