@@ -23,7 +23,8 @@ vehicle, the sonar and the safety checks. The profiler slows both (its figures a
 shares, not the speed). Each mission's result (steps, end, targets, path, the vehicle's
 final position) is kept, so a change of the link can be checked not to change the mission.
 A bare loopback round trip between two processes (:func:`round_trip_ms`) gives the floor of
-a step's two wake-ups.
+a step's two wake-ups; one more mission, at 10 m cells (:data:`FINE`), how the loop fares
+when a scan has hundreds of contacts.
 
 All of them run with a byte-code cache written by a first run (as the start-up's).
 
@@ -62,6 +63,8 @@ ROUNDS = 3
 #: steps of the short mission whose CPU time is taken as the processes' fixed cost
 SHORT = 100
 STARTS = 5
+#: the 10 m-cell mission timed too (mission, world, steps): hundreds of contacts a scan
+FINE = ("fine_10m", "paper_7_1", 150)
 #: bare loopback round trips timed (:func:`round_trip_ms`)
 ROUND_TRIPS = 2000
 COMPANION_COMPONENT = 191
@@ -189,11 +192,12 @@ def bytecode_env(cache: str) -> dict[str, str]:
 
 
 def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
-            seed: int = SEED, max_steps: int | None = None, timeout: float = 600.0,
-            env: dict[str, str] | None = None) -> dict:
+            world_name: str | None = None, seed: int = SEED, max_steps: int | None = None,
+            timeout: float = 600.0, env: dict[str, str] | None = None) -> dict:
     """One lockstep mission of the two processes (the companion stopping after ``max_steps``
-    when given; ``env``: their environment); its figures (module docstring), each process's
-    CPU seconds and peak RSS."""
+    when given; the world ``missions/WORLD_NAME.world.toml``, by default the mission's own
+    name; ``env``: their environment); its figures (module docstring), each process's CPU
+    seconds and peak RSS."""
     import json
 
     out.mkdir(parents=True, exist_ok=True)
@@ -204,7 +208,8 @@ def mission(out: Path, *, profile: bool = False, mission_name: str = MISSION,
                 *(("-c", PROFILED, str(out / f"{name}.prof"), module) if profile
                   else ("-m", module))]
 
-    files = MISSIONS / f"{mission_name}.mission.toml", MISSIONS / f"{mission_name}.world.toml"
+    files = (MISSIONS / f"{mission_name}.mission.toml",
+             MISSIONS / f"{world_name or mission_name}.world.toml")
     companion = [*run("companion", "companion"), "run",
                  "--mission", str(files[0]), "--connect", f"udpin:127.0.0.1:{port}", "--lockstep",
                  "--tlog", str(out / "companion.tlog"), "--json", str(out / "companion.json"),
@@ -319,6 +324,8 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         raw["profiled"] = mission(Path(tmp) / "profiled", profile=True, env=env)
         raw["profiled_short"] = mission(Path(tmp) / "profiled_short", profile=True,
                                         max_steps=SHORT, env=env)
+        raw["fine"] = mission(Path(tmp) / "fine", mission_name=FINE[0], world_name=FINE[1],
+                              max_steps=FINE[2], env=env)
     raw["round_trip_ms"] = round(round_trip_ms(), 4)
     raw["load"].append(os.getloadavg()[0])
     best = max(raw["runs"], key=lambda r: r["steps_per_s"])
@@ -342,6 +349,7 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
             f"{p[k]:.2f}" for k in ("read + decode", "act on messages", "encode + send")) +
             f" | {p.get('search core', p.get('sonar scan', 0.0)):.2f} | "
             f"{p.get('safety checks', 0.0):.2f} | {p['other']:.2f} |")
+    fine = raw["fine"]
     types = ", ".join(f"{k} {v:g}" for k, v in best["to_companion"].items())
     back = ", ".join(f"{k} {v:g}" for k, v in best["to_vehicle"].items())
     text = "\n".join([
@@ -387,6 +395,15 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         "work alone is the profile's loop less its waiting, below.",
         "",
         f"Per step, to the companion: {types}. To the vehicle: {back}.",
+        "",
+        f"At 10 m cells (`missions/{FINE[0]}` over the section 7.1 world, the first "
+        f"{FINE[2]} steps, once): {fine['steps_per_s']:,.0f} steps/s, "
+        f"{fine['to_companion_per_step']:,.0f} messages per step to the companion, of them "
+        f"{fine['to_companion'].get('AUV_SONAR_CONTACT', 0):,.0f} AUV_SONAR_CONTACT (a frame "
+        "per contact: at 10 m cells a scan sees thousands of cells, and pf = 0.1 makes "
+        "hundreds of false contacts); the turns "
+        f"{fine['companion_turn_ms']:.1f} ms (the companion) and "
+        f"{fine['vehicle_turn_ms']:.1f} ms (the vehicle).",
         "",
         "Where each process's CPU goes in a step (CPU ms per step under `cProfile`, its "
         f"overhead included: a whole and a {SHORT}-step mission, per further step).",
