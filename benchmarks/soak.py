@@ -62,8 +62,8 @@ WORLD = ROOT / "missions" / "small.world.toml"
 FRAMES = 100_000
 
 #: what the companion reads from the vehicle, and the vehicle's ids
-TO_COMPANION = (("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "AUV_CAMERA_VERDICT", "HEARTBEAT",
-                 "LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME",
+TO_COMPANION = (("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "AUV_SONAR_CONTACTS", "AUV_CAMERA_VERDICT",
+                 "HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME",
                  "SYS_STATUS", "STATUSTEXT", "COMMAND_ACK", "PARAM_VALUE", "AUV_STEP_DONE",
                  "AUV_CAMERA_REQUEST"), ((1, 1), (1, 158)))
 #: what the vehicle reads from the companion, and the companion's ids

@@ -17,7 +17,7 @@ from companion.dialect.generate import MODULE, XML, generate
 from companion.dialect.install import DEFAULT_TARGET, install
 from tests.review_logs import fly, gain_decisions
 
-OUR_IDS = {44000, 44001, 44002, 44003, 44004, 44005}
+OUR_IDS = {44000, 44001, 44002, 44003, 44004, 44005, 44006}
 
 
 def _message_ids(xml: Path) -> dict[int, str]:
@@ -69,6 +69,13 @@ def test_scan_and_contact_round_trip():
         3000, 3, 1, mavlink.AUV_CONTACT_KIND_OBSTACLE, 10.0, 20.0, 30.0, 2.0, 12.5))
     assert contact.kind == 1 and contact.radius == 12.5 and contact.index == 1
     assert mavlink.AUV_CONTACT_KIND_TARGET == 0  # matches companion.observations.ContactKind
+    pad = [0.0] * 7
+    batch = _roundtrip(mavlink.MAVLink_auv_sonar_contacts_message(
+        3000, 3, 20, 3, [0, 1, 0] + [0] * 7, [1.0, 2.0, 3.0] + pad, [4.0, 5.0, 6.0] + pad,
+        [7.0, 8.0, 9.0] + pad, [2.0, 2.0, 2.0] + pad, [0.0, 12.5, 0.0] + pad))
+    assert (batch.first_index, batch.count) == (20, 3) and list(batch.kind[:3]) == [0, 1, 0]
+    assert list(batch.y[:3]) == [4.0, 5.0, 6.0] and batch.radius[1] == 12.5
+    assert len(batch.get_msgbuf()) < 12 + 4 + 4 + 2 + 1 + 10 + 5 * 40  # unused entries cut off
 
 
 def test_camera_and_step_messages_round_trip():

@@ -331,3 +331,65 @@ def test_lossy_reordering_link(seed, max_delay_ms):
         assert a.orphans == sum(1 for sid, parts in arrived.items() if -1 not in parts for p in parts)
     else:
         assert a.late_contacts > 0 and len({d.scan_id for d in done if d.complete}) < len(whole)
+
+
+# --- contacts several to a frame (AUV_SONAR_CONTACTS) -----------------------------------------
+
+def _batch(scan_id: int, first: int, count: int, t: int | None = None):
+    """Contacts ``first`` … ``first + count - 1`` of scan ``scan_id`` in one AUV_SONAR_CONTACTS,
+    each as :func:`_contact` makes it."""
+    parts = [_contact(scan_id, first + j, t) for j in range(count)]
+    pad = 10 - count
+    def column(name: str) -> list:
+        return [getattr(c, name) for c in parts] + [0] * pad
+    return _wire(mavlink.MAVLink_auv_sonar_contacts_message(
+        parts[0].time_boot_ms, scan_id, first, count, column("kind"), column("x"), column("y"),
+        column("z"), column("sigma"), column("radius")))
+
+
+def test_contacts_ten_to_a_frame_assemble_the_same_scan():
+    a = ScanAssembler()
+    done = _feed(a, [_summary(4, 23), _batch(4, 0, 10), _batch(4, 10, 10), _batch(4, 20, 3)])
+    assert len(done) == 1
+    _assert_scan_is(done[0], 4, 23)
+    assert _counters(a) == (0, 0, 0, 0, 0)
+
+
+def test_contacts_in_both_kinds_of_frame_and_out_of_order_count_once():
+    a = ScanAssembler()
+    frames = [_batch(5, 4, 6), _contact(5, 5), _summary(5, 12), _contact(5, 0), _batch(5, 0, 4),
+              _batch(5, 10, 2)]
+    done = _feed(a, frames)
+    _assert_scan_is(done[0], 5, 12)
+    assert a.duplicates == 2  # contact 5 and contact 0 came twice
+
+
+def test_a_lost_frame_of_ten_leaves_the_scan_incomplete_by_ten():
+    a = ScanAssembler()
+    assert _feed(a, [_summary(6, 25), _batch(6, 0, 10), _batch(6, 20, 5)]) == []
+    (done,) = a.flush()
+    assert not done.complete and done.lost_contacts == 10 and a.lost_contacts == 10
+
+
+def test_a_frame_of_contacts_past_the_scan_count_is_refused_contact_by_contact():
+    a = ScanAssembler()
+    done = _feed(a, [_summary(7, 3), _batch(7, 0, 5)])  # indices 3 and 4 belong to no scan
+    _assert_scan_is(done[0], 7, 3)
+    assert a.orphans == 2
+
+
+def test_frame_of_contacts_fields_checked_as_each_contact_and_its_count():
+    from companion.link.codec import FieldLimits, check_fields
+
+    limits = FieldLimits.of((0.0, 0.0, 0.0), (300.0, 300.0, 300.0), 100.0, 64)
+    assert check_fields(_batch(8, 0, 10), limits) is None
+    bad = _batch(8, 0, 3)
+    bad.count = 0
+    assert check_fields(bad, limits) == "bad_count"
+    bad.count = 11
+    assert check_fields(bad, limits) == "bad_count"
+    nan = _batch(8, 0, 3)
+    nan.z[2] = float("nan")
+    assert check_fields(nan, limits) == "not_finite"
+    far = _batch(8, 60, 5)
+    assert check_fields(far, limits) == "bad_index"  # index 64 is past the most a scan holds

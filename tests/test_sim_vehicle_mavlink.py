@@ -223,12 +223,17 @@ def test_scans_and_contacts_decode_with_the_dialect(vehicle):
     assert ids == sorted(ids) and all(s.time_boot_ms % 1000 == 0 for s in scans)
     assert scans[0].range == 150.0 and scans[0].pd == pytest.approx(0.9)
     kinds = set()
-    for _ in range(40):
-        c = wait(vehicle, "AUV_SONAR_CONTACT")
-        kinds.add(c.kind)
+    for _ in range(40):  # by default up to 10 contacts a frame
+        c = wait(vehicle, "AUV_SONAR_CONTACTS")
+        assert 1 <= c.count <= 10 and c.get_srcComponent() == mavlink.MAV_COMP_ID_PERIPHERAL
+        kinds.update(c.kind[:c.count])
         if kinds == {0, 1}:
             break
     assert mavlink.AUV_CONTACT_KIND_OBSTACLE in kinds
+    vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SNS_BATCH", 1.0,
+                               mavlink.MAV_PARAM_TYPE_REAL32)
+    wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SNS_BATCH")
+    assert wait(vehicle, "AUV_SONAR_CONTACT").sigma > 0  # then one frame each
     vehicle.mav.auv_camera_request_send(0, vehicle.target_system, 158, 7, 300.0, 300.0, 300.0)
     v = wait(vehicle, "AUV_CAMERA_VERDICT", lambda m: m.request_id == 7)
     assert v.result == mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE
@@ -254,18 +259,19 @@ def test_lockstep_waits_for_the_companion():
 
 
 def lockstep_run(seed: int, steps: int) -> list[tuple]:
-    """Fly a scripted lockstep mission; every scan, contact and position report, in order.
+    """Fly a scripted lockstep mission; every scan, contacts frame and position report, in
+    order.
 
     A scan and its contacts sent again while the vehicle waits for an answer that is late
     (a loaded machine: :data:`~sim_vehicle.mavlink.runner.LOCKSTEP_RESEND`) count once."""
     proc, gcs = start_vehicle("--lockstep", "--seed", str(seed), "--param", "SIM_WP_ACCEL=0")
     waypoints = [(20.0, 40.0, 20.0), (40.0, 70.0, 30.0), (10.0, 80.0, 10.0)]
-    kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED"]
+    kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACTS", "LOCAL_POSITION_NED"]
     stream: list[tuple] = []
     sent_again = set()  # scan frames seen: a frame seen before is one sent again
 
     def take(m) -> bool:  # record ``m`` unless it is a scan frame seen before; True: a new scan
-        item = tuple(m.to_dict().items())
+        item = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in m.to_dict().items())
         if m.get_type() != "LOCAL_POSITION_NED":
             if item in sent_again:
                 return False
@@ -295,10 +301,11 @@ def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
     first, second = lockstep_run(3, steps), lockstep_run(3, steps)
     assert first == second
     counts = {kind: sum(1 for m in first if m[0] == ("mavpackettype", kind))
-              for kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED")}
-    assert counts["AUV_SONAR_SCAN"] == steps and counts["AUV_SONAR_CONTACT"] > 10, counts
+              for kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACTS", "LOCAL_POSITION_NED")}
+    batches = [dict(m) for m in first if m[0] == ("mavpackettype", "AUV_SONAR_CONTACTS")]
+    assert counts["AUV_SONAR_SCAN"] == steps and sum(b["count"] for b in batches) > 10, counts
     assert counts["LOCAL_POSITION_NED"] > 3 * steps  # 4 Hz minus dropouts
-    obstacles = [m for m in first if ("kind", mavlink.AUV_CONTACT_KIND_OBSTACLE) in m]
+    obstacles = [b for b in batches if mavlink.AUV_CONTACT_KIND_OBSTACLE in b["kind"][:b["count"]]]
     assert obstacles  # the route passes within sonar range of Obj1/Obj2
     scans = [dict(m) for m in first if m[0] == ("mavpackettype", "AUV_SONAR_SCAN")]
     assert max(math.hypot(m["x"], m["y"]) for m in scans) > 40.0  # the setpoints were flown

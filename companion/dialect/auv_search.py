@@ -7915,6 +7915,7 @@ MAVLINK_MSG_ID_AUV_CAMERA_REQUEST = 44002
 MAVLINK_MSG_ID_AUV_CAMERA_VERDICT = 44003
 MAVLINK_MSG_ID_AUV_STEP_DONE = 44004
 MAVLINK_MSG_ID_AUV_DECISION = 44005
+MAVLINK_MSG_ID_AUV_SONAR_CONTACTS = 44006
 MAVLINK_MSG_ID_SENSOR_OFFSETS = 150
 MAVLINK_MSG_ID_SET_MAG_OFFSETS = 151
 MAVLINK_MSG_ID_MEMINFO = 152
@@ -8492,6 +8493,58 @@ class MAVLink_auv_decision_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_auv_decision_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_auv_sonar_contacts_message(MAVLink_message):
+    """
+    Up to 10 consecutive contacts of one sonar scan in one message:
+    its contacts first_index to first_index + count - 1, each as an
+    AUV_SONAR_CONTACT would carry it. A sensor may send a scan's
+    contacts in these, in AUV_SONAR_CONTACT messages, or both (a
+    contact received twice is used once); a scan of hundreds of
+    contacts then takes a tenth of the frames.
+    """
+
+    id = MAVLINK_MSG_ID_AUV_SONAR_CONTACTS
+    msgname = "AUV_SONAR_CONTACTS"
+    fieldnames = ["time_boot_ms", "scan_id", "first_index", "count", "kind", "x", "y", "z", "sigma", "radius"]
+    ordered_fieldnames = ["time_boot_ms", "scan_id", "x", "y", "z", "sigma", "radius", "first_index", "count", "kind"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint16_t", "uint8_t", "uint8_t", "float", "float", "float", "float", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"kind": "AUV_CONTACT_KIND"}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "x": "m", "y": "m", "z": "m", "sigma": "m", "radius": "m"}
+    native_format = bytearray(b"<IIfffffHBB")
+    orders = [0, 1, 7, 8, 9, 2, 3, 4, 5, 6]
+    lengths = [1, 1, 10, 10, 10, 10, 10, 1, 1, 10]
+    array_lengths = [0, 0, 10, 10, 10, 10, 10, 0, 0, 10]
+    crc_extra = 201
+    unpacker = struct.Struct("<II10f10f10f10f10fHB10B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, scan_id: int, first_index: int, count: int, kind: Sequence[int], x: Sequence[float], y: Sequence[float], z: Sequence[float], sigma: Sequence[float], radius: Sequence[float]):
+        MAVLink_message.__init__(self, MAVLink_auv_sonar_contacts_message.id, MAVLink_auv_sonar_contacts_message.msgname)
+        self._fieldnames = MAVLink_auv_sonar_contacts_message.fieldnames
+        self._instance_field = MAVLink_auv_sonar_contacts_message.instance_field
+        self._instance_offset = MAVLink_auv_sonar_contacts_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.scan_id = scan_id
+        self.first_index = first_index
+        self.count = count
+        self.kind = kind
+        self.x = x
+        self.y = y
+        self.z = z
+        self.sigma = sigma
+        self.radius = radius
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.scan_id, self.x[0], self.x[1], self.x[2], self.x[3], self.x[4], self.x[5], self.x[6], self.x[7], self.x[8], self.x[9], self.y[0], self.y[1], self.y[2], self.y[3], self.y[4], self.y[5], self.y[6], self.y[7], self.y[8], self.y[9], self.z[0], self.z[1], self.z[2], self.z[3], self.z[4], self.z[5], self.z[6], self.z[7], self.z[8], self.z[9], self.sigma[0], self.sigma[1], self.sigma[2], self.sigma[3], self.sigma[4], self.sigma[5], self.sigma[6], self.sigma[7], self.sigma[8], self.sigma[9], self.radius[0], self.radius[1], self.radius[2], self.radius[3], self.radius[4], self.radius[5], self.radius[6], self.radius[7], self.radius[8], self.radius[9], self.first_index, self.count, self.kind[0], self.kind[1], self.kind[2], self.kind[3], self.kind[4], self.kind[5], self.kind[6], self.kind[7], self.kind[8], self.kind[9]), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_auv_sonar_contacts_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sensor_offsets_message(MAVLink_message):
@@ -22544,6 +22597,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_AUV_CAMERA_VERDICT: MAVLink_auv_camera_verdict_message,
     MAVLINK_MSG_ID_AUV_STEP_DONE: MAVLink_auv_step_done_message,
     MAVLINK_MSG_ID_AUV_DECISION: MAVLink_auv_decision_message,
+    MAVLINK_MSG_ID_AUV_SONAR_CONTACTS: MAVLink_auv_sonar_contacts_message,
     MAVLINK_MSG_ID_SENSOR_OFFSETS: MAVLink_sensor_offsets_message,
     MAVLINK_MSG_ID_SET_MAG_OFFSETS: MAVLink_set_mag_offsets_message,
     MAVLINK_MSG_ID_MEMINFO: MAVLink_meminfo_message,
@@ -23257,7 +23311,7 @@ class MAVLink(object):
         range                     : Detection radius of this scan: the sphere looked at. [m] (type:float)
         pd                        : Probability that a target within range is reported in one scan (detection probability). (type:float)
         pf                        : Probability that a cell in view without a target produces a false target contact in one scan. (type:float)
-        contact_count             : Number of AUV_SONAR_CONTACT messages that follow for this scan (targets and obstacles). (type:uint16_t)
+        contact_count             : Number of contacts that follow for this scan (targets and obstacles), in AUV_SONAR_CONTACT or AUV_SONAR_CONTACTS messages. (type:uint16_t)
 
         """
         return MAVLink_auv_sonar_scan_message(time_boot_ms, scan_id, x, y, z, range, pd, pf, contact_count)
@@ -23278,7 +23332,7 @@ class MAVLink(object):
         range                     : Detection radius of this scan: the sphere looked at. [m] (type:float)
         pd                        : Probability that a target within range is reported in one scan (detection probability). (type:float)
         pf                        : Probability that a cell in view without a target produces a false target contact in one scan. (type:float)
-        contact_count             : Number of AUV_SONAR_CONTACT messages that follow for this scan (targets and obstacles). (type:uint16_t)
+        contact_count             : Number of contacts that follow for this scan (targets and obstacles), in AUV_SONAR_CONTACT or AUV_SONAR_CONTACTS messages. (type:uint16_t)
 
         """
         self.send(self.auv_sonar_scan_encode(time_boot_ms, scan_id, x, y, z, range, pd, pf, contact_count), force_mavlink1=force_mavlink1)
@@ -23446,6 +23500,52 @@ class MAVLink(object):
 
         """
         self.send(self.auv_decision_encode(time_boot_ms, step, cell_i, cell_j, cell_k, phase, gain, term_count, contributions), force_mavlink1=force_mavlink1)
+
+    def auv_sonar_contacts_encode(self, time_boot_ms: int, scan_id: int, first_index: int, count: int, kind: Sequence[int], x: Sequence[float], y: Sequence[float], z: Sequence[float], sigma: Sequence[float], radius: Sequence[float]) -> MAVLink_auv_sonar_contacts_message:
+        """
+        Up to 10 consecutive contacts of one sonar scan in one message: its
+        contacts first_index to first_index + count - 1, each as an
+        AUV_SONAR_CONTACT would carry it. A sensor may send a scan's
+        contacts in these, in AUV_SONAR_CONTACT messages, or both (a
+        contact received twice is used once); a scan of hundreds of
+        contacts then takes a tenth of the frames.
+
+        time_boot_ms              : Vehicle time of the scan these contacts belong to. [ms] (type:uint32_t)
+        scan_id                   : scan_id of the AUV_SONAR_SCAN they belong to. (type:uint32_t)
+        first_index               : Index in its scan of the first contact here; the others follow in order. (type:uint16_t)
+        count                     : Number of contacts here, 1 to 10; the array entries from count on are not used (sent as 0). (type:uint8_t)
+        kind                      : Kind of each contact. (type:uint8_t, values:AUV_CONTACT_KIND)
+        x                         : Each contact's position north, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        y                         : Each contact's position east, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        z                         : Each contact's position down, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        sigma                     : Each contact's 1-sigma position uncertainty, per axis. [m] (type:float)
+        radius                    : Each contact's estimated obstacle radius; 0 for a target candidate. [m] (type:float)
+
+        """
+        return MAVLink_auv_sonar_contacts_message(time_boot_ms, scan_id, first_index, count, kind, x, y, z, sigma, radius)
+
+    def auv_sonar_contacts_send(self, time_boot_ms: int, scan_id: int, first_index: int, count: int, kind: Sequence[int], x: Sequence[float], y: Sequence[float], z: Sequence[float], sigma: Sequence[float], radius: Sequence[float], force_mavlink1: bool = False) -> None:
+        """
+        Up to 10 consecutive contacts of one sonar scan in one message: its
+        contacts first_index to first_index + count - 1, each as an
+        AUV_SONAR_CONTACT would carry it. A sensor may send a scan's
+        contacts in these, in AUV_SONAR_CONTACT messages, or both (a
+        contact received twice is used once); a scan of hundreds of
+        contacts then takes a tenth of the frames.
+
+        time_boot_ms              : Vehicle time of the scan these contacts belong to. [ms] (type:uint32_t)
+        scan_id                   : scan_id of the AUV_SONAR_SCAN they belong to. (type:uint32_t)
+        first_index               : Index in its scan of the first contact here; the others follow in order. (type:uint16_t)
+        count                     : Number of contacts here, 1 to 10; the array entries from count on are not used (sent as 0). (type:uint8_t)
+        kind                      : Kind of each contact. (type:uint8_t, values:AUV_CONTACT_KIND)
+        x                         : Each contact's position north, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        y                         : Each contact's position east, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        z                         : Each contact's position down, MAV_FRAME_LOCAL_NED. [m] (type:float)
+        sigma                     : Each contact's 1-sigma position uncertainty, per axis. [m] (type:float)
+        radius                    : Each contact's estimated obstacle radius; 0 for a target candidate. [m] (type:float)
+
+        """
+        self.send(self.auv_sonar_contacts_encode(time_boot_ms, scan_id, first_index, count, kind, x, y, z, sigma, radius), force_mavlink1=force_mavlink1)
 
     def sensor_offsets_encode(self, mag_ofs_x: int, mag_ofs_y: int, mag_ofs_z: int, mag_declination: float, raw_press: int, raw_temp: int, gyro_cal_x: float, gyro_cal_y: float, gyro_cal_z: float, accel_cal_x: float, accel_cal_y: float, accel_cal_z: float) -> MAVLink_sensor_offsets_message:
         """

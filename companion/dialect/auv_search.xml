@@ -45,7 +45,7 @@
       <field type="float" name="range" units="m">Detection radius of this scan: the sphere looked at.</field>
       <field type="float" name="pd">Probability that a target within range is reported in one scan (detection probability).</field>
       <field type="float" name="pf">Probability that a cell in view without a target produces a false target contact in one scan.</field>
-      <field type="uint16_t" name="contact_count">Number of AUV_SONAR_CONTACT messages that follow for this scan (targets and obstacles).</field>
+      <field type="uint16_t" name="contact_count">Number of contacts that follow for this scan (targets and obstacles), in AUV_SONAR_CONTACT or AUV_SONAR_CONTACTS messages.</field>
     </message>
     <message id="44001" name="AUV_SONAR_CONTACT">
       <description>One contact of a sonar scan: a target candidate or an obstacle.</description>
@@ -96,6 +96,19 @@
       <field type="float" name="gain">Total gain of the chosen cell.</field>
       <field type="uint8_t" name="term_count">Number of entries of contributions in use (the terms of the gain function).</field>
       <field type="float[8]" name="contributions">Signed, weighted contribution of each term to gain, in the companion's term order (uncertainty, exploration, steering, attraction, revisit); entries from term_count on are 0.</field>
+    </message>
+    <message id="44006" name="AUV_SONAR_CONTACTS">
+      <description>Up to 10 consecutive contacts of one sonar scan in one message: its contacts first_index to first_index + count - 1, each as an AUV_SONAR_CONTACT would carry it. A sensor may send a scan's contacts in these, in AUV_SONAR_CONTACT messages, or both (a contact received twice is used once); a scan of hundreds of contacts then takes a tenth of the frames.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Vehicle time of the scan these contacts belong to.</field>
+      <field type="uint32_t" name="scan_id">scan_id of the AUV_SONAR_SCAN they belong to.</field>
+      <field type="uint16_t" name="first_index">Index in its scan of the first contact here; the others follow in order.</field>
+      <field type="uint8_t" name="count">Number of contacts here, 1 to 10; the array entries from count on are not used (sent as 0).</field>
+      <field type="uint8_t[10]" name="kind" enum="AUV_CONTACT_KIND">Kind of each contact.</field>
+      <field type="float[10]" name="x" units="m">Each contact's position north, MAV_FRAME_LOCAL_NED.</field>
+      <field type="float[10]" name="y" units="m">Each contact's position east, MAV_FRAME_LOCAL_NED.</field>
+      <field type="float[10]" name="z" units="m">Each contact's position down, MAV_FRAME_LOCAL_NED.</field>
+      <field type="float[10]" name="sigma" units="m">Each contact's 1-sigma position uncertainty, per axis.</field>
+      <field type="float[10]" name="radius" units="m">Each contact's estimated obstacle radius; 0 for a target candidate.</field>
     </message>
   </messages>
 </mavlink>

@@ -176,7 +176,7 @@ from companion.link import (
     verdict_from_msg,
 )
 from companion.link.cache import NO_CLOCK, REBOOT
-from companion.link.codec import FieldLimits, check_fields, ned
+from companion.link.codec import FieldLimits, check_fields, contacts_of, ned
 from companion.link.commands import GUIDED
 from companion.link.statustext import Rejections, StatusTextAssembler
 from companion.link.transport import LOCKSTEP_SPIN
@@ -200,7 +200,8 @@ SENSOR_LATE_MS = 10_000
 CONTACT_SLACK = 256
 #: the component each message the companion acts on must come from
 SOURCES = {"LOCAL_POSITION_NED": AUTOPILOT, "ATTITUDE": AUTOPILOT, "AUV_SONAR_SCAN": SENSORS,
-           "AUV_SONAR_CONTACT": SENSORS, "AUV_CAMERA_VERDICT": SENSORS}
+           "AUV_SONAR_CONTACT": SENSORS, "AUV_SONAR_CONTACTS": SENSORS,
+           "AUV_CAMERA_VERDICT": SENSORS}
 #: wall s without an autopilot heartbeat after which the vehicle is taken to be lost (it may reboot)
 HEARTBEAT_LOSS = 3.0
 #: s between attempts to engage (vehicle or wall time, whichever passes first): doubling
@@ -401,6 +402,12 @@ class MavlinkBackend:
         # refused message changes nothing but its rejection count
         if kind == "AUV_SONAR_CONTACT" and self.assembler.refuse(msg):
             return
+        if kind == "AUV_SONAR_CONTACTS":
+            carried = contacts_of(msg)
+            if all(self.assembler.contact_fault(c) for c in carried):
+                for c in carried:  # every one refused (add refuses those of a frame it takes)
+                    self.assembler.refuse(c)
+                return
         if kind == "AUV_CAMERA_VERDICT" and (not self._looking or msg.request_id != self.request_id):
             self._reject(kind, "not_requested", f"request {msg.request_id}")
             return
@@ -421,7 +428,7 @@ class MavlinkBackend:
             self._last_beat_wall = wall
             self.guided = (msg.custom_mode == GUIDED
                            and bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
-        elif kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"):
+        elif kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "AUV_SONAR_CONTACTS"):
             self.position_ready = self.position_ready or kind == "AUV_SONAR_SCAN"
             if self.opts.lockstep and kind == "AUV_SONAR_SCAN":
                 if msg.time_boot_ms == self._answered_ms:

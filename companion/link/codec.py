@@ -1,7 +1,10 @@
 """Codec: the dialect's sonar and camera messages <-> :mod:`companion.observations`.
 
 A sonar scan arrives as one ``AUV_SONAR_SCAN`` summary and ``contact_count``
-``AUV_SONAR_CONTACT`` messages with its ``scan_id`` (``docs/dialect.md``).
+contacts with its ``scan_id``, each in an ``AUV_SONAR_CONTACT`` or up to
+:data:`CONTACTS_PER_FRAME` of them in an ``AUV_SONAR_CONTACTS``, whose contacts
+are read as the ``AUV_SONAR_CONTACT`` messages that would carry them
+(:func:`contacts_of`; ``docs/dialect.md``).
 :class:`ScanAssembler` turns that stream into :class:`AssembledScan` objects
 over a link that loses, duplicates, delays and reorders frames, or carries the
 sonar apart from the autopilot:
@@ -63,9 +66,10 @@ from companion.link.statustext import Rejections
 from companion.observations import Contact, ContactKind, Scan, Verdict
 
 __all__ = [
-    "AssembledScan", "DEFAULT_TIMEOUT_MS", "FieldLimits", "ID_WINDOW", "MAX_EARLY_CONTACTS",
-    "MAX_PENDING", "MAX_SONAR_RANGE", "QUIET_TIMEOUTS", "SCAN_ID_MODULUS", "ScanAssembler", "check_fields",
-    "contact_from_msg", "verdict_from_msg", "ned",
+    "AssembledScan", "CONTACTS_PER_FRAME", "ContactFrame", "DEFAULT_TIMEOUT_MS", "FieldLimits",
+    "ID_WINDOW", "MAX_EARLY_CONTACTS", "MAX_PENDING", "MAX_SONAR_RANGE", "QUIET_TIMEOUTS",
+    "SCAN_ID_MODULUS", "ScanAssembler", "check_fields", "contact_from_msg", "contacts_of",
+    "verdict_from_msg", "ned",
 ]
 
 SCAN_ID_MODULUS = 1 << 32
@@ -96,6 +100,10 @@ MAX_SPEED = 100.0
 
 _CAMERA_RESULTS = (mavlink.AUV_CAMERA_RESULT_NOTHING, mavlink.AUV_CAMERA_RESULT_CONFIRMED,
                    mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE)
+
+
+#: the most contacts one AUV_SONAR_CONTACTS carries (its arrays' length)
+CONTACTS_PER_FRAME: int = max(mavlink.MAVLink_auv_sonar_contacts_message.array_lengths)
 
 
 @dataclass(frozen=True)
@@ -129,11 +137,42 @@ def _finite(msg: Any, *names: str) -> bool:
     return all(math.isfinite(getattr(msg, n)) for n in names)
 
 
+@dataclass(frozen=True)
+class ContactFrame:
+    """One contact of an ``AUV_SONAR_CONTACTS``, with the fields of the ``AUV_SONAR_CONTACT``
+    that would carry it alone (:func:`contacts_of`): whatever reads one reads the other."""
+
+    time_boot_ms: int
+    scan_id: int
+    index: int
+    kind: int
+    x: float
+    y: float
+    z: float
+    sigma: float
+    radius: float
+
+    @staticmethod
+    def get_type() -> str:
+        return "AUV_SONAR_CONTACT"
+
+
+def contacts_of(msg: Any) -> list[ContactFrame]:
+    """The contacts an ``AUV_SONAR_CONTACTS`` carries (its first ``count`` entries, at most
+    :data:`CONTACTS_PER_FRAME`), each as an ``AUV_SONAR_CONTACT`` would carry it."""
+    t, sid, first = int(msg.time_boot_ms), int(msg.scan_id), int(msg.first_index)
+    return [ContactFrame(t, sid, first + j, int(msg.kind[j]), msg.x[j], msg.y[j], msg.z[j],
+                         msg.sigma[j], msg.radius[j])
+            for j in range(min(int(msg.count), CONTACTS_PER_FRAME))]
+
+
 def check_fields(msg: Any, limits: FieldLimits) -> str | None:
     """What is wrong with the fields of a received ``msg`` (a short reason), None if nothing.
 
     Checks the dialect's sonar and camera messages, ``LOCAL_POSITION_NED`` and
-    ``ATTITUDE``; other types have nothing checked here.
+    ``ATTITUDE``; other types have nothing checked here. An ``AUV_SONAR_CONTACTS`` is wrong
+    when its ``count`` is not 1 to :data:`CONTACTS_PER_FRAME` or any contact it carries is
+    (as that contact's ``AUV_SONAR_CONTACT`` would be).
     """
     kind = msg.get_type()
     if kind == "AUV_SONAR_SCAN":
@@ -156,6 +195,11 @@ def check_fields(msg: Any, limits: FieldLimits) -> str | None:
             return "bad_size"
         if msg.index >= limits.max_contacts:
             return "bad_index"
+    elif kind == "AUV_SONAR_CONTACTS":
+        if not 1 <= msg.count <= CONTACTS_PER_FRAME:
+            return "bad_count"
+        return next((r for c in contacts_of(msg) if (r := check_fields(c, limits)) is not None),
+                    None)
     elif kind == "AUV_CAMERA_VERDICT":
         if not _finite(msg, "x", "y", "z") or math.isnan(msg.distance):
             return "not_finite"
@@ -263,8 +307,9 @@ class ScanAssembler:
     ``contact_count``, ``x, y, z`` and ``range`` (``pd``, ``pf`` are not used);
     of ``AUV_SONAR_CONTACT``, ``scan_id``, ``index`` (matched against the
     summary), ``time_boot_ms`` (how long it may wait for its summary) and
-    ``kind, x, y, z, sigma, radius`` (:func:`contact_from_msg`). Other message
-    types are ignored.
+    ``kind, x, y, z, sigma, radius`` (:func:`contact_from_msg`); an
+    ``AUV_SONAR_CONTACTS`` as the ``AUV_SONAR_CONTACT`` of each contact it
+    carries (:func:`contacts_of`). Other message types are ignored.
 
     ``scan_id`` is judged against the newest id seen, modulo
     :data:`SCAN_ID_MODULUS` (so the uint32 wrap is seamless), within
@@ -330,7 +375,8 @@ class ScanAssembler:
         return min((p.summary.time_boot_ms for p in self._pending.values()), default=None)
 
     def add(self, msg: Any) -> list[AssembledScan]:
-        """Fold one ``AUV_SONAR_SCAN`` or ``AUV_SONAR_CONTACT`` in (other types: ignored).
+        """Fold one ``AUV_SONAR_SCAN``, ``AUV_SONAR_CONTACT`` or ``AUV_SONAR_CONTACTS`` (each of
+        its contacts as an ``AUV_SONAR_CONTACT``) in (other types: ignored).
 
         Returns the scans this message finished: the scan it completed, and,
         when a summary arrives, any pending scans it forced out (a restarted
@@ -343,6 +389,8 @@ class ScanAssembler:
             if self.refuse(msg):
                 return []
             out = self._add_contact(msg)
+        elif kind == "AUV_SONAR_CONTACTS":  # each contact as its own AUV_SONAR_CONTACT
+            out = [s for c in contacts_of(msg) if not self.refuse(c) for s in self._add_contact(c)]
         else:
             return []
         t = int(msg.time_boot_ms)

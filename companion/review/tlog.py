@@ -9,9 +9,10 @@ read, by sender:
   pymavlink locks onto it): ``LOCAL_POSITION_NED`` (the reported track),
   ``HEARTBEAT`` (mode and arming changes, named as pymavlink names them) and
   ``STATUSTEXT`` (chunked long texts joined again);
-* the **sonar** (``AUV_SONAR_SCAN`` + ``AUV_SONAR_CONTACT``, assembled by the
-  companion's own :class:`~companion.link.ScanAssembler`, so lost and
-  incomplete scans count as they did in flight) and the **camera**
+* the **sonar** (``AUV_SONAR_SCAN`` + ``AUV_SONAR_CONTACT`` or
+  ``AUV_SONAR_CONTACTS``, assembled by the companion's own
+  :class:`~companion.link.ScanAssembler`, so lost and incomplete scans count
+  as they did in flight) and the **camera**
   (``AUV_CAMERA_VERDICT``);
 * the **companion**: ``SET_POSITION_TARGET_LOCAL_NED``, ``AUV_CAMERA_REQUEST``,
   ``AUV_DECISION`` (each gain decision: read back into a
@@ -148,7 +149,7 @@ class _Reader:
         self.log.scans.extend(self.assembler.add(msg))
         self.log.scans.extend(self.assembler.expire(int(msg.time_boot_ms)))
 
-    _auv_sonar_contact = _auv_sonar_scan
+    _auv_sonar_contact = _auv_sonar_contacts = _auv_sonar_scan
 
     def _auv_camera_request(self, msg: Any, src: tuple[int, int]) -> None:
         self.looks[msg.request_id] = Look(msg.time_boot_ms / 1000.0, msg.request_id, ned(msg))

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from companion.dialect import mavlink as M
+from companion.link.codec import CONTACTS_PER_FRAME
 from companion.link.statustext import Rejections, send_statustext
 from companion.observations import ContactKind, Scan
 from sim_vehicle.mavlink.guard import (
@@ -349,6 +350,8 @@ class SensorNode:
         self.stamps = StampGuard()
         self.last: tuple[int, Scan, int] | None = None  # the latest scan: id, scan, time_boot_ms
         self.resent = 0
+        #: sonar contacts per frame (``SIM_SNS_BATCH``): 1 sends AUV_SONAR_CONTACT
+        self.contacts_per_frame = CONTACTS_PER_FRAME
 
     def heartbeat(self) -> None:
         self.enc.heartbeat_send(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -371,14 +374,26 @@ class SensorNode:
             self._send(*self.last)
 
     def _send(self, scan_id: int, scan: Scan, t: int) -> None:
+        """The summary, then the contacts: one AUV_SONAR_CONTACT each, or, with
+        ``contacts_per_frame`` above 1, AUV_SONAR_CONTACTS of up to that many."""
         sonar = self.suite.truth.sonar
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
                                      sonar.pd, sonar.pf, len(scan.contacts))
-        for i, c in enumerate(scan.contacts):
-            kind = (M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
-                    else M.AUV_CONTACT_KIND_TARGET)
-            self.enc.auv_sonar_contact_send(t, scan_id, i, kind, *map(float, c.position),
-                                            c.sigma, c.radius)
+        kinds = [M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
+                 else M.AUV_CONTACT_KIND_TARGET for c in scan.contacts]
+        per = self.contacts_per_frame
+        if per <= 1:
+            for i, (c, kind) in enumerate(zip(scan.contacts, kinds, strict=True)):
+                self.enc.auv_sonar_contact_send(t, scan_id, i, kind, *map(float, c.position),
+                                                c.sigma, c.radius)
+            return
+        for first in range(0, len(scan.contacts), per):
+            part = scan.contacts[first:first + per]
+            pad = [0.0] * (CONTACTS_PER_FRAME - len(part))
+            xyz = [[float(c.position[a]) for c in part] + pad for a in range(3)]
+            self.enc.auv_sonar_contacts_send(
+                t, scan_id, first, len(part), kinds[first:first + per] + [0] * len(pad), *xyz,
+                [float(c.sigma) for c in part] + pad, [float(c.radius) for c in part] + pad)
 
     def handle(self, msg: Any, now: float) -> None:
         """Answer an AUV_CAMERA_REQUEST addressed to this component, once checked: a finite

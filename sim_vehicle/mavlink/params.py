@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from companion.link.codec import CONTACTS_PER_FRAME
 from companion.params import ConfigError, param, validate
 from sim_vehicle.truth import Truth
 
@@ -65,6 +66,11 @@ class VehicleParams:
     )
     sensor_latency: float = param(0.0, units="s", lo=0.0, doc="delay of every sensor frame")
     sensor_jitter: float = param(0.0, units="s", lo=0.0, doc="uniform extra delay per sensor frame")
+    contacts_per_frame: float = param(
+        float(CONTACTS_PER_FRAME), lo=1.0,
+        doc="sonar contacts per frame: 1 sends an AUV_SONAR_CONTACT each, more sends them in "
+            "AUV_SONAR_CONTACTS of up to that many",
+    )
 
 
 @dataclass(frozen=True)
@@ -107,6 +113,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_SNS_LAT", "vehicle", "sensor_latency", 0.0, 60.0, "s", "sensor frame latency"),
     ParamSpec("SIM_SNS_JIT", "vehicle", "sensor_jitter", 0.0, 60.0, "s",
               "sensor frame jitter (uniform extra delay)"),
+    ParamSpec("SIM_SNS_BATCH", "vehicle", "contacts_per_frame", 1.0, float(CONTACTS_PER_FRAME), "",
+              "sonar contacts per frame (1: AUV_SONAR_CONTACT each; more: AUV_SONAR_CONTACTS)"),
 )
 
 

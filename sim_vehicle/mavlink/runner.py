@@ -150,6 +150,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
     def params_changed() -> None:
         suite.configure(sim.truth)
         line.configure(sim.params.vehicle.sensor_latency, sim.params.vehicle.sensor_jitter)
+        sensors.contacts_per_frame = int(sim.params.vehicle.contacts_per_frame)
 
     def tell(text: str) -> None:
         log.warning("%s", text)
@@ -160,6 +161,7 @@ def run_vehicle(mission: MissionConfig, world: World, opts: RunOptions) -> dict:
                           on_params=params_changed, lockstep=opts.lockstep, rejections=rejections)
     sensors = SensorNode(suite, sensor_link.encoder(SENSOR_COMPONENT, writer), sim.true_position,
                          rejections)
+    sensors.contacts_per_frame = int(sim.params.vehicle.contacts_per_frame)
     clock = _Clock(opts.speedup, opts.lockstep)
     step_ms = int(round(sim.step_length * 1000))
 
