@@ -137,6 +137,23 @@ def _finite(msg: Any, *names: str) -> bool:
     return all(math.isfinite(getattr(msg, n)) for n in names)
 
 
+def _contacts_fault(x: Any, y: Any, z: Any, sigma: Any, radius: Any, last_index: int,
+                    limits: FieldLimits) -> str | None:
+    """What is wrong with contacts (the fields of one ``AUV_SONAR_CONTACT``, or arrays of
+    several whose last index is ``last_index``), None if nothing."""
+    v = np.array([x, y, z, sigma, radius], dtype=float).reshape(5, -1)
+    if not np.isfinite(v).all():
+        return "not_finite"
+    lo, hi = np.subtract(limits.lo, MAX_SONAR_RANGE), np.add(limits.hi, MAX_SONAR_RANGE)
+    if (v[:3].T < lo).any() or (v[:3].T > hi).any():
+        return "out_of_area"
+    if (v[3:] < 0.0).any() or (v[3:] > MAX_SONAR_RANGE).any():
+        return "bad_size"
+    if last_index >= limits.max_contacts:
+        return "bad_index"
+    return None
+
+
 @dataclass(frozen=True)
 class ContactFrame:
     """One contact of an ``AUV_SONAR_CONTACTS``, with the fields of the ``AUV_SONAR_CONTACT``
@@ -187,19 +204,13 @@ def check_fields(msg: Any, limits: FieldLimits) -> str | None:
         if msg.contact_count > limits.max_contacts:
             return "too_many_contacts"
     elif kind == "AUV_SONAR_CONTACT":
-        if not _finite(msg, "x", "y", "z", "sigma", "radius"):
-            return "not_finite"
-        if not limits.inside(msg, MAX_SONAR_RANGE):
-            return "out_of_area"
-        if not (0.0 <= msg.sigma <= MAX_SONAR_RANGE and 0.0 <= msg.radius <= MAX_SONAR_RANGE):
-            return "bad_size"
-        if msg.index >= limits.max_contacts:
-            return "bad_index"
+        return _contacts_fault(msg.x, msg.y, msg.z, msg.sigma, msg.radius, msg.index, limits)
     elif kind == "AUV_SONAR_CONTACTS":
-        if not 1 <= msg.count <= CONTACTS_PER_FRAME:
+        n = msg.count
+        if not 1 <= n <= CONTACTS_PER_FRAME:
             return "bad_count"
-        return next((r for c in contacts_of(msg) if (r := check_fields(c, limits)) is not None),
-                    None)
+        return _contacts_fault(msg.x[:n], msg.y[:n], msg.z[:n], msg.sigma[:n], msg.radius[:n],
+                               msg.first_index + n - 1, limits)
     elif kind == "AUV_CAMERA_VERDICT":
         if not _finite(msg, "x", "y", "z") or math.isnan(msg.distance):
             return "not_finite"
