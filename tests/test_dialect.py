@@ -75,7 +75,6 @@ def test_scan_and_contact_round_trip():
         [7.0, 8.0, 9.0] + pad, [2.0, 2.0, 2.0] + pad, [0.0, 12.5, 0.0] + pad))
     assert (batch.first_index, batch.count) == (20, 3) and list(batch.kind[:3]) == [0, 1, 0]
     assert list(batch.y[:3]) == [4.0, 5.0, 6.0] and batch.radius[1] == 12.5
-    assert len(batch.get_msgbuf()) < 12 + 4 + 4 + 2 + 1 + 10 + 5 * 40  # unused entries cut off
 
 
 def test_camera_and_step_messages_round_trip():

@@ -404,8 +404,10 @@ class MavlinkBackend:
             return
         if kind == "AUV_SONAR_CONTACTS":
             carried = contacts_of(msg)
-            if all(self.assembler.contact_fault(c) for c in carried):
-                for c in carried:  # every one refused (add refuses those of a frame it takes)
+            # one scan and stamp, rising indices: the first refused, all are (add refuses those
+            # of a frame it takes)
+            if self.assembler.contact_fault(carried[0]) is not None:
+                for c in carried:
                     self.assembler.refuse(c)
                 return
         if kind == "AUV_CAMERA_VERDICT" and (not self._looking or msg.request_id != self.request_id):

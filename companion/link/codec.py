@@ -55,7 +55,7 @@ to its ``rejections`` (and, as before, to ``orphans``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -137,21 +137,23 @@ def _finite(msg: Any, *names: str) -> bool:
     return all(math.isfinite(getattr(msg, n)) for n in names)
 
 
-def _contacts_fault(x: Any, y: Any, z: Any, sigma: Any, radius: Any, last_index: int,
+def _contacts_fault(xs: Sequence[float], ys: Sequence[float], zs: Sequence[float],
+                    sigmas: Sequence[float], radii: Sequence[float], last_index: int,
                     limits: FieldLimits) -> str | None:
-    """What is wrong with contacts (the fields of one ``AUV_SONAR_CONTACT``, or arrays of
-    several whose last index is ``last_index``), None if nothing."""
-    v = np.array([x, y, z, sigma, radius], dtype=float).reshape(5, -1)
-    if not np.isfinite(v).all():
+    """What is wrong with contacts (the fields of one ``AUV_SONAR_CONTACT`` as 1-tuples, or
+    those of a frame's contacts, the last at ``last_index``), None if nothing. Plain floats:
+    a frame holds at most ten."""
+    rows = list(zip(xs, ys, zs, sigmas, radii, strict=True))
+    if not all(math.isfinite(v) for row in rows for v in row):
         return "not_finite"
-    lo, hi = np.subtract(limits.lo, MAX_SONAR_RANGE), np.add(limits.hi, MAX_SONAR_RANGE)
-    if (v[:3].T < lo).any() or (v[:3].T > hi).any():
+    m = MAX_SONAR_RANGE
+    (l0, l1, l2), (h0, h1, h2) = limits.lo, limits.hi
+    if not all(l0 - m <= x <= h0 + m and l1 - m <= y <= h1 + m and l2 - m <= z <= h2 + m
+               for x, y, z, _, _ in rows):
         return "out_of_area"
-    if (v[3:] < 0.0).any() or (v[3:] > MAX_SONAR_RANGE).any():
+    if not all(0.0 <= s <= m and 0.0 <= r <= m for _, _, _, s, r in rows):
         return "bad_size"
-    if last_index >= limits.max_contacts:
-        return "bad_index"
-    return None
+    return "bad_index" if last_index >= limits.max_contacts else None
 
 
 @dataclass(frozen=True)
@@ -204,7 +206,8 @@ def check_fields(msg: Any, limits: FieldLimits) -> str | None:
         if msg.contact_count > limits.max_contacts:
             return "too_many_contacts"
     elif kind == "AUV_SONAR_CONTACT":
-        return _contacts_fault(msg.x, msg.y, msg.z, msg.sigma, msg.radius, msg.index, limits)
+        return _contacts_fault((msg.x,), (msg.y,), (msg.z,), (msg.sigma,), (msg.radius,),
+                               msg.index, limits)
     elif kind == "AUV_SONAR_CONTACTS":
         n = msg.count
         if not 1 <= n <= CONTACTS_PER_FRAME:
