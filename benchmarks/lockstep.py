@@ -399,9 +399,10 @@ def lockstep_section(rounds: int = ROUNDS) -> tuple[str, dict]:
         f"At 10 m cells (`missions/{FINE[0]}` over the section 7.1 world, the first "
         f"{FINE[2]} steps, once): {fine['steps_per_s']:,.0f} steps/s, "
         f"{fine['to_companion_per_step']:,.0f} messages per step to the companion, of them "
-        f"{fine['to_companion'].get('AUV_SONAR_CONTACT', 0):,.0f} AUV_SONAR_CONTACT (a frame "
-        "per contact: at 10 m cells a scan sees thousands of cells, and pf = 0.1 makes "
-        "hundreds of false contacts); the turns "
+        f"{fine['to_companion'].get('AUV_SONAR_CONTACTS', 0):,.1f} AUV_SONAR_CONTACTS and "
+        f"{fine['to_companion'].get('AUV_SONAR_CONTACT', 0):,.1f} AUV_SONAR_CONTACT (at 10 m "
+        "cells a scan sees thousands of cells, and pf = 0.1 makes hundreds of false contacts; "
+        "the vehicle sends up to 10 in a frame); the turns "
         f"{fine['companion_turn_ms']:.1f} ms (the companion) and "
         f"{fine['vehicle_turn_ms']:.1f} ms (the vehicle).",
         "",

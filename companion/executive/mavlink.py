@@ -102,7 +102,7 @@ so the first scan after engaging comes with one); and it sends its own
 heartbeat and live values once per vehicle second but at most every
 :data:`LOCKSTEP_BEAT_WALL` wall s (ten times a second: ground stations time
 links out in wall seconds). Each step then carries well under half the
-messages (measured on ``missions/small``: 18.3 -> 5.1 to the companion, 6.0
+messages (measured on ``missions/small``: 18.3 -> 4.2 to the companion, 6.0
 -> 1.1 to the vehicle). The search does not change: the planner and the map
 use the scan's own pose, and the watchdog's pose age stays below a step. A
 vehicle that refuses a rate (or does not stream that message) keeps its own;
