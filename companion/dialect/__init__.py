@@ -32,9 +32,11 @@ from pymavlink import mavutil  # noqa: E402  (must follow the environment settin
 
 from companion.dialect import auv_search as mavlink  # noqa: E402
 
-__all__ = ["mavlink", "mavutil", "connect", "DIALECT_NAME"]
+__all__ = ["mavlink", "mavutil", "connect", "DIALECT_NAME", "CONTACTS_PER_FRAME"]
 
 DIALECT_NAME = "auv_search"
+#: the most contacts one AUV_SONAR_CONTACTS carries (its arrays' length)
+CONTACTS_PER_FRAME: int = max(mavlink.MAVLink_auv_sonar_contacts_message.array_lengths)
 
 mavutil.mavlink = mavlink
 mavutil.current_dialect = DIALECT_NAME

@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.dialect import mavlink
+from companion.dialect import CONTACTS_PER_FRAME, mavlink
 from companion.link.statustext import Rejections
 from companion.observations import Contact, ContactKind, Scan, Verdict
 
@@ -100,10 +100,6 @@ MAX_SPEED = 100.0
 
 _CAMERA_RESULTS = (mavlink.AUV_CAMERA_RESULT_NOTHING, mavlink.AUV_CAMERA_RESULT_CONFIRMED,
                    mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE)
-
-
-#: the most contacts one AUV_SONAR_CONTACTS carries (its arrays' length)
-CONTACTS_PER_FRAME: int = max(mavlink.MAVLink_auv_sonar_contacts_message.array_lengths)
 
 
 @dataclass(frozen=True)

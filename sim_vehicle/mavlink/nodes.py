@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.dialect import CONTACTS_PER_FRAME
 from companion.dialect import mavlink as M
-from companion.link.codec import CONTACTS_PER_FRAME
 from companion.link.statustext import Rejections, send_statustext
 from companion.observations import ContactKind, Scan
 from sim_vehicle.mavlink.guard import (

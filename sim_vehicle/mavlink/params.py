@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from companion.link.codec import CONTACTS_PER_FRAME
+from companion.dialect import CONTACTS_PER_FRAME
 from companion.params import ConfigError, param, validate
 from sim_vehicle.truth import Truth
 
