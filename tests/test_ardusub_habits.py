@@ -310,7 +310,8 @@ def test_sensor_frames_only_on_the_sensor_link_with_its_latency(two_links):
     got = collect([gcs, peer], 3.0)
     assert not [m for m in _of(got, 0) if m.get_type().startswith("AUV_")]
     assert not _of(got, 0, src=(1, 158)) and not _of(got, 1, src=(1, 1))
-    assert _of(got, 1, "HEARTBEAT", (1, 158)) and _of(got, 1, "AUV_SONAR_CONTACTS")
+    assert _of(got, 1, "HEARTBEAT", (1, 158))
+    assert [m for m in _of(got, 1) if m.get_type().startswith("AUV_SONAR_CONTACT")]
     sent = {m.time_boot_ms: w for w, i, m in got if i == 0 and m.get_type() == "LOCAL_POSITION_NED"}
     delays = [w - sent[m.time_boot_ms] for w, i, m in got
               if i == 1 and m.get_type() == "AUV_SONAR_SCAN" and m.time_boot_ms in sent]

@@ -233,7 +233,10 @@ def test_scans_and_contacts_decode_with_the_dialect(vehicle):
     vehicle.mav.param_set_send(vehicle.target_system, 1, b"SIM_SNS_BATCH", 1.0,
                                mavlink.MAV_PARAM_TYPE_REAL32)
     wait(vehicle, "PARAM_VALUE", lambda m: m.param_id == "SIM_SNS_BATCH")
-    assert wait(vehicle, "AUV_SONAR_CONTACT").sigma > 0  # then one frame each
+    wait(vehicle, "AUV_SONAR_SCAN")
+    frames = [wait(vehicle, ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACT", "AUV_SONAR_CONTACTS"])
+              for _ in range(30)]
+    assert {f.get_type() for f in frames} == {"AUV_SONAR_SCAN", "AUV_SONAR_CONTACT"}  # one each
     vehicle.mav.auv_camera_request_send(0, vehicle.target_system, 158, 7, 300.0, 300.0, 300.0)
     v = wait(vehicle, "AUV_CAMERA_VERDICT", lambda m: m.request_id == 7)
     assert v.result == mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE
@@ -266,7 +269,7 @@ def lockstep_run(seed: int, steps: int) -> list[tuple]:
     (a loaded machine: :data:`~sim_vehicle.mavlink.runner.LOCKSTEP_RESEND`) count once."""
     proc, gcs = start_vehicle("--lockstep", "--seed", str(seed), "--param", "SIM_WP_ACCEL=0")
     waypoints = [(20.0, 40.0, 20.0), (40.0, 70.0, 30.0), (10.0, 80.0, 10.0)]
-    kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACTS", "LOCAL_POSITION_NED"]
+    kinds = ["AUV_SONAR_SCAN", "AUV_SONAR_CONTACTS", "AUV_SONAR_CONTACT", "LOCAL_POSITION_NED"]
     stream: list[tuple] = []
     sent_again = set()  # scan frames seen: a frame seen before is one sent again
 
@@ -303,7 +306,9 @@ def test_lockstep_runs_with_the_same_seed_and_setpoints_are_identical():
     counts = {kind: sum(1 for m in first if m[0] == ("mavpackettype", kind))
               for kind in ("AUV_SONAR_SCAN", "AUV_SONAR_CONTACTS", "LOCAL_POSITION_NED")}
     batches = [dict(m) for m in first if m[0] == ("mavpackettype", "AUV_SONAR_CONTACTS")]
+    alone = sum(1 for m in first if m[0] == ("mavpackettype", "AUV_SONAR_CONTACT"))
     assert counts["AUV_SONAR_SCAN"] == steps and sum(b["count"] for b in batches) > 10, counts
+    assert batches and alone  # frames of several, and a scan's lone last contact on its own
     assert counts["LOCAL_POSITION_NED"] > 3 * steps  # 4 Hz minus dropouts
     obstacles = [b for b in batches if mavlink.AUV_CONTACT_KIND_OBSTACLE in b["kind"][:b["count"]]]
     assert obstacles  # the route passes within sonar range of Obj1/Obj2

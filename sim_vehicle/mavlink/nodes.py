@@ -375,20 +375,21 @@ class SensorNode:
 
     def _send(self, scan_id: int, scan: Scan, t: int) -> None:
         """The summary, then the contacts: one AUV_SONAR_CONTACT each, or, with
-        ``contacts_per_frame`` above 1, AUV_SONAR_CONTACTS of up to that many."""
+        ``contacts_per_frame`` above 1, AUV_SONAR_CONTACTS of up to that many (a lone one left
+        over as an AUV_SONAR_CONTACT: 37 bytes on the wire, not ~220)."""
         sonar = self.suite.truth.sonar
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
                                      sonar.pd, sonar.pf, len(scan.contacts))
         kinds = [M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
                  else M.AUV_CONTACT_KIND_TARGET for c in scan.contacts]
-        per = self.contacts_per_frame
-        if per <= 1:
-            for i, (c, kind) in enumerate(zip(scan.contacts, kinds, strict=True)):
-                self.enc.auv_sonar_contact_send(t, scan_id, i, kind, *map(float, c.position),
-                                                c.sigma, c.radius)
-            return
+        per = max(self.contacts_per_frame, 1)
         for first in range(0, len(scan.contacts), per):
             part = scan.contacts[first:first + per]
+            if len(part) == 1:
+                c = part[0]
+                self.enc.auv_sonar_contact_send(t, scan_id, first, kinds[first],
+                                                *map(float, c.position), c.sigma, c.radius)
+                continue
             pad = [0.0] * (CONTACTS_PER_FRAME - len(part))
             xyz = [[float(c.position[a]) for c in part] + pad for a in range(3)]
             self.enc.auv_sonar_contacts_send(
