@@ -58,14 +58,14 @@ class SafetyMonitor:
         w = self.world
         kern = compiled()
         if kern is not None:  # the same in one compiled pass
-            c, inside, outside = kern.safety_pass(ps, w.obstacle_centres, w.obstacle_radii,
-                                                  self.lo, self.hi)
+            c, outside = kern.safety_pass(ps, w.obstacle_centres, w.obstacle_radii, self.lo,
+                                          self.hi)
         else:  # as sim_vehicle.world.clearance, for every position at once
             c = (np.linalg.norm(w.obstacle_centres[None, :, :] - ps[:, None, :], axis=2)
                  - w.obstacle_radii).min(axis=1, initial=math.inf)
-            inside = c < 0.0
             outside = (ps < self.lo).any(axis=1) | (ps > self.hi).any(axis=1)
         self.min_clearance = min(self.min_clearance, float(c.min()))
+        inside = c < 0.0
         enters = inside & ~np.concatenate(([self._inside_obstacle], inside[:-1]))
         leaves = outside & ~np.concatenate(([self._outside], outside[:-1]))
         self._inside_obstacle, self._outside = bool(inside[-1]), bool(outside[-1])

@@ -75,7 +75,7 @@ class SimSonar:
         cells = self.grid.ned_to_flat(world.targets.reshape(-1, 3))
         self._target_cells = np.asarray(cells, dtype=np.int64).reshape(-1)
         g = self.grid
-        self._cells = (g.lo, float(g.cell), np.asarray(g.shape, dtype=np.int64))
+        self._grid_args = (g.lo, float(g.cell), np.asarray(g.shape, dtype=np.int64))  # the kernel's
 
     def scan(self, position: np.ndarray, time: float, rng: np.random.Generator) -> Scan:
         """One scan from NED ``position`` (m) at vehicle ``time`` (s)."""
@@ -90,7 +90,7 @@ class SimSonar:
             targets, centres, radii = kern.sonar_scan(
                 rng, p, sp.range, sp.pd, sp.pf, sp.position_sigma, sp.radius_sigma,
                 MIN_OBSTACLE_RADIUS, w.targets, self._target_cells, *view.groups, view.points,
-                self.lattice.h / 2.0, *self._cells, w.obstacle_centres, w.obstacle_radii,
+                self.lattice.h / 2.0, *self._grid_args, w.obstacle_centres, w.obstacle_radii,
                 _REDRAWS)
         else:
             targets, centres, radii = self._scan(p, rng)

@@ -393,3 +393,16 @@ def test_frame_of_contacts_fields_checked_as_each_contact_and_its_count():
     assert check_fields(nan, limits) == "not_finite"
     far = _batch(8, 60, 5)
     assert check_fields(far, limits) == "bad_index"  # index 64 is past the most a scan holds
+
+
+def test_a_frame_of_contacts_is_refused_whole_when_its_first_is():
+    """Its contacts share a scan and a stamp and their indices rise: when the first cannot
+    belong to the scan, none can, and the frame is refused before anything else (each contact
+    counted); a frame whose first can is not refused, and add refuses the rest one by one."""
+    a = ScanAssembler()
+    _feed(a, [_summary(9, 3)])
+    assert a.refuse(_batch(9, 3, 5)) and a.orphans == 5  # indices 3-7 of a 3-contact scan
+    assert not a.refuse(_batch(9, 1, 4)) and a.orphans == 5
+    done = a.add(_batch(9, 1, 4))
+    assert a.orphans == 7 and not done  # 3 and 4 refused; contact 0 still to come
+    _assert_scan_is(a.add(_contact(9, 0))[0], 9, 3)

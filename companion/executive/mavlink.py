@@ -176,7 +176,7 @@ from companion.link import (
     verdict_from_msg,
 )
 from companion.link.cache import NO_CLOCK, REBOOT
-from companion.link.codec import FieldLimits, check_fields, contacts_of, ned
+from companion.link.codec import FieldLimits, check_fields, ned
 from companion.link.commands import GUIDED
 from companion.link.statustext import Rejections, StatusTextAssembler
 from companion.link.transport import LOCKSTEP_SPIN
@@ -400,16 +400,8 @@ class MavlinkBackend:
             return
         # what the content alone refuses is refused before the stamp moves the clock: a
         # refused message changes nothing but its rejection count
-        if kind == "AUV_SONAR_CONTACT" and self.assembler.refuse(msg):
+        if kind in ("AUV_SONAR_CONTACT", "AUV_SONAR_CONTACTS") and self.assembler.refuse(msg):
             return
-        if kind == "AUV_SONAR_CONTACTS":
-            carried = contacts_of(msg)
-            # one scan and stamp, rising indices: the first refused, all are (add refuses those
-            # of a frame it takes)
-            if self.assembler.contact_fault(carried[0]) is not None:
-                for c in carried:
-                    self.assembler.refuse(c)
-                return
         if kind == "AUV_CAMERA_VERDICT" and (not self._looking or msg.request_id != self.request_id):
             self._reject(kind, "not_requested", f"request {msg.request_id}")
             return

@@ -381,22 +381,19 @@ def sonar_scan(rng: Any, p: np.ndarray, R: float, pd: float, pf: float, sigma: f
 
 @_compile
 def safety_pass(ps: np.ndarray, centres: np.ndarray, radii: np.ndarray, lo: np.ndarray,
-                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Of each position of ``ps`` (n, 3): its least distance to an obstacle surface (inf with
-    none), whether it is inside one, whether it is outside the box ``lo`` .. ``hi``
-    (:meth:`sim_vehicle.safety.SafetyMonitor.check_many`; the distances as
-    :func:`distances`)."""
+    none) and whether it is outside the box ``lo`` .. ``hi``
+    (:meth:`sim_vehicle.safety.SafetyMonitor.check_many`)."""
     n = ps.shape[0]
     clearance = np.full(n, np.inf)
     outside = np.zeros(n, dtype=np.bool_)
     for i in range(n):
-        p = ps[i]
-        for j in range(centres.shape[0]):
-            d0, d1, d2 = centres[j, 0] - p[0], centres[j, 1] - p[1], centres[j, 2] - p[2]
-            clearance[i] = min(clearance[i], math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radii[j])
+        if radii.size:
+            clearance[i] = (distances(centres, ps[i]) - radii).min()
         for a in range(3):
-            outside[i] |= p[a] < lo[a] or p[a] > hi[a]
-    return clearance, clearance < 0.0, outside
+            outside[i] |= ps[i, a] < lo[a] or ps[i, a] > hi[a]
+    return clearance, outside
 
 
 @_compile

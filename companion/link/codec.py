@@ -125,8 +125,13 @@ class FieldLimits:
 
     def inside(self, msg: Any, margin: float = 0.0) -> bool:
         """``msg.x, y, z`` within the box widened by ``margin`` (m)."""
-        return all(lo - margin <= v <= hi + margin
-                   for lo, v, hi in zip(self.lo, (msg.x, msg.y, msg.z), self.hi, strict=True))
+        return self.contains(msg.x, msg.y, msg.z, margin)
+
+    def contains(self, x: float, y: float, z: float, margin: float = 0.0) -> bool:
+        """NED point ``x, y, z`` within the box widened by ``margin`` (m)."""
+        (l0, l1, l2), (h0, h1, h2) = self.lo, self.hi
+        return (l0 - margin <= x <= h0 + margin and l1 - margin <= y <= h1 + margin
+                and l2 - margin <= z <= h2 + margin)
 
 
 def _finite(msg: Any, *names: str) -> bool:
@@ -143,9 +148,7 @@ def _contacts_fault(xs: Sequence[float], ys: Sequence[float], zs: Sequence[float
     if not all(math.isfinite(v) for row in rows for v in row):
         return "not_finite"
     m = MAX_SONAR_RANGE
-    (l0, l1, l2), (h0, h1, h2) = limits.lo, limits.hi
-    if not all(l0 - m <= x <= h0 + m and l1 - m <= y <= h1 + m and l2 - m <= z <= h2 + m
-               for x, y, z, _, _ in rows):
+    if not all(limits.contains(x, y, z, m) for x, y, z, _, _ in rows):
         return "out_of_area"
     if not all(0.0 <= s <= m and 0.0 <= r <= m for _, _, _, s, r in rows):
         return "bad_size"
@@ -560,7 +563,17 @@ class ScanAssembler:
         return "time_mismatch" if e is not None and e.time_ms != msg.time_boot_ms else None
 
     def refuse(self, msg: Any) -> bool:
-        """Count the contact ``msg`` refused if :meth:`contact_fault` finds a fault."""
+        """Count the contact ``msg`` refused if :meth:`contact_fault` finds a fault. An
+        ``AUV_SONAR_CONTACTS`` is refused whole, each of its contacts counted, when its first
+        contact is (they share one scan and stamp and their indices rise: then all are); when
+        not, :meth:`add` refuses those of its contacts that are."""
+        if msg.get_type() == "AUV_SONAR_CONTACTS":
+            carried = contacts_of(msg)
+            if not carried or self.contact_fault(carried[0]) is None:
+                return False
+            for c in carried:
+                self.refuse(c)
+            return True
         reason = self.contact_fault(msg)
         if reason is not None:
             self._reject(reason, int(msg.scan_id), int(msg.index), int(msg.time_boot_ms))

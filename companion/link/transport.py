@@ -80,8 +80,9 @@ REOPEN_BACKOFF = (0.5, 30.0)
 BURST_BYTES = 1472
 #: wall s a lockstep process keeps looking for the other's next frames before it sleeps
 #: (:func:`wait_readable`): a turn takes under a millisecond, and a process that sleeps through
-#: it wakes up late and with cold caches (measured on ``missions/small``, two cores: 622-735
-#: lockstep steps/s sleeping at once, 792-847 looking for 2 ms first)
+#: it wakes up late and with cold caches (measured on ``missions/small``, two cores, eight
+#: alternating lockstep missions each: 456-726 steps/s sleeping at once, 635-812 looking for
+#: 2 ms first)
 LOCKSTEP_SPIN = 0.002
 
 

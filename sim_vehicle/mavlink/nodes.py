@@ -382,7 +382,7 @@ class SensorNode:
                                      sonar.pd, sonar.pf, len(scan.contacts))
         kinds = [M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
                  else M.AUV_CONTACT_KIND_TARGET for c in scan.contacts]
-        per = max(self.contacts_per_frame, 1)
+        per = self.contacts_per_frame
         for first in range(0, len(scan.contacts), per):
             part = scan.contacts[first:first + per]
             if len(part) == 1:

@@ -67,7 +67,7 @@ class VehicleParams:
     sensor_latency: float = param(0.0, units="s", lo=0.0, doc="delay of every sensor frame")
     sensor_jitter: float = param(0.0, units="s", lo=0.0, doc="uniform extra delay per sensor frame")
     contacts_per_frame: float = param(
-        float(CONTACTS_PER_FRAME), lo=1.0,
+        float(CONTACTS_PER_FRAME), lo=1.0, hi=float(CONTACTS_PER_FRAME),
         doc="sonar contacts per frame: 1 sends an AUV_SONAR_CONTACT each, more sends them in "
             "AUV_SONAR_CONTACTS of up to that many",
     )
