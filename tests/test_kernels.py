@@ -399,13 +399,15 @@ def test_tour_segment_sums_identical():
 
 @pytest.mark.parametrize("reach", [40.0, 100.0, 150.0])
 def test_tour_feet_in_reach_identical(reach):
-    """The feet a scan marks seen (compiled) are the numpy search's, scan after scan."""
+    """The feet a scan marks seen (compiled) are the numpy search's, scan after scan (on
+    missions/small: its tour is laid out in a second, an 800 m cube's in half a minute; twenty
+    scans leave some feet unseen at every reach)."""
     from companion.strategies import TourSearch
 
-    cfg = load_mission(MISSIONS / "paper_table3.mission.toml")
+    cfg = load_mission(MISSIONS / "small.mission.toml")
     a, b = TourSearch(cfg), TourSearch(cfg)
     rng = np.random.default_rng(9)
-    for i, p in enumerate(rng.uniform(-20.0, 820.0, (200, 3))):
+    for i, p in enumerate(rng.uniform(-20.0, 320.0, (20, 3))):
         kernels.set_backend("numba")
         a._see_feet(p, reach)
         kernels.set_backend("numpy")
