@@ -7,6 +7,7 @@ are local NED metres, times are vehicle time in seconds.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
 from functools import cached_property
@@ -41,22 +42,78 @@ class Scan:
 
     ``position`` is the sensor's NED position (m) at ``time`` (s) and ``range``
     the radius looked at (m): every lattice point within it was in view, so a
-    receiver knows which cells had no contact. ``contacts`` is complete for
-    this scan (the dialect carries the count so lost contacts are noticed).
+    receiver knows which cells had no contact. The contacts are complete for
+    this scan (the dialect carries the count so lost contacts are noticed) and
+    held as arrays, a row each in the sensor's order: ``points`` (k, 3) NED
+    positions (m), ``sigmas`` (k,) 1-sigma uncertainties (m), ``kinds`` (k,)
+    :class:`ContactKind` values, ``radii`` (k,) (m). Arrays, not objects: at
+    10 m cells a scan has hundreds of contacts. :meth:`of` builds a scan from
+    :class:`Contact` objects, :attr:`contacts` gives them back. The shapes are
+    checked here (ValueError); the values are the receiver's to check.
     """
 
     time: float
     position: np.ndarray
     range: float
-    contacts: tuple[Contact, ...] = field(default_factory=tuple)
+    points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    sigmas: np.ndarray = field(default_factory=lambda: np.empty(0))
+    kinds: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+    radii: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    def __post_init__(self) -> None:
+        points = np.asarray(self.points, dtype=float)
+        if points.size == 0:
+            points = points.reshape(0, 3)
+        k = len(points)
+        columns = {"sigmas": np.asarray(self.sigmas, dtype=float),
+                   "kinds": np.asarray(self.kinds, dtype=np.int64),
+                   "radii": np.asarray(self.radii, dtype=float)}
+        if points.ndim != 2 or points.shape[1] != 3 or \
+                any(a.shape != (k,) for a in columns.values()):
+            raise ValueError("a scan's contacts must be points (k, 3) and sigmas, kinds and radii "
+                             f"(k,), got {points.shape} and "
+                             + ", ".join(f"{n} {a.shape}" for n, a in columns.items()))
+        kinds = columns["kinds"]
+        if not ((kinds == ContactKind.TARGET) | (kinds == ContactKind.OBSTACLE)).all():
+            raise ValueError(f"a scan's contact kinds must be ContactKind values, got {kinds}")
+        object.__setattr__(self, "points", points)
+        for name, a in columns.items():
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def of(cls, time: float, position: np.ndarray, range: float,
+           contacts: Iterable[Contact] = ()) -> Scan:
+        """The scan of ``contacts`` (in their order)."""
+        cs = tuple(contacts)
+        return cls(time, position, range,
+                   np.array([c.position for c in cs], dtype=float).reshape(-1, 3),
+                   np.array([c.sigma for c in cs], dtype=float),
+                   np.array([c.kind for c in cs], dtype=np.int64),
+                   np.array([c.radius for c in cs], dtype=float))
+
+    @cached_property
+    def contacts(self) -> tuple[Contact, ...]:
+        """The contacts as :class:`Contact` objects (built once, for readers that want them)."""
+        return self._contacts(np.ones(len(self.points), dtype=bool))
+
+    @cached_property
+    def obstacles(self) -> tuple[Contact, ...]:
+        """The OBSTACLE contacts as :class:`Contact` objects (a few a scan)."""
+        return self._contacts(self.kinds == ContactKind.OBSTACLE)
+
+    def _contacts(self, rows: np.ndarray) -> tuple[Contact, ...]:
+        return tuple(Contact(p, s, ContactKind(k), r) for p, s, k, r in zip(
+            self.points[rows], self.sigmas[rows].tolist(), self.kinds[rows].tolist(),
+            self.radii[rows].tolist(), strict=True))
 
     @cached_property
     def targets(self) -> np.ndarray:
         """NED positions (k, 3) (m) of the TARGET contacts, read-only; computed once a scan (the
         maps and the suspect tracker both read them: hundreds a scan at 10 m cells). Raises
         ValueError on a non-finite position."""
-        pts = [c.position for c in self.contacts if c.kind == ContactKind.TARGET]
-        P = finite_ned(pts, "contact positions", many=True) if pts else np.empty((0, 3))
+        P = self.points[self.kinds == ContactKind.TARGET]
+        if len(P):
+            finite_ned(P, "contact positions", many=True)
         P.setflags(write=False)
         return P
 

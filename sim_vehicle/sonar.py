@@ -47,7 +47,7 @@ import numpy as np
 from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
 from companion.kernels import compiled
-from companion.observations import Contact, ContactKind, Scan
+from companion.observations import ContactKind, Scan
 from sim_vehicle.truth import SonarTruth
 from sim_vehicle.world import World, as_point, distances
 
@@ -94,12 +94,12 @@ class SimSonar:
                 _REDRAWS)
         else:
             targets, centres, radii = self._scan(p, rng)
-        contacts = [Contact(t, sp.position_sigma) for t in targets]
-        contacts += [
-            Contact(position=c, sigma=sp.position_sigma, kind=ContactKind.OBSTACLE, radius=float(r))
-            for c, r in zip(centres, radii, strict=True)
-        ]
-        return Scan(time=float(time), position=p, range=sp.range, contacts=tuple(contacts))
+        k, n = len(targets), len(targets) + len(centres)  # the targets first, then the obstacles
+        kinds = np.full(n, ContactKind.OBSTACLE, dtype=np.int64)
+        kinds[:k] = ContactKind.TARGET
+        return Scan(float(time), p, sp.range, np.concatenate((targets, centres)),
+                    np.full(n, sp.position_sigma), kinds,
+                    np.concatenate((np.zeros(k), radii)))
 
     def _scan(self, p: np.ndarray, rng: np.random.Generator
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

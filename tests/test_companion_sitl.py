@@ -33,7 +33,6 @@ import pytest
 from companion.dialect import mavlink
 from companion.link import CommandDenied, Commands, LinkTimeout, ParamRejected, Transport
 from companion.mission import load_mission
-from companion.observations import Contact
 from companion.process import Companion, CompanionOptions
 from companion.strategies import DEFAULT_STRATEGY, STRATEGIES
 from harness.runner import run_trial
@@ -132,8 +131,8 @@ def wire_model(strategy: str) -> type:
             scan, verdict = inp.scan, inp.verdict
             if scan is not None:
                 scan = replace(scan, position=_f32(scan.position), range=_g32(scan.range),
-                               contacts=tuple(Contact(_f32(c.position), _g32(c.sigma), c.kind,
-                                                      _g32(c.radius)) for c in scan.contacts))
+                               points=_f32(scan.points), sigmas=_f32(scan.sigmas),
+                               radii=_f32(scan.radii))
             if verdict is not None:
                 verdict = replace(verdict, position=_f32(verdict.position))
             self.positions.append(_f32(inp.position))

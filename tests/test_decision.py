@@ -194,8 +194,8 @@ def _tracker():
 
 def _targets(*points):
     """One scan's TARGET contact positions (k, 3), as :attr:`Scan.targets` gives them."""
-    return Scan(0.0, np.zeros(3), 100.0,
-                tuple(Contact(np.asarray(p, float), 2.0, ContactKind.TARGET) for p in points)).targets
+    return Scan.of(0.0, np.zeros(3), 100.0,
+                   tuple(Contact(np.asarray(p, float), 2.0, ContactKind.TARGET) for p in points)).targets
 
 
 def test_repeated_contacts_make_a_suspect_single_ones_do_not():

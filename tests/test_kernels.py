@@ -66,7 +66,7 @@ def _scans(cfg: MissionConfig, n: int, seed: int) -> list[Scan]:
         pts += list(pos + rng.uniform(-110.0, 110.0, (rng.poisson(3), 3)))
         contacts = tuple(Contact(np.asarray(p), 2.0, ContactKind.TARGET) for p in pts)
         contacts += (Contact(pos + 5.0, 1.0, ContactKind.OBSTACLE, 3.0),)
-        out.append(Scan(float(t), pos.copy(), 100.0 if t % 7 else 60.0, contacts))
+        out.append(Scan.of(float(t), pos.copy(), 100.0 if t % 7 else 60.0, contacts))
     return out
 
 

@@ -59,8 +59,8 @@ def maps(cell: float = 100.0, spacing: float = 25.0, **tables) -> PerceptionMaps
 
 
 def scan(pos, contacts=()) -> Scan:
-    return Scan(time=0.0, position=np.asarray(pos, dtype=float), range=100.0,
-                contacts=tuple(Contact(np.asarray(c, dtype=float), 2.0) for c in contacts))
+    return Scan.of(0.0, np.asarray(pos, dtype=float), 100.0,
+                   tuple(Contact(np.asarray(c, dtype=float), 2.0) for c in contacts))
 
 
 def one_cell_view(cell: int, samples) -> View:
@@ -239,6 +239,36 @@ def test_bad_scan_changes_nothing(bad):
     np.testing.assert_array_equal(m.p, before[0])
     np.testing.assert_array_equal(m.status.seen, before[1])
     assert m.total_uncertainty == before[2]
+
+
+def test_a_scan_holds_its_contacts_as_arrays_and_gives_them_back():
+    contacts = (Contact(np.array([1.0, 2.0, 3.0]), 2.0),
+                Contact(np.array([4.0, 5.0, 6.0]), 1.0, ContactKind.OBSTACLE, 7.0),
+                Contact(np.array([8.0, 9.0, 10.0]), 2.5))
+    s = Scan.of(1.0, np.zeros(3), 100.0, contacts)
+    assert s.points.shape == (3, 3) and s.kinds.tolist() == [0, 1, 0]
+    assert [(c.position.tolist(), c.sigma, c.kind, c.radius) for c in s.contacts] == [
+        (c.position.tolist(), c.sigma, c.kind, c.radius) for c in contacts]
+    assert [c.position.tolist() for c in s.obstacles] == [[4.0, 5.0, 6.0]]
+    assert s.targets.tolist() == [[1.0, 2.0, 3.0], [8.0, 9.0, 10.0]]
+    assert not s.targets.flags.writeable
+    empty = Scan(1.0, np.zeros(3), 100.0)
+    assert empty.points.shape == (0, 3) and empty.contacts == () and empty.targets.shape == (0, 3)
+
+
+@pytest.mark.parametrize(("columns", "match"), [
+    ({"points": np.zeros((2, 2))}, "points"),
+    ({"points": np.zeros(6)}, "points"),
+    ({"sigmas": np.ones(3)}, "sigmas"),
+    ({"radii": np.zeros((2, 1))}, "radii"),
+    ({"kinds": np.array([0, 2])}, "ContactKind"),
+])
+def test_a_scan_with_ill_shaped_contact_columns_is_refused(columns, match):
+    good = {"points": np.zeros((2, 3)), "sigmas": np.ones(2), "kinds": np.zeros(2, dtype=int),
+            "radii": np.zeros(2)}
+    Scan(0.0, np.zeros(3), 100.0, **good)
+    with pytest.raises(ValueError, match=match):
+        Scan(0.0, np.zeros(3), 100.0, **(good | columns))
 
 
 def test_shorter_reported_range_sees_less():
@@ -500,7 +530,7 @@ def test_perception_maps_end_to_end():
     assert m.total_uncertainty == 512 and m.coverage == 0.0
     m.observe(scan([50.0, 50.0, 50.0], [[60.0, 60.0, 60.0]]), 0)
     obstacle = Contact(np.array([400.0, 400.0, 400.0]), 1.0, ContactKind.OBSTACLE, 5.0)
-    m.observe(Scan(0.0, np.array([420.0, 400.0, 400.0]), 100.0, (obstacle,)), 1)
+    m.observe(Scan.of(0.0, np.array([420.0, 400.0, 400.0]), 100.0, (obstacle,)), 1)
     assert m.p[GRID.flat((4, 4, 4))] < 0.5  # obstacles are not target contacts
     m.decide_update(1, np.array([50.0, 50.0, 50.0]))
     assert m.attraction_active and m.attraction_values.shape == (512,)

@@ -393,6 +393,15 @@ def test_frame_of_contacts_fields_checked_as_each_contact_and_its_count():
     assert check_fields(nan, limits) == "not_finite"
     far = _batch(8, 60, 5)
     assert check_fields(far, limits) == "bad_index"  # index 64 is past the most a scan holds
+    # one contact in the middle of the frame out of the area or of size
+    for field, value, reason in (("y", 1400.5, "out_of_area"), ("x", -1100.5, "out_of_area"),
+                                 ("sigma", -0.5, "bad_size"), ("radius", 1000.5, "bad_size")):
+        odd = _batch(8, 0, 5)
+        getattr(odd, field)[2] = value
+        assert check_fields(odd, limits) == reason, field
+        single = _contact(8, 2)
+        setattr(single, field, value)
+        assert check_fields(single, limits) == reason, field
 
 
 def test_a_frame_of_contacts_is_refused_whole_when_its_first_is():

@@ -139,7 +139,7 @@ def test_bad_input_is_rejected_without_changing_state():
     sonar = SimSonar(Truth.of(cfg).sonar, cfg.area, EMPTY)
     s.step(StepInput(0, 0.0, pos, sonar.scan(pos, 0.0, np.random.default_rng(0))))
     before = (s.maps.total_uncertainty, s.heading, s.last_position.copy(), len(s.tracker))
-    bad_scan = Scan(1.0, pos, 100.0, (Contact(np.array([np.nan, 0.0, 0.0]), 2.0),))
+    bad_scan = Scan.of(1.0, pos, 100.0, (Contact(np.array([np.nan, 0.0, 0.0]), 2.0),))
     for inp in (StepInput(1, 1.0, np.array([np.nan, 0.0, 0.0])),
                 StepInput(1, 1.0, pos + 2.0, bad_scan)):
         with pytest.raises(ValueError):

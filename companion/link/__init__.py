@@ -12,7 +12,7 @@ pymavlink's process-wide state is set only by :mod:`companion.dialect`.
 """
 
 from companion.link.cache import MessageCache, Stamped
-from companion.link.codec import AssembledScan, ScanAssembler, contact_from_msg, verdict_from_msg
+from companion.link.codec import AssembledScan, ScanAssembler, verdict_from_msg
 from companion.link.commands import POSITION_ONLY, POSITION_VELOCITY, SUB_MODES, Commands
 from companion.link.errors import CommandDenied, LinkError, LinkTimeout, ParamRejected
 from companion.link.transport import Transport
@@ -21,5 +21,5 @@ __all__ = [
     "AssembledScan", "CommandDenied", "Commands", "LinkError", "LinkTimeout", "MessageCache",
     "POSITION_ONLY", "POSITION_VELOCITY", "ParamRejected", "SUB_MODES", "ScanAssembler", "Stamped",
     "Transport",
-    "contact_from_msg", "verdict_from_msg",
+    "verdict_from_msg",
 ]

@@ -57,18 +57,19 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
 
 from companion.dialect import CONTACTS_PER_FRAME, mavlink
 from companion.link.statustext import Rejections
-from companion.observations import Contact, ContactKind, Scan, Verdict
+from companion.observations import ContactKind, Scan, Verdict
 
 __all__ = [
     "AssembledScan", "CONTACTS_PER_FRAME", "ContactFrame", "DEFAULT_TIMEOUT_MS", "FieldLimits",
     "ID_WINDOW", "MAX_EARLY_CONTACTS", "MAX_PENDING", "MAX_SONAR_RANGE", "QUIET_TIMEOUTS",
-    "SCAN_ID_MODULUS", "ScanAssembler", "check_fields", "contact_from_msg", "contacts_of",
+    "SCAN_ID_MODULUS", "ScanAssembler", "check_fields", "contacts_of",
     "verdict_from_msg", "ned",
 ]
 
@@ -143,14 +144,16 @@ def _contacts_fault(xs: Sequence[float], ys: Sequence[float], zs: Sequence[float
                     limits: FieldLimits) -> str | None:
     """What is wrong with contacts (the fields of one ``AUV_SONAR_CONTACT`` as 1-tuples, or
     those of a frame's contacts, the last at ``last_index``), None if nothing. Plain floats:
-    a frame holds at most ten."""
-    rows = list(zip(xs, ys, zs, sigmas, radii, strict=True))
-    if not all(math.isfinite(v) for row in rows for v in row):
+    a frame holds at most ten. Once all are finite, every contact is in the box when the
+    corners of their bounding box are, and every size in range when the least and the
+    greatest are."""
+    if not all(map(math.isfinite, chain(xs, ys, zs, sigmas, radii))):
         return "not_finite"
     m = MAX_SONAR_RANGE
-    if not all(limits.contains(x, y, z, m) for x, y, z, _, _ in rows):
+    if not (limits.contains(min(xs), min(ys), min(zs), m)
+            and limits.contains(max(xs), max(ys), max(zs), m)):
         return "out_of_area"
-    if not all(0.0 <= s <= m and 0.0 <= r <= m for _, _, _, s, r in rows):
+    if not (0.0 <= min(sigmas) and max(sigmas) <= m and 0.0 <= min(radii) and max(radii) <= m):
         return "bad_size"
     return "bad_index" if last_index >= limits.max_contacts else None
 
@@ -175,13 +178,23 @@ class ContactFrame:
         return "AUV_SONAR_CONTACT"
 
 
+def _carried(msg: Any) -> int:
+    """How many contacts an ``AUV_SONAR_CONTACTS`` carries: its ``count``, at most
+    :data:`CONTACTS_PER_FRAME`."""
+    return min(int(msg.count), CONTACTS_PER_FRAME)
+
+
+def _contact(msg: Any, j: int) -> ContactFrame:
+    """Contact ``j`` of the ``AUV_SONAR_CONTACTS`` ``msg``, as an ``AUV_SONAR_CONTACT``."""
+    return ContactFrame(int(msg.time_boot_ms), int(msg.scan_id), int(msg.first_index) + j,
+                        int(msg.kind[j]), msg.x[j], msg.y[j], msg.z[j], msg.sigma[j],
+                        msg.radius[j])
+
+
 def contacts_of(msg: Any) -> list[ContactFrame]:
     """The contacts an ``AUV_SONAR_CONTACTS`` carries (its first ``count`` entries, at most
     :data:`CONTACTS_PER_FRAME`), each as an ``AUV_SONAR_CONTACT`` would carry it."""
-    t, sid, first = int(msg.time_boot_ms), int(msg.scan_id), int(msg.first_index)
-    return [ContactFrame(t, sid, first + j, int(msg.kind[j]), msg.x[j], msg.y[j], msg.z[j],
-                         msg.sigma[j], msg.radius[j])
-            for j in range(min(int(msg.count), CONTACTS_PER_FRAME))]
+    return [_contact(msg, j) for j in range(_carried(msg))]
 
 
 def check_fields(msg: Any, limits: FieldLimits) -> str | None:
@@ -242,10 +255,27 @@ def ned(msg: Any) -> np.ndarray:
     return np.array([msg.x, msg.y, msg.z], dtype=float)
 
 
-def contact_from_msg(msg: Any) -> Contact:
-    """An ``AUV_SONAR_CONTACT`` as a :class:`Contact` (unknown kinds are target candidates)."""
-    kind = ContactKind.OBSTACLE if msg.kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else ContactKind.TARGET
-    return Contact(position=ned(msg), sigma=float(msg.sigma), kind=kind, radius=float(msg.radius))
+#: one contact as the assembler keeps it: x, y, z, sigma, radius (m), ContactKind value
+_Row = tuple[float, float, float, float, float, int]
+
+
+def _row(x: float, y: float, z: float, sigma: float, radius: float, kind: int) -> _Row:
+    """A contact's fields (``kind`` the dialect's) as a :data:`_Row` (unknown kinds are
+    target candidates)."""
+    k = ContactKind.OBSTACLE if kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else ContactKind.TARGET
+    return float(x), float(y), float(z), float(sigma), float(radius), int(k)
+
+
+def _row_of(msg: Any) -> _Row:
+    """An ``AUV_SONAR_CONTACT`` as a :data:`_Row`."""
+    return _row(msg.x, msg.y, msg.z, msg.sigma, msg.radius, msg.kind)
+
+
+def _scan(summary: Any, rows: list[_Row]) -> Scan:
+    """The :class:`Scan` of ``summary`` with the contacts ``rows`` (in index order)."""
+    a = np.array(rows, dtype=float).reshape(-1, 6)
+    return Scan(summary.time_boot_ms / 1000.0, ned(summary), float(summary.range), a[:, :3],
+                a[:, 3], a[:, 5].astype(np.int64), a[:, 4])
 
 
 def verdict_from_msg(msg: Any) -> Verdict | None:
@@ -287,7 +317,7 @@ class _Pending:
     """A scan whose summary has come: its contacts so far, by index."""
 
     summary: Any
-    contacts: dict[int, Contact]
+    contacts: dict[int, _Row]
 
 
 @dataclass
@@ -295,7 +325,7 @@ class _Early:
     """Contacts, by index, of a scan whose summary has not come; ``time_ms`` their stamp."""
 
     time_ms: int
-    contacts: dict[int, Contact]
+    contacts: dict[int, _Row]
 
 
 @dataclass(frozen=True)
@@ -320,7 +350,7 @@ class ScanAssembler:
     ``contact_count``, ``x, y, z`` and ``range`` (``pd``, ``pf`` are not used);
     of ``AUV_SONAR_CONTACT``, ``scan_id``, ``index`` (matched against the
     summary), ``time_boot_ms`` (how long it may wait for its summary) and
-    ``kind, x, y, z, sigma, radius`` (:func:`contact_from_msg`); an
+    ``kind, x, y, z, sigma, radius`` (unknown kinds are target candidates); an
     ``AUV_SONAR_CONTACTS`` as the ``AUV_SONAR_CONTACT`` of each contact it
     carries (:func:`contacts_of`). Other message types are ignored.
 
@@ -402,8 +432,8 @@ class ScanAssembler:
             if self.refuse(msg):
                 return []
             out = self._add_contact(msg)
-        elif kind == "AUV_SONAR_CONTACTS":  # each contact as its own AUV_SONAR_CONTACT
-            out = [s for c in contacts_of(msg) if not self.refuse(c) for s in self._add_contact(c)]
+        elif kind == "AUV_SONAR_CONTACTS":
+            out = self._add_frame(msg)
         else:
             return []
         t = int(msg.time_boot_ms)
@@ -568,16 +598,31 @@ class ScanAssembler:
         contact is (they share one scan and stamp and their indices rise: then all are); when
         not, :meth:`add` refuses those of its contacts that are."""
         if msg.get_type() == "AUV_SONAR_CONTACTS":
-            carried = contacts_of(msg)
-            if not carried or self.contact_fault(carried[0]) is None:
+            if _carried(msg) < 1 or self.contact_fault(_contact(msg, 0)) is None:
                 return False
-            for c in carried:
+            for c in contacts_of(msg):
                 self.refuse(c)
             return True
         reason = self.contact_fault(msg)
         if reason is not None:
             self._reject(reason, int(msg.scan_id), int(msg.index), int(msg.time_boot_ms))
         return reason is not None
+
+    def _add_frame(self, msg: Any) -> list[AssembledScan]:
+        """An ``AUV_SONAR_CONTACTS``: each of its contacts as its own ``AUV_SONAR_CONTACT``
+        (refused or added). When they are all new contacts of a pending scan with the frame's
+        stamp (a frame in order, the common case), nothing can refuse them and only the last
+        can complete the scan: they are added at once, without a message object each."""
+        sid, first, n = int(msg.scan_id), int(msg.first_index), _carried(msg)
+        p = self._pending.get(sid)
+        if p is None or msg.time_boot_ms != p.summary.time_boot_ms \
+                or first + n > p.summary.contact_count \
+                or any(first + j in p.contacts for j in range(n)):
+            return [s for c in contacts_of(msg) if not self.refuse(c) for s in self._add_contact(c)]
+        p.contacts.update(zip(range(first, first + n), map(
+            _row, msg.x[:n], msg.y[:n], msg.z[:n], msg.sigma[:n], msg.radius[:n], msg.kind[:n]),
+            strict=True))
+        return self._finish_if_complete(sid)
 
     def _add_contact(self, msg: Any) -> list[AssembledScan]:
         """A contact :meth:`contact_fault` found nothing wrong with."""
@@ -587,7 +632,7 @@ class ScanAssembler:
             if i in p.contacts:
                 self.duplicates += 1
                 return []
-            p.contacts[i] = contact_from_msg(msg)
+            p.contacts[i] = _row_of(msg)
             return self._finish_if_complete(sid)
         f = self._finished.get(sid)
         if f is not None:
@@ -607,7 +652,7 @@ class ScanAssembler:
         if index in e.contacts:
             self.duplicates += 1
             return
-        e.contacts[index] = contact_from_msg(msg)
+        e.contacts[index] = _row_of(msg)
         self._early_count += 1
         if self._early_count > MAX_EARLY_CONTACTS:
             oldest_sid = next(iter(self._early))
@@ -647,7 +692,5 @@ class ScanAssembler:
                                             sum(1 << i for i in p.contacts))
         scan = None
         if lost == 0:
-            contacts = tuple(p.contacts[i] for i in range(s.contact_count))
-            scan = Scan(time=s.time_boot_ms / 1000.0, position=ned(s), range=float(s.range),
-                        contacts=contacts)
+            scan = _scan(s, [p.contacts[i] for i in range(s.contact_count)])
         return AssembledScan(s.scan_id, s.time_boot_ms, ned(s), s.contact_count, lost, scan)

@@ -194,9 +194,10 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
     steps = np.linalg.norm(np.diff(track, axis=0), axis=1)
     dts = np.diff(times)
     speed = float((steps[dts > 0] / dts[dts > 0]).max()) if np.any(dts > 0) else 0.0
-    contacts = [c for a in log.scans if a.scan is not None for c in a.scan.contacts]
+    scans = [a.scan for a in log.scans if a.scan is not None]
+    kinds = np.concatenate([s.kinds for s in scans]) if scans else np.empty(0, dtype=np.int64)
     om = ObstacleMap()
-    om.add_contacts(contacts)
+    om.add_contacts(c for s in scans for c in s.obstacles)
     spheres = np.array(om.spheres, dtype=float).reshape(-1, 4)
     miss = _setpoint_miss(times, track, log.setpoints)
     results = [lk.result for lk in log.looks]
@@ -214,8 +215,8 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
         looks_nothing=results.count("nothing"),
         looks_out_of_range=results.count("out of range"),
         looks_unanswered=results.count(None),
-        target_contacts=sum(c.kind == ContactKind.TARGET for c in contacts),
-        obstacle_contacts=sum(c.kind == ContactKind.OBSTACLE for c in contacts),
+        target_contacts=int((kinds == ContactKind.TARGET).sum()),
+        obstacle_contacts=int((kinds == ContactKind.OBSTACLE).sum()),
         obstacles=spheres,
         min_clearance=_clearance(track, spheres),
         setpoint_miss_median=float(np.median(miss)) if len(miss) else None,

@@ -92,12 +92,11 @@ def _check_input(inp: StepInput) -> np.ndarray:
     """The step's NED position; ValueError, before any state changes, on unusable input."""
     pos = finite_ned(inp.position, "position")
     if inp.scan is not None:
-        finite_ned(inp.scan.position, "scan position")
-        contacts = inp.scan.contacts
-        if contacts:
-            finite_ned([c.position for c in contacts], "contact positions", many=True)
-            radius = np.array([c.radius for c in contacts], dtype=float)
-            if not (np.isfinite(radius).all() and (radius >= 0).all()):
+        scan = inp.scan
+        finite_ned(scan.position, "scan position")
+        if len(scan.points):
+            finite_ned(scan.points, "contact positions", many=True)
+            if not (np.isfinite(scan.radii).all() and (scan.radii >= 0).all()):
                 raise ValueError("every contact radius must be a finite number >= 0 m")
     if inp.verdict is not None:
         finite_ned(inp.verdict.position, "verdict position")
@@ -177,7 +176,7 @@ class Searcher:
         if inp.scan is not None:
             view = self.maps.observe(inp.scan, inp.step)
             self.observed(inp.scan, view)
-            self.obstacles.add_contacts(inp.scan.contacts)
+            self.obstacles.add_contacts(inp.scan.obstacles)
             self.tracker.observe(inp.scan.targets, view, inp.step, pos, inp.scan.range)
         if self._finished():
             self.mode = Mode.DONE

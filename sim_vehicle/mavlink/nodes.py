@@ -378,23 +378,24 @@ class SensorNode:
         ``contacts_per_frame`` above 1, AUV_SONAR_CONTACTS of up to that many (a lone one left
         over as an AUV_SONAR_CONTACT: 37 bytes on the wire, not ~220)."""
         sonar = self.suite.truth.sonar
+        n = len(scan.points)
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
-                                     sonar.pd, sonar.pf, len(scan.contacts))
-        kinds = [M.AUV_CONTACT_KIND_OBSTACLE if c.kind == ContactKind.OBSTACLE
-                 else M.AUV_CONTACT_KIND_TARGET for c in scan.contacts]
+                                     sonar.pd, sonar.pf, n)
+        kinds = np.where(scan.kinds == ContactKind.OBSTACLE, M.AUV_CONTACT_KIND_OBSTACLE,
+                         M.AUV_CONTACT_KIND_TARGET).tolist()
+        points, sigmas, radii = scan.points.tolist(), scan.sigmas.tolist(), scan.radii.tolist()
         per = self.contacts_per_frame
-        for first in range(0, len(scan.contacts), per):
-            part = scan.contacts[first:first + per]
-            if len(part) == 1:
-                c = part[0]
-                self.enc.auv_sonar_contact_send(t, scan_id, first, kinds[first],
-                                                *map(float, c.position), c.sigma, c.radius)
+        for first in range(0, n, per):
+            last = min(first + per, n)
+            if last - first == 1:
+                self.enc.auv_sonar_contact_send(t, scan_id, first, kinds[first], *points[first],
+                                                sigmas[first], radii[first])
                 continue
-            pad = [0.0] * (CONTACTS_PER_FRAME - len(part))
-            xyz = [[float(c.position[a]) for c in part] + pad for a in range(3)]
+            pad = [0.0] * (CONTACTS_PER_FRAME - (last - first))
+            xyz = [[*column, *pad] for column in zip(*points[first:last], strict=True)]
             self.enc.auv_sonar_contacts_send(
-                t, scan_id, first, len(part), kinds[first:first + per] + [0] * len(pad), *xyz,
-                [float(c.sigma) for c in part] + pad, [float(c.radius) for c in part] + pad)
+                t, scan_id, first, last - first, kinds[first:last] + [0] * len(pad), *xyz,
+                sigmas[first:last] + pad, radii[first:last] + pad)
 
     def handle(self, msg: Any, now: float) -> None:
         """Answer an AUV_CAMERA_REQUEST addressed to this component, once checked: a finite
