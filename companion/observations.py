@@ -26,6 +26,10 @@ class ContactKind(IntEnum):
     OBSTACLE = 1  #: an obstacle, with an estimated radius
 
 
+#: the kinds as plain ints, for comparing with arrays (an IntEnum member is converted slowly)
+_TARGET, _OBSTACLE = int(ContactKind.TARGET), int(ContactKind.OBSTACLE)
+
+
 @dataclass(frozen=True)
 class Contact:
     """One sonar contact: NED position (m), 1-sigma position uncertainty (m), kind, radius (m)."""
@@ -61,23 +65,21 @@ class Scan:
     radii: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def __post_init__(self) -> None:
-        points = np.asarray(self.points, dtype=float)
+        points = np.asarray(self.points, dtype=np.float64)
         if points.size == 0:
             points = points.reshape(0, 3)
-        k = len(points)
-        columns = {"sigmas": np.asarray(self.sigmas, dtype=float),
-                   "kinds": np.asarray(self.kinds, dtype=np.int64),
-                   "radii": np.asarray(self.radii, dtype=float)}
-        if points.ndim != 2 or points.shape[1] != 3 or \
-                any(a.shape != (k,) for a in columns.values()):
+        sigmas = np.asarray(self.sigmas, dtype=np.float64)
+        kinds = np.asarray(self.kinds, dtype=np.int64)
+        radii = np.asarray(self.radii, dtype=np.float64)
+        k = (len(points),)
+        if points.ndim != 2 or points.shape[1] != 3 or sigmas.shape != k or kinds.shape != k \
+                or radii.shape != k:
             raise ValueError("a scan's contacts must be points (k, 3) and sigmas, kinds and radii "
-                             f"(k,), got {points.shape} and "
-                             + ", ".join(f"{n} {a.shape}" for n, a in columns.items()))
-        kinds = columns["kinds"]
-        if not ((kinds == ContactKind.TARGET) | (kinds == ContactKind.OBSTACLE)).all():
+                             f"(k,), got points {points.shape}, sigmas {sigmas.shape}, kinds "
+                             f"{kinds.shape}, radii {radii.shape}")
+        if k[0] and np.count_nonzero(kinds >> 1):  # TARGET 0, OBSTACLE 1: others have higher bits
             raise ValueError(f"a scan's contact kinds must be ContactKind values, got {kinds}")
-        object.__setattr__(self, "points", points)
-        for name, a in columns.items():
+        for name, a in (("points", points), ("sigmas", sigmas), ("kinds", kinds), ("radii", radii)):
             object.__setattr__(self, name, a)
 
     @classmethod
@@ -99,7 +101,7 @@ class Scan:
     @cached_property
     def obstacles(self) -> tuple[Contact, ...]:
         """The OBSTACLE contacts as :class:`Contact` objects (a few a scan)."""
-        return self._contacts(self.kinds == ContactKind.OBSTACLE)
+        return self._contacts(self.kinds == _OBSTACLE) if np.count_nonzero(self.kinds) else ()
 
     def _contacts(self, rows: np.ndarray) -> tuple[Contact, ...]:
         return tuple(Contact(p, s, ContactKind(k), r) for p, s, k, r in zip(
@@ -111,7 +113,7 @@ class Scan:
         """NED positions (k, 3) (m) of the TARGET contacts, read-only; computed once a scan (the
         maps and the suspect tracker both read them: hundreds a scan at 10 m cells). Raises
         ValueError on a non-finite position."""
-        P = self.points[self.kinds == ContactKind.TARGET]
+        P = self.points[self.kinds == _TARGET]
         if len(P):
             finite_ned(P, "contact positions", many=True)
         P.setflags(write=False)
