@@ -157,21 +157,38 @@ def covering_layout(width: float, height: float,
     return best[2]
 
 
-def _soft_worst(x: np.ndarray, points: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+def _soft_worst(x: np.ndarray, points: np.ndarray, t: float,
+                work: tuple[np.ndarray, ...]) -> tuple[float, np.ndarray]:
     """The worst squared distance from ``points`` to the lanes ``x`` (flat north, down),
     softened (log-sum-exp: min over lanes at temperature ``t``, max over points at ``4 t``),
-    and its gradient."""
+    and its gradient. ``work``: four (points, lanes) arrays to compute in, kept from call to
+    call (fresh arrays of that size cost more in page faults than the arithmetic). The
+    arithmetic is that of the plain broadcast expressions, operation for operation (the same
+    values to the last bit), with the north and down components taken apart."""
     lanes = x.reshape(-1, 2)
-    d2 = ((points[:, None, :] - lanes[None, :, :]) ** 2).sum(axis=-1)
+    dn, dd, d2, e = work
+    np.subtract(points[:, 0, None], lanes[None, :, 0], out=dn)  # point - lane, north
+    np.subtract(points[:, 1, None], lanes[None, :, 1], out=dd)  # and down
+    np.multiply(dn, dn, out=d2)
+    np.multiply(dd, dd, out=e)
+    d2 += e  # squared distances, (points, lanes)
     low = d2.min(axis=1, keepdims=True)
-    e = np.exp(-(d2 - low) / t)
+    np.subtract(d2, low, out=e)
+    e /= -t
+    np.exp(e, out=e)
     s = e.sum(axis=1, keepdims=True)
     near = low[:, 0] - t * np.log(s[:, 0])  # soft minimum over the lanes, per point
     top = near.max()
     g = np.exp((near - top) / (4 * t))
     value = top + 4 * t * np.log(g.sum())  # soft maximum over the points
-    weight = (g / g.sum())[:, None] * (e / s)  # d value / d d2, (points, lanes)
-    grad = 2 * (weight[:, :, None] * (lanes[None, :, :] - points[:, None, :])).sum(axis=0)
+    e /= s
+    e *= (g / g.sum())[:, None]  # d value / d d2, (points, lanes)
+    grad = np.empty_like(lanes)
+    for k, delta in enumerate((dn, dd)):  # d d2 / d lane = 2 (lane - point)
+        np.negative(delta, out=delta)
+        delta *= e
+        grad[:, k] = delta.sum(axis=0)
+    grad *= 2
     return float(value), grad.ravel()
 
 
@@ -186,8 +203,9 @@ def _descend(lanes: np.ndarray, width: float, height: float,
     # a nudge (1 % of r, fixed seed) off the staggered symmetry, where the gradient is balanced
     x = (lanes + np.random.default_rng(0).normal(0.0, 0.01 * radius, lanes.shape)).ravel()
     bounds = [(0.0, width), (0.0, height)] * len(lanes)
+    work = tuple(np.empty((len(points), len(lanes))) for _ in range(4))
     for fraction in _STAGES:
-        x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2), jac=True,
+        x = minimize(_soft_worst, x, args=(points, fraction * radius ** 2, work), jac=True,
                      method="L-BFGS-B", bounds=bounds, options={"maxiter": _ITERATIONS}).x
         if exact_worst(x.reshape(-1, 2), width, height) <= radius:
             return x.reshape(-1, 2)
