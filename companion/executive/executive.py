@@ -38,10 +38,10 @@ from __future__ import annotations
 import signal
 import threading
 import time as _time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager, nullcontext
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from types import FrameType
+from typing import Any
 
 import numpy as np
 
@@ -105,32 +105,54 @@ class MissionRecord:
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-@contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the duration: a stop request (a handler raising
+class _StopSignals:
+    """SIGINT and SIGTERM held back while a step is taken: a stop request (a handler raising
     KeyboardInterrupt) lands between two steps, never half-way through the maps' update (where,
-    inside a compiled kernel, it would also surface as a SystemError). The handlers in place are
-    swapped for one that notes the signal and are given it afterwards (a signal mask would not
-    do: numpy's BLAS threads take a signal the main thread blocks). Off the main thread, where
-    Python runs no handler, nothing is held."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[tuple[int, FrameType | None]] = []
-    old = {s: signal.signal(s, lambda signum, frame: caught.append((signum, frame)))
-           for s in _STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if caught:  # the first stop request; later ones within the step add nothing
-            signum, frame = caught[0]
-            handler = old[signal.Signals(signum)]
-            if callable(handler):
-                handler(signum, frame)
-            elif handler != signal.SIG_IGN:  # the default action (None: a handler not from Python)
-                signal.raise_signal(signum)
+    inside a compiled kernel, it would also surface as a SystemError). For the whole run (a
+    context manager) the handlers in place are swapped for one that passes a signal on to them
+    at once between steps and, within a step (``stepping``), notes it for :meth:`step_done` to
+    pass on. A signal mask would not do: numpy's BLAS threads take a signal the main thread
+    blocks. Swapped once a run, not at every step (four system calls). Off the main thread,
+    where Python runs no handler, or unless ``enabled``, nothing is held."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.stepping = False
+        self._old: dict[int, Any] = {}
+        self._caught: list[tuple[int, FrameType | None]] = []
+
+    def __enter__(self) -> _StopSignals:
+        if self.enabled:
+            self._old = {s: signal.signal(s, self._on_signal) for s in _STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._old.items():
+            if signal.getsignal(s) == self._on_signal:  # not replaced meanwhile (a handler
+                signal.signal(s, handler)               # may have set SIG_DFL for a second one)
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if self.stepping:
+            self._caught.append((signum, frame))
+        else:
+            self._pass_on(signum, frame)
+
+    def _pass_on(self, signum: int, frame: FrameType | None) -> None:
+        handler = self._old[signal.Signals(signum)]
+        if callable(handler):
+            handler(signum, frame)
+        elif handler != signal.SIG_IGN:  # the default action (None: a handler not from Python)
+            signal.signal(signum, signal.SIG_DFL)
+            signal.raise_signal(signum)
+
+    def step_done(self) -> None:
+        """The step has ended: pass on the first stop request it held (later ones add
+        nothing)."""
+        self.stepping = False
+        if self._caught:
+            signum, frame = self._caught[0]
+            self._caught.clear()
+            self._pass_on(signum, frame)
 
 
 class MissionExecutive:
@@ -143,8 +165,8 @@ class MissionExecutive:
     called after every search step (progress display, checkpoints, tests);
     ``record``: the record of the mission so far, to carry on a search resumed
     from a checkpoint (its step count, counters and samples go on from there).
-    ``hold_signals``: hold SIGINT/SIGTERM back while a step is taken (:func:`_signals_held`;
-    a process whose stop handler raises, as the companion's; ~15 us a step).
+    ``hold_signals``: hold SIGINT/SIGTERM back while a step is taken (:class:`_StopSignals`;
+    a process whose stop handler raises, as the companion's).
     A resumed mission skips (answers without a search step) observations not
     newer than the record's last step — the scan the vehicle sends again
     because the step was taken just before the crash — unless they are more
@@ -175,19 +197,23 @@ class MissionExecutive:
     def run(self) -> MissionRecord:
         """Run until the mission ends; the record (also when the backend raises)."""
         try:
-            while not self.record.end:
-                try:
-                    obs = self.backend.next_observation(self.watchdog)
-                except MissionAborted:
-                    self.record.end = "aborted"
-                    break
-                if obs is None:
-                    self.record.end = "vehicle"
-                elif isinstance(obs, Stale):
-                    self._hold(obs)
-                else:
-                    with _signals_held() if self.hold_signals else nullcontext():
-                        self._step(obs)
+            with _StopSignals(self.hold_signals) as signals:
+                while not self.record.end:
+                    try:
+                        obs = self.backend.next_observation(self.watchdog)
+                    except MissionAborted:
+                        self.record.end = "aborted"
+                        break
+                    if obs is None:
+                        self.record.end = "vehicle"
+                    elif isinstance(obs, Stale):
+                        self._hold(obs)
+                    else:
+                        signals.stepping = True
+                        try:
+                            self._step(obs)
+                        finally:
+                            signals.step_done()
         finally:
             self._close()
         return self.record
