@@ -64,19 +64,23 @@ class SafetyMonitor:
             c = (np.linalg.norm(w.obstacle_centres[None, :, :] - ps[:, None, :], axis=2)
                  - w.obstacle_radii).min(axis=1, initial=math.inf)
             outside = (ps < self.lo).any(axis=1) | (ps > self.hi).any(axis=1)
-        self.min_clearance = min(self.min_clearance, float(c.min()))
-        inside = c < 0.0
-        enters = inside & ~np.concatenate(([self._inside_obstacle], inside[:-1]))
-        leaves = outside & ~np.concatenate(([self._outside], outside[:-1]))
-        self._inside_obstacle, self._outside = bool(inside[-1]), bool(outside[-1])
+        clearance = c.tolist()
+        self.min_clearance = min(self.min_clearance, *clearance)
+        # the events, in order, on plain values (a step has a few to a few dozen positions)
         texts = []
-        for i in np.flatnonzero(enters | leaves):
-            x, y, z = ps[i]
-            if enters[i]:
-                self.collisions += 1
-                texts.append(f"COLLISION #{self.collisions} with an obstacle at "
-                             f"({x:.0f}, {y:.0f}, {z:.0f})")
-            if leaves[i]:
-                self.area_exits += 1
-                texts.append(f"LEFT THE AREA (#{self.area_exits}) at ({x:.0f}, {y:.0f}, {z:.0f})")
+        was_in, was_out = self._inside_obstacle, self._outside
+        for i, (gap, out) in enumerate(zip(clearance, outside.tolist(), strict=True)):
+            now_in = gap < 0.0
+            if (now_in and not was_in) or (out and not was_out):
+                x, y, z = ps[i].tolist()
+                if now_in and not was_in:
+                    self.collisions += 1
+                    texts.append(f"COLLISION #{self.collisions} with an obstacle at "
+                                 f"({x:.0f}, {y:.0f}, {z:.0f})")
+                if out and not was_out:
+                    self.area_exits += 1
+                    texts.append(f"LEFT THE AREA (#{self.area_exits}) at "
+                                 f"({x:.0f}, {y:.0f}, {z:.0f})")
+            was_in, was_out = now_in, out
+        self._inside_obstacle, self._outside = was_in, was_out
         return texts
