@@ -94,12 +94,14 @@ class SimSonar:
                 _REDRAWS)
         else:
             targets, centres, radii = self._scan(p, rng)
-        k, n = len(targets), len(targets) + len(centres)  # the targets first, then the obstacles
-        kinds = np.full(n, ContactKind.OBSTACLE, dtype=np.int64)
-        kinds[:k] = ContactKind.TARGET
-        return Scan(float(time), p, sp.range, np.concatenate((targets, centres)),
-                    np.full(n, sp.position_sigma), kinds,
-                    np.concatenate((np.zeros(k), radii)))
+        # the targets first, then the obstacles (kinds as plain ints: numpy converts an IntEnum
+        # member slowly)
+        k, n = len(targets), len(targets) + len(centres)
+        kinds, sizes = np.zeros(n, dtype=np.int64), np.zeros(n)
+        if n > k:
+            kinds[k:], sizes[k:] = int(ContactKind.OBSTACLE), radii
+            targets = np.concatenate((targets, centres))
+        return Scan(float(time), p, sp.range, targets, np.full(n, sp.position_sigma), kinds, sizes)
 
     def _scan(self, p: np.ndarray, rng: np.random.Generator
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
