@@ -255,6 +255,8 @@ def ned(msg: Any) -> np.ndarray:
     return np.array([msg.x, msg.y, msg.z], dtype=float)
 
 
+#: the contact kinds as plain ints (what a scan's ``kinds`` array holds)
+_TARGET, _OBSTACLE = int(ContactKind.TARGET), int(ContactKind.OBSTACLE)
 #: one contact as the assembler keeps it: x, y, z, sigma, radius (m), ContactKind value
 _Row = tuple[float, float, float, float, float, int]
 
@@ -262,8 +264,8 @@ _Row = tuple[float, float, float, float, float, int]
 def _row(x: float, y: float, z: float, sigma: float, radius: float, kind: int) -> _Row:
     """A contact's fields (``kind`` the dialect's) as a :data:`_Row` (unknown kinds are
     target candidates)."""
-    k = ContactKind.OBSTACLE if kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else ContactKind.TARGET
-    return float(x), float(y), float(z), float(sigma), float(radius), int(k)
+    k = _OBSTACLE if kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else _TARGET
+    return float(x), float(y), float(z), float(sigma), float(radius), k
 
 
 def _row_of(msg: Any) -> _Row:
