@@ -193,10 +193,9 @@ def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_pe
 
 @pytest.fixture(scope="module")
 def real_time_cut(tmp_path_factory) -> dict:
-    """missions/small in real time (x50: the companion's step and checkpoint take a few ms of
-    the 20 ms a vehicle second lasts), the companion SIGKILLed at step 150 and restarted."""
+    """missions/small in real time (x25), the companion SIGKILLed at step 150 and restarted."""
     return interrupted_mission(MISSION, WORLD, tmp_path_factory.mktemp("rt"), kill_at=150,
-                               lockstep=False, speedup=50.0)
+                               lockstep=False)
 
 
 def test_killed_in_real_time_the_companion_resumes_and_finds_every_target(real_time_cut):
