@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import os
 import pickle
@@ -134,6 +135,27 @@ def test_a_file_that_is_no_checkpoint_is_refused_naming_it(tmp_path, content, ma
     with pytest.raises(CheckpointError, match=match) as err:
         load(path)
     assert str(path) in str(err.value)
+
+
+def test_the_step_records_come_back_from_a_checkpoint_as_they_were(tmp_path):
+    """Each step's record is pickled with plain floats (a checkpoint holds them all): its arrays
+    come back float64 and equal, a camera request where there was one."""
+    cfg = _cfg()
+    searcher = STRATEGIES["paper"](cfg)
+    ex = MissionExecutive(searcher, SimBackend(cfg, load_world(WORLD, cfg.area), seed=3),
+                          max_steps=40)
+    record = ex.run()
+    record.records[5] = dataclasses.replace(record.records[5],
+                                            camera_request=np.array([1.0, 2.0, 3.5]))
+    save(tmp_path / "c.ckpt", Checkpoint(fingerprint(cfg, "paper"), "paper", searcher, record))
+    back = load(tmp_path / "c.ckpt").record.records
+    assert len(back) == len(record.records) == 40
+    for a, b in zip(record.records, back, strict=True):
+        assert (a.step, a.time, a.mode) == (b.step, b.time, b.mode)
+        for x, y in ((a.position, b.position), (a.setpoint, b.setpoint),
+                     (a.camera_request, b.camera_request)):
+            assert (x is None and y is None) or (y.dtype == np.float64 and np.array_equal(x, y))
+    assert back[5].camera_request.tolist() == [1.0, 2.0, 3.5]
 
 
 def test_a_save_interrupted_halfway_leaves_the_previous_checkpoint(tmp_path):
