@@ -8,6 +8,11 @@ SIGKILLed when its checkpoint holds half the uninterrupted mission's steps and s
 the same command. Steps are the vehicle's (the steps it flew, those the dead companion missed
 included). Lockstep is deterministic (same seed, same mission); in real time (``--speedup 25``)
 the vehicle flies on while the companion restarts, and the two runs differ by timing as well.
+
+A checkpoint holds the mission record, every step's position and setpoint with it, so it
+grows with the mission: :func:`write_ms` times writing one (``companion.checkpoint.save``,
+best of :data:`WRITES`) for the ``tour`` search of ``missions/small`` after 100 steps, with
+records of :data:`RECORDS` steps (random positions and setpoints, a camera request every 7th).
 """
 
 from __future__ import annotations
@@ -23,6 +28,43 @@ from harness.links import interrupted_mission  # noqa: E402
 
 MISSIONS = ROOT / "missions"
 CASES = (("small", 3, True), ("small", 3, False))
+#: step records in the checkpoints :func:`write_ms` times, and the writes timed of each
+RECORDS = (0, 3_000, 12_000)
+WRITES = 5
+
+
+def write_ms() -> dict[int, float]:
+    """Wall ms to write a checkpoint with each of :data:`RECORDS` step records (module doc)."""
+    import time
+
+    import numpy as np
+
+    from companion.checkpoint import Checkpoint, save
+    from companion.executive.executive import StepRecord
+    from companion.mission import load_mission
+    from companion.strategies import STRATEGIES
+    from harness.runner import run_mission
+    from sim_vehicle.world import load_world
+
+    cfg = load_mission(MISSIONS / "small.mission.toml")
+    searcher = STRATEGIES["tour"](cfg)
+    record, _ = run_mission(searcher, cfg, load_world(MISSIONS / "small.world.toml", cfg.area),
+                            seed=1, max_steps=100)
+    rng = np.random.default_rng(0)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in RECORDS:
+            record.records = [StepRecord(i, float(i), rng.random(3), rng.random(3), "search",
+                                         rng.random(3) if i % 7 == 0 else None)
+                              for i in range(n)]
+            ckpt = Checkpoint("benchmark", "tour", searcher, record)
+            times = []
+            for _ in range(WRITES):
+                t0 = time.perf_counter()
+                save(Path(tmp) / "c.ckpt", ckpt)
+                times.append(time.perf_counter() - t0)
+            out[n] = round(1e3 * min(times), 1)
+    return out
 
 
 def _row(name: str, n: int, lockstep: bool, label: str, r: dict, whole: dict | None) -> str:
@@ -49,10 +91,17 @@ def section() -> tuple[str, dict]:
         raw[key] = {"whole": whole, "killed at half": cut}
         rows += [_row(name, n, lockstep, "uninterrupted", whole, None),
                  _row(name, n, lockstep, "SIGKILL at half, restarted", cut, whole)]
+    raw["checkpoint_write_ms"] = writes = write_ms()
+    intro, costs = (__doc__ or "").split("\n\n", 2)[2].strip().split("\n\n")
     text = "\n".join([
-        (__doc__ or "").split("\n\n", 2)[2].strip().replace("\n", " "), "",
+        intro.replace("\n", " "), "",
         "| mission | clock | run | targets | end | resumed at step | vehicle steps | collisions |",
-        "|---|---|---|---|---|---|---|---|", *rows])
+        "|---|---|---|---|---|---|---|---|", *rows, "",
+        costs.replace("\n", " ").replace(":func:`write_ms`", "`benchmarks/resume.py`'s `write_ms`")
+        .replace(":data:`WRITES`", str(WRITES)).replace(" of :data:`RECORDS` steps", ""), "",
+        "| step records | " + " | ".join(f"{n:,}" for n in writes) + " |",
+        "|---|" + "---|" * len(writes),
+        "| write (ms) | " + " | ".join(f"{v:.1f}" for v in writes.values()) + " |"])
     return text, raw
 
 

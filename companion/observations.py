@@ -16,7 +16,7 @@ import numpy as np
 
 from companion.geometry import finite_ned
 
-__all__ = ["ContactKind", "Contact", "Scan", "Verdict"]
+__all__ = ["ContactKind", "KIND_TARGET", "KIND_OBSTACLE", "Contact", "Scan", "Verdict"]
 
 
 class ContactKind(IntEnum):
@@ -26,8 +26,9 @@ class ContactKind(IntEnum):
     OBSTACLE = 1  #: an obstacle, with an estimated radius
 
 
-#: the kinds as plain ints, for comparing with arrays (an IntEnum member is converted slowly)
-_TARGET, _OBSTACLE = int(ContactKind.TARGET), int(ContactKind.OBSTACLE)
+#: the kinds as plain ints, what a scan's ``kinds`` array holds: compare arrays with these
+#: (numpy converts an IntEnum member slowly, ~7 us a comparison)
+KIND_TARGET, KIND_OBSTACLE = int(ContactKind.TARGET), int(ContactKind.OBSTACLE)
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ class Scan:
     @cached_property
     def obstacles(self) -> tuple[Contact, ...]:
         """The OBSTACLE contacts as :class:`Contact` objects (a few a scan)."""
-        return self._contacts(self.kinds == _OBSTACLE) if np.count_nonzero(self.kinds) else ()
+        return self._contacts(self.kinds == KIND_OBSTACLE) if np.count_nonzero(self.kinds) else ()
 
     def _contacts(self, rows: np.ndarray) -> tuple[Contact, ...]:
         return tuple(Contact(p, s, ContactKind(k), r) for p, s, k, r in zip(
@@ -113,7 +114,7 @@ class Scan:
         """NED positions (k, 3) (m) of the TARGET contacts, read-only; computed once a scan (the
         maps and the suspect tracker both read them: hundreds a scan at 10 m cells). Raises
         ValueError on a non-finite position."""
-        P = self.points[self.kinds == _TARGET]
+        P = self.points[self.kinds == KIND_TARGET]
         if len(P):
             finite_ned(P, "contact positions", many=True)
         P.setflags(write=False)

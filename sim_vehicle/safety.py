@@ -71,13 +71,14 @@ class SafetyMonitor:
         was_in, was_out = self._inside_obstacle, self._outside
         for i, (gap, out) in enumerate(zip(clearance, outside.tolist(), strict=True)):
             now_in = gap < 0.0
-            if (now_in and not was_in) or (out and not was_out):
+            enters, leaves = now_in and not was_in, out and not was_out
+            if enters or leaves:
                 x, y, z = ps[i].tolist()
-                if now_in and not was_in:
+                if enters:
                     self.collisions += 1
                     texts.append(f"COLLISION #{self.collisions} with an obstacle at "
                                  f"({x:.0f}, {y:.0f}, {z:.0f})")
-                if out and not was_out:
+                if leaves:
                     self.area_exits += 1
                     texts.append(f"LEFT THE AREA (#{self.area_exits}) at "
                                  f"({x:.0f}, {y:.0f}, {z:.0f})")

@@ -47,7 +47,7 @@ import numpy as np
 from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
 from companion.kernels import compiled
-from companion.observations import ContactKind, Scan
+from companion.observations import KIND_OBSTACLE, Scan
 from sim_vehicle.truth import SonarTruth
 from sim_vehicle.world import World, as_point, distances
 
@@ -94,12 +94,11 @@ class SimSonar:
                 _REDRAWS)
         else:
             targets, centres, radii = self._scan(p, rng)
-        # the targets first, then the obstacles (kinds as plain ints: numpy converts an IntEnum
-        # member slowly)
+        # the targets first, then the obstacles
         k, n = len(targets), len(targets) + len(centres)
         kinds, sizes = np.zeros(n, dtype=np.int64), np.zeros(n)
         if n > k:
-            kinds[k:], sizes[k:] = int(ContactKind.OBSTACLE), radii
+            kinds[k:], sizes[k:] = KIND_OBSTACLE, radii
             targets = np.concatenate((targets, centres))
         return Scan(float(time), p, sp.range, targets, np.full(n, sp.position_sigma), kinds, sizes)
 

@@ -64,7 +64,7 @@ import numpy as np
 
 from companion.dialect import CONTACTS_PER_FRAME, mavlink
 from companion.link.statustext import Rejections
-from companion.observations import ContactKind, Scan, Verdict
+from companion.observations import KIND_OBSTACLE, KIND_TARGET, Scan, Verdict
 
 __all__ = [
     "AssembledScan", "CONTACTS_PER_FRAME", "ContactFrame", "DEFAULT_TIMEOUT_MS", "FieldLimits",
@@ -255,8 +255,6 @@ def ned(msg: Any) -> np.ndarray:
     return np.array([msg.x, msg.y, msg.z], dtype=float)
 
 
-#: the contact kinds as plain ints (what a scan's ``kinds`` array holds)
-_TARGET, _OBSTACLE = int(ContactKind.TARGET), int(ContactKind.OBSTACLE)
 #: one contact as the assembler keeps it: x, y, z, sigma, radius (m), ContactKind value
 _Row = tuple[float, float, float, float, float, int]
 
@@ -264,7 +262,7 @@ _Row = tuple[float, float, float, float, float, int]
 def _row(x: float, y: float, z: float, sigma: float, radius: float, kind: int) -> _Row:
     """A contact's fields (``kind`` the dialect's) as a :data:`_Row` (unknown kinds are
     target candidates)."""
-    k = _OBSTACLE if kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else _TARGET
+    k = KIND_OBSTACLE if kind == mavlink.AUV_CONTACT_KIND_OBSTACLE else KIND_TARGET
     return float(x), float(y), float(z), float(sigma), float(radius), k
 
 

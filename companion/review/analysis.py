@@ -41,7 +41,7 @@ import numpy as np
 from companion.config import MissionConfig
 from companion.geometry import Grid
 from companion.maps.perception import PerceptionMaps
-from companion.observations import ContactKind
+from companion.observations import KIND_OBSTACLE, KIND_TARGET
 from companion.planning.obstacles import ObstacleMap
 from companion.planning.turn_limits import turn_ok
 from companion.review.tlog import Look, MissionLog
@@ -215,8 +215,8 @@ def review(log: MissionLog, cfg: MissionConfig | None = None, every: int = 600,
         looks_nothing=results.count("nothing"),
         looks_out_of_range=results.count("out of range"),
         looks_unanswered=results.count(None),
-        target_contacts=int((kinds == ContactKind.TARGET).sum()),
-        obstacle_contacts=int((kinds == ContactKind.OBSTACLE).sum()),
+        target_contacts=int((kinds == KIND_TARGET).sum()),
+        obstacle_contacts=int((kinds == KIND_OBSTACLE).sum()),
         obstacles=spheres,
         min_clearance=_clearance(track, spheres),
         setpoint_miss_median=float(np.median(miss)) if len(miss) else None,

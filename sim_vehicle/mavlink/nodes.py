@@ -30,7 +30,7 @@ import numpy as np
 from companion.dialect import CONTACTS_PER_FRAME
 from companion.dialect import mavlink as M
 from companion.link.statustext import Rejections, send_statustext
-from companion.observations import ContactKind, Scan
+from companion.observations import KIND_OBSTACLE, Scan
 from sim_vehicle.mavlink.guard import (
     LockstepGate,
     Source,
@@ -381,8 +381,8 @@ class SensorNode:
         n = len(scan.points)
         self.enc.auv_sonar_scan_send(t, scan_id, *map(float, scan.position), scan.range,
                                      sonar.pd, sonar.pf, n)
-        kinds = np.where(scan.kinds == int(ContactKind.OBSTACLE), M.AUV_CONTACT_KIND_OBSTACLE,
-                         M.AUV_CONTACT_KIND_TARGET).tolist()  # an int: an IntEnum converts slowly
+        kinds = np.where(scan.kinds == KIND_OBSTACLE, M.AUV_CONTACT_KIND_OBSTACLE,
+                         M.AUV_CONTACT_KIND_TARGET).tolist()
         points, sigmas, radii = scan.points.tolist(), scan.sigmas.tolist(), scan.radii.tolist()
         per = self.contacts_per_frame
         for first in range(0, n, per):
