@@ -85,6 +85,7 @@ class CompanionResult(MissionRecord):
             "targets_confirmed": len(self.found), "false_suspects": self.false_suspects,
             "coverage": round(self.coverage, 4), "path_m": round(self.path_length, 1),
             "incomplete_scans": self.incomplete_scans, "lost_scans": self.lost_scans,
+            "backlog_scans": self.backlog_scans,
             "lost_contacts": self.lost_contacts, "scan_resyncs": self.scan_resyncs,
             "pose_accepted": self.pose_accepted,
             "pose_rejected": self.pose_rejected, "pose_resets": self.pose_resets,

@@ -150,7 +150,8 @@ def run_command(args: argparse.Namespace) -> int:
           f"targets confirmed, {summary['false_suspects']} false suspects, coverage "
           f"{summary['coverage']:.0%}, path {summary['path_m']:.0f} m")
     print(f"link: {summary['messages_sent']} sent, {summary['messages_received']} received, "
-          f"{summary['incomplete_scans']} incomplete scans, {summary['lost_scans']} lost; pose "
+          f"{summary['incomplete_scans']} incomplete scans, {summary['lost_scans']} lost, "
+          f"{summary['backlog_scans']} folded in behind a newer one; pose "
           f"reports fused {summary['pose_accepted']}, gated out {summary['pose_rejected']}; "
           f"watchdog holds {summary['watchdog_trips']}")
     critical = [t for _, sev, t in result.statustexts if sev <= 2]

@@ -23,6 +23,7 @@ import pytest
 from companion.dialect import connect, mavlink
 from tests.test_sim_vehicle_mavlink import (
     arm_guided,
+    errors_of,
     free_udp_port,
     send_setpoint,
     spawn_vehicle,
@@ -85,7 +86,7 @@ def test_scans_follow_the_external_autopilot(rig, tmp_path):
                 router.local_position_ned_send(t_old, *positions[t_old], 0.0, 0.0, 0.0)
         while (s := sens.recv_match(type=["AUV_SONAR_SCAN", "HEARTBEAT"])) is not None:
             (scans if s.get_type() == "AUV_SONAR_SCAN" else heartbeats).append(s)
-    assert scans, proc.stderr.read1().decode() if proc.poll() is not None else "no scans"
+    assert scans, errors_of(proc) or "no scans"
     assert scans[-1].x > 40.0, "the sensors did not follow the autopilot"
     matched = [s for s in scans if s.time_boot_ms in positions]
     assert len(matched) >= len(scans) // 2
@@ -101,7 +102,7 @@ def test_scans_follow_the_external_autopilot(rig, tmp_path):
     assert verdict.result == mavlink.AUV_CAMERA_RESULT_OUT_OF_RANGE
     assert verdict.distance == pytest.approx(500.0 - scans[-1].x, abs=60.0)
     stop(proc)
-    assert proc.returncode == 0, proc.stderr.read().decode()
+    assert proc.returncode == 0, errors_of(proc)
     report = json.loads((tmp_path / "sensors.json").read_text())
     assert report["scans"] >= len(scans)
     assert not any(k.startswith("LOCAL_POSITION_NED") for k in report["rejected"])

@@ -7,8 +7,11 @@ import json
 import math
 import subprocess
 import sys
+import tempfile
 import time
+import weakref
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,12 +34,28 @@ SPEEDUP = 25.0
 POSITION_ONLY = 0x0DF8
 
 
+#: each vehicle from :func:`spawn_vehicle` and the file its stderr goes to
+_ERRORS: weakref.WeakKeyDictionary[subprocess.Popen, Any] = weakref.WeakKeyDictionary()
+
+
 def spawn_vehicle(*args: str) -> subprocess.Popen:
-    """``python -m sim_vehicle`` on the paper's mission and world with ``args``."""
-    return subprocess.Popen(
+    """``python -m sim_vehicle`` on the paper's mission and world with ``args``. Its stderr goes
+    to an unnamed file (:func:`errors_of`), not a pipe: a pipe nobody reads fills, and the
+    vehicle then blocks on a warning and never writes its report."""
+    err = tempfile.TemporaryFile()
+    proc = subprocess.Popen(
         [sys.executable, "-m", "sim_vehicle", "--mission", str(MISSION), "--world", str(WORLD),
-         *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+         *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err,
     )
+    _ERRORS[proc] = err
+    return proc
+
+
+def errors_of(proc: subprocess.Popen) -> str:
+    """What a vehicle from :func:`spawn_vehicle` has written to stderr so far."""
+    err = _ERRORS[proc]
+    err.seek(0)
+    return err.read().decode(errors="replace")
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -61,7 +80,7 @@ def vehicle():
     proc, gcs = start_vehicle("--speedup", str(SPEEDUP), "--param", "SIM_WP_ACCEL=0")
     try:
         hb = gcs.wait_heartbeat(timeout=10)
-        assert hb is not None, proc.stderr.read1().decode() if proc.poll() is not None else ""
+        assert hb is not None, errors_of(proc)
         yield gcs
     finally:
         stop(proc)
@@ -337,6 +356,7 @@ def test_lockstep_counts_a_collision_between_step_starts(tmp_path):
     finally:
         stop(proc)
         gcs.close()
+    assert report.exists(), f"exit {proc.returncode}: {errors_of(proc)}"
     assert json.loads(report.read_text())["collisions"] == 1
     assert sum(t.startswith("COLLISION #1") for t in texts) == 1
 

@@ -141,12 +141,39 @@ def test_bad_input_is_rejected_without_changing_state():
     before = (s.maps.total_uncertainty, s.heading, s.last_position.copy(), len(s.tracker))
     bad_scan = Scan.of(1.0, pos, 100.0, (Contact(np.array([np.nan, 0.0, 0.0]), 2.0),))
     for inp in (StepInput(1, 1.0, np.array([np.nan, 0.0, 0.0])),
-                StepInput(1, 1.0, pos + 2.0, bad_scan)):
+                StepInput(1, 1.0, pos + 2.0, bad_scan),
+                StepInput(1, 1.0, pos + 2.0, None, earlier=(bad_scan,))):
         with pytest.raises(ValueError):
             s.step(inp)
         after = (s.maps.total_uncertainty, s.heading, s.last_position, len(s.tracker))
         assert after[0] == before[0] and after[1] is before[1] and after[3] == before[3]
         assert np.array_equal(after[2], before[2])
+
+
+def test_scans_that_waited_are_folded_in_before_the_step_and_never_planned_from():
+    """A companion behind real time steps the newest scan with the ones that waited behind it
+    as ``earlier``: the maps, the obstacle map and the tracker end as after stepping each
+    scan, and the setpoint is planned from the newest scan's position."""
+    cfg = MissionConfig()
+    world = World(targets=np.array([[60.0, 20.0, 20.0]]),
+                  obstacle_centres=np.array([[20.0, 60.0, 20.0]]), obstacle_radii=np.array([8.0]))
+    sonar = SimSonar(Truth.of(cfg).sonar, cfg.area, world)
+    rng = np.random.default_rng(3)
+    at = [np.array([40.0 + 2.0 * k, 30.0, 20.0]) for k in range(3)]
+    scans = [sonar.scan(p, float(k), rng) for k, p in enumerate(at)]
+    assert len(scans[0].targets) and len(scans[0].obstacles)
+    behind, one_by_one = PaperSearch(cfg), PaperSearch(cfg)
+    out = behind.step(StepInput(0, 2.0, at[2], scans[2], earlier=tuple(scans[:2])))
+    for k, (p, scan) in enumerate(zip(at, scans, strict=True)):
+        one_by_one.step(StepInput(k, float(k), p, scan))
+    assert np.array_equal(behind.maps.q, one_by_one.maps.q)
+    assert np.array_equal(behind.maps.status.counts, one_by_one.maps.status.counts)
+    assert len(behind.obstacles) == len(one_by_one.obstacles) > 0
+    assert np.array_equal(behind.tracker.pos, one_by_one.tracker.pos) and len(behind.tracker)
+    assert np.array_equal(behind.tracker.hits, one_by_one.tracker.hits)
+    reach = cfg.planner.speed * cfg.planner.step
+    assert np.linalg.norm(out.setpoint - at[2]) <= reach + 1e-9
+    assert np.array_equal(behind.last_position, at[2])
 
 
 def test_first_move_is_turn_limited_from_the_reported_yaw():

@@ -54,7 +54,10 @@ class Observation:
     answer to an earlier request, if one came; ``yaw``: reported heading (rad,
     from north towards east), None if unknown; ``engaged``: the vehicle flies
     our setpoints (GUIDED and armed) — when False a pilot has it and the
-    search pauses.
+    search pauses; ``earlier``: the scans (None: incomplete) that were waiting
+    behind this one, oldest first — a companion that fell behind real time
+    folds them into the maps without a step of their own and plans from this,
+    the newest, only.
     """
 
     time: float
@@ -63,6 +66,7 @@ class Observation:
     verdict: Verdict | None = None
     yaw: float | None = None
     engaged: bool = True
+    earlier: tuple[Scan | None, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ mission step for step. For each observation from the backend:
    or disarmed it): no search step, the step is answered with
    :meth:`Backend.skip_step`;
 2. **search step** — the searcher folds in the scan (None when it was
-   incomplete), the camera verdict and the position, and returns a setpoint
+   incomplete) and any scans that waited behind it (``Observation.earlier``:
+   the backend fell behind; counted as ``backlog_scans``), the camera verdict
+   and the position, and returns a setpoint
    and perhaps a camera request; a gain decision taken at the step is
    handed to :meth:`Backend.explain` (the log's decision explanation); its events (suspect approached, target
    confirmed, ...) go to the operator;
@@ -95,7 +97,9 @@ class MissionRecord:
     (s) of the last search step; ``found``: confirmed target
     positions (NED m); ``unseen``: the status map's sample points never in
     view at the end; ``uncertainty``: total uncertainty every
-    :data:`UNCERTAINTY_EVERY` steps; ``records``: every step (when kept);
+    :data:`UNCERTAINTY_EVERY` steps; ``backlog_scans``: scans folded in
+    without a step of their own (they waited behind a newer one);
+    ``records``: every step (when kept);
     ``core_seconds``: wall time of each search step (when timed).
     """
 
@@ -108,6 +112,7 @@ class MissionRecord:
     unseen: int = 0
     uncertainty: list[float] = field(default_factory=list)
     incomplete_scans: int = 0
+    backlog_scans: int = 0
     paused_steps: int = 0
     watchdog_trips: int = 0
     stall_goals: int = 0
@@ -241,13 +246,14 @@ class MissionExecutive:
         if self.holding:
             self.holding = False
             b.say("companion: scans back, search resumed", Severity.INFO)
-        if obs.scan is None:
-            r.incomplete_scans += 1
-        if self._resumed_after is not None:
-            if self._resumed_after - RESUME_WINDOW < obs.time <= self._resumed_after:
-                b.skip_step(obs.time)  # taken before the restart
-                return
-            self._resumed_after = None
+        r.incomplete_scans += (obs.scan is None) + sum(s is None for s in obs.earlier)
+        if self._taken_before_restart(obs.time):
+            b.skip_step(obs.time)
+            return
+        # waiting scans taken before the restart are in the maps already
+        earlier = tuple(s for s in obs.earlier
+                        if s is not None and not self._taken_before_restart(s.time))
+        self._resumed_after = None
         if not obs.engaged:
             r.paused_steps += 1
             b.skip_step(obs.time)
@@ -256,7 +262,9 @@ class MissionExecutive:
         step = r.steps
         t0 = _time.perf_counter() if self.timing else 0.0
         out = self.searcher.step(StepInput(step=step, time=obs.time, position=obs.position,
-                                           scan=obs.scan, verdict=obs.verdict, yaw=obs.yaw))
+                                           scan=obs.scan, verdict=obs.verdict, yaw=obs.yaw,
+                                           earlier=earlier))
+        r.backlog_scans += len(earlier)
         if self.timing:
             r.core_seconds.append(_time.perf_counter() - t0)
         decision = self.searcher.last_decision
@@ -282,6 +290,12 @@ class MissionExecutive:
             r.end = "max_steps"
             self._sample_uncertainty()
             b.finish("max_steps", None, obs.time, self.on_done)
+
+    def _taken_before_restart(self, t: float) -> bool:
+        """A resumed mission's observation at ``t`` was stepped before the restart (see the
+        class docstring)."""
+        after = self._resumed_after
+        return after is not None and after - RESUME_WINDOW < t <= after
 
     def _hold(self, stale: Stale) -> None:
         if not self.holding:

@@ -60,8 +60,14 @@ else. Messages of other systems are routed, never acted on.
 **Observations.** Each sonar scan (``AUV_SONAR_SCAN`` + its contacts,
 assembled by :class:`~companion.link.ScanAssembler`: contacts matched to their
 scan by id whatever order they arrive in, duplicates applied once) is one
-step. A scan whose contacts did not all arrive is finished as incomplete
-once it is a second of vehicle time old, or in lockstep after ``resend`` wall
+step. In real time, scans that arrived while a step was being taken (a
+companion that fell behind: a slow computer, a stall, ``--speedup``) are not
+stepped one by one, each planned from an ever older pose: the newest is the
+step, and the others are folded into the maps before it, oldest first
+(``Observation.earlier``, counted as ``backlog_scans``). In lockstep the
+vehicle waits for each step's answer, so each scan is a step. A scan whose
+contacts did not all arrive is finished as incomplete once it is a second of
+vehicle time old, or in lockstep after ``resend`` wall
 seconds with nothing received; it steps the search without a scan. A scan
 that arrives late is still used, with its own pose and time.
 
@@ -592,7 +598,7 @@ class MavlinkBackend:
         while True:
             self._engage()
             if self.scans:
-                return self._observation(self.scans.popleft())
+                return self._observation()
             msgs = self.link.pump(0.05)
             if self.opts.lockstep:
                 self.link.cork()  # until this step is answered (Transport: corked output)
@@ -633,17 +639,29 @@ class MavlinkBackend:
         elif o.give_up_after is not None and now - self._heard > o.give_up_after:
             raise LinkTimeout(f"nothing from the vehicle for {o.give_up_after:g} s")
 
-    def _observation(self, a: AssembledScan) -> Observation:
+    def _observation(self) -> Observation:
+        """The step of the waiting scans: in lockstep the oldest (the vehicle waits for each
+        answer); in real time the newest, with the others as ``earlier`` (see the module
+        docstring)."""
+        if self.opts.lockstep:
+            waiting = [self.scans.popleft()]
+        else:
+            waiting = sorted(self.scans, key=lambda w: w.time_ms)
+            self.scans.clear()
+        a = waiting[-1]
+        earlier = tuple(w.scan for w in waiting[:-1])
         self.last_scan_ms = a.time_ms if self.last_scan_ms is None else max(self.last_scan_ms,
                                                                               a.time_ms)
         if not self.guided or not self.control.searching:
-            return Observation(a.time_ms / 1000.0, a.position, a.scan, engaged=False)
+            return Observation(a.time_ms / 1000.0, a.position, a.scan, engaged=False,
+                               earlier=earlier)
         t = a.time_ms / 1000.0
         pos = self._planner_position(a, t)
         self.last_position = pos
         att = self.cache.latest("ATTITUDE")
         verdict, self.verdict = self.verdict, None
-        return Observation(t, pos, a.scan, verdict, None if att is None else float(att.msg.yaw))
+        return Observation(t, pos, a.scan, verdict, None if att is None else float(att.msg.yaw),
+                           earlier=earlier)
 
     def request_camera(self, position: np.ndarray, time: float) -> None:
         self.request_id = (self.request_id + 1) & 0xFFFF

@@ -63,7 +63,10 @@ class StepInput:
     ``yaw`` is the vehicle's reported heading (rad, from north towards east, as
     MAVLink's ATTITUDE.yaw); it gives the heading the first move is
     turn-limited from, until the vehicle has moved (None: no turn limit on the
-    first move).
+    first move). ``earlier``: scans taken before ``scan`` that had no step of
+    their own (a companion that fell behind the vehicle's real time), oldest
+    first: folded into the maps, the obstacle map and the tracker before it, each
+    from its own pose, and planned from never.
     """
 
     step: int
@@ -72,6 +75,7 @@ class StepInput:
     scan: Scan | None = None
     verdict: Verdict | None = None
     yaw: float | None = None
+    earlier: tuple[Scan, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -91,8 +95,9 @@ class StepOutput:
 def _check_input(inp: StepInput) -> np.ndarray:
     """The step's NED position; ValueError, before any state changes, on unusable input."""
     pos = finite_ned(inp.position, "position")
-    if inp.scan is not None:
-        scan = inp.scan
+    for scan in (*inp.earlier, inp.scan):
+        if scan is None:
+            continue
         finite_ned(scan.position, "scan position")
         if len(scan.points):
             finite_ned(scan.points, "contact positions", many=True)
@@ -173,11 +178,10 @@ class Searcher:
         self._track_heading(pos, inp.yaw)
         if inp.verdict is not None:
             events.append(self._on_verdict(inp.verdict))
+        for scan in inp.earlier:
+            self._fold(scan, inp.step, np.asarray(scan.position, dtype=float))
         if inp.scan is not None:
-            view = self.maps.observe(inp.scan, inp.step)
-            self.observed(inp.scan, view)
-            self.obstacles.add_contacts(inp.scan.obstacles)
-            self.tracker.observe(inp.scan.targets, view, inp.step, pos, inp.scan.range)
+            self._fold(inp.scan, inp.step, pos)
         if self._finished():
             self.mode = Mode.DONE
             return StepOutput(pos.copy(), Mode.DONE, events=tuple(events))
@@ -210,6 +214,14 @@ class Searcher:
         # point inside it, which brings it back in
         nxt = self.planner.step(self.grid.clamp(pos), self.heading, target, self.obstacles)
         return StepOutput(nxt, self.mode, request, tuple(events))
+
+    def _fold(self, scan: Scan, step: int, pos: np.ndarray) -> None:
+        """``scan`` into the maps, the obstacle map and the tracker (misses counted within the
+        sonar's range of ``pos``)."""
+        view = self.maps.observe(scan, step)
+        self.observed(scan, view)
+        self.obstacles.add_contacts(scan.obstacles)
+        self.tracker.observe(scan.targets, view, step, pos, scan.range)
 
     def forget_motion(self) -> None:
         """Forget the last position and heading (the vehicle rebooted or was moved): the next
