@@ -1,5 +1,10 @@
 """One disk cache for the whole test run (every worker and every process the tests start), in a
-fresh directory: the run neither reads nor fills the user's own cache."""
+fresh directory: the run neither reads nor fills the user's own cache.
+
+The byte-code cache goes to a fresh directory too (``PYTHONPYCACHEPREFIX``), written even where
+the environment says not to (``PYTHONDONTWRITEBYTECODE``, set on the CI machines): the tests
+start a few hundred vehicle and companion processes, and each would otherwise compile the
+generated MAVLink dialect and the project's modules afresh (~1 s of CPU a process here)."""
 
 from __future__ import annotations
 
@@ -7,17 +12,22 @@ import os
 import shutil
 import tempfile
 
-_own: str | None = None  # the directory this run made (none when the caller gave one)
+_own: list[str] = []  # the directories this run made (none where the caller gave them)
+_MADE = (("COMPANION_CACHE_DIR", "companion-cache-"), ("PYTHONPYCACHEPREFIX", "pycache-"))
 
 
 def pytest_configure(config) -> None:
     # the controller (xdist's workers, started later, inherit the environment)
-    global _own
-    if not hasattr(config, "workerinput") and "COMPANION_CACHE_DIR" not in os.environ:
-        os.environ["COMPANION_CACHE_DIR"] = _own = tempfile.mkdtemp(prefix="companion-cache-")
+    if hasattr(config, "workerinput"):
+        return
+    for name, prefix in _MADE:
+        if name not in os.environ:
+            os.environ[name] = tempfile.mkdtemp(prefix=prefix)
+            _own.append(name)
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
 def pytest_unconfigure(config) -> None:
-    if _own is not None:
-        shutil.rmtree(_own, ignore_errors=True)
-        os.environ.pop("COMPANION_CACHE_DIR", None)
+    for name in _own:
+        shutil.rmtree(os.environ.pop(name), ignore_errors=True)
+    _own.clear()

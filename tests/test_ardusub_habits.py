@@ -101,7 +101,8 @@ def test_the_companion_plans_at_the_speed_the_vehicle_says(tmp_path):
         out = subprocess.run(
             [sys.executable, "-m", "companion", "run", "--mission", str(MISSION), "--connect",
              f"udpin:127.0.0.1:{port}", "--lockstep", "--max-steps", "5", "--quiet", "--json",
-             str(tmp_path / "r.json")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+             str(tmp_path / "r.json"), "--strategy", "paper"],  # no lane layout to work out
+            cwd=ROOT, capture_output=True, text=True, timeout=60)
     finally:
         vehicle.terminate()
         vehicle.wait(10)

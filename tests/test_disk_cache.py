@@ -27,6 +27,17 @@ def cache(tmp_path, monkeypatch):
     return tmp_path / "cache" / "layouts"
 
 
+@pytest.fixture(scope="module")
+def kept(tmp_path_factory) -> tuple[tuple, str]:
+    """SECTION's layout worked out afresh and the name of the file the disk cache keeps it in
+    (worked out once for the module: ~1 s a layout)."""
+    cache = tmp_path_factory.mktemp("kept")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("COMPANION_CACHE_DIR", str(cache))
+        from_disk(*SECTION)
+    return fresh_tight_layout(*SECTION), _file(cache / "layouts").name
+
+
 def _file(cache: Path) -> Path:
     (path,) = cache.glob("*.json")
     return path
@@ -65,10 +76,10 @@ def test_another_library_version_is_another_file(cache, monkeypatch):
 @pytest.mark.parametrize("text", ["{not json", "[]", "[[1, 2, 3]]", '{"lanes": 1}',
                                   "[[150.0, 150.0]]", "[[-10.0, 100.0], [150.0, 150.0]]",
                                   "[[NaN, 100.0]]"])
-def test_a_file_that_does_not_cover_is_worked_out_again(cache, text):
-    fresh = fresh_tight_layout(*SECTION)
-    from_disk(*SECTION)
-    path = _file(cache)
+def test_a_file_that_does_not_cover_is_worked_out_again(cache, kept, text):
+    fresh, name = kept
+    path = cache / name
+    path.parent.mkdir(parents=True)
     path.write_text(text)
     lanes = from_disk(*SECTION)
     assert lanes == fresh and exact_worst(np.array(lanes), 300.0, 300.0) <= 100.0
