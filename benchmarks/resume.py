@@ -8,6 +8,9 @@ SIGKILLed when its checkpoint holds half the uninterrupted mission's steps and s
 the same command. Steps are the vehicle's (the steps it flew, those the dead companion missed
 included). Lockstep is deterministic (same seed, same mission); in real time (``--speedup 25``)
 the vehicle flies on while the companion restarts, and the two runs differ by timing as well.
+At ``--speedup 50`` with one of the two cores kept busy by a second process (a busy loop), the
+companion cannot keep up: scans wait while it takes a step, and it folds them into its maps
+and plans from the newest ('backlog scans').
 
 A checkpoint holds the mission record, every step's position and setpoint with it, so it
 grows with the mission: :func:`write_ms` times writing one (``companion.checkpoint.save``,
@@ -17,6 +20,7 @@ records of :data:`RECORDS` steps (random positions and setpoints, a camera reque
 
 from __future__ import annotations
 
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -27,7 +31,9 @@ sys.path.insert(0, str(ROOT))
 from harness.links import interrupted_mission  # noqa: E402
 
 MISSIONS = ROOT / "missions"
-CASES = (("small", 3, True), ("small", 3, False))
+#: (mission, targets, lockstep, speedup, one core kept busy)
+CASES = (("small", 3, True, 25.0, False), ("small", 3, False, 25.0, False),
+         ("small", 3, False, 50.0, True))
 #: step records in the checkpoints :func:`write_ms` times, and the writes timed of each
 RECORDS = (0, 3_000, 12_000)
 WRITES = 5
@@ -67,36 +73,46 @@ def write_ms() -> dict[int, float]:
     return out
 
 
-def _row(name: str, n: int, lockstep: bool, label: str, r: dict, whole: dict | None) -> str:
+def _row(name: str, n: int, clock: str, label: str, r: dict, whole: dict | None) -> str:
     c, t = r["companion"] or {}, r["truth"] or {}
     extra = "" if whole is None else f" ({100 * (t['steps'] / whole['truth']['steps'] - 1):+.1f} %)"
-    return (f"| `{name}` | {'lockstep' if lockstep else 'real time x25'} | {label} | "
+    return (f"| `{name}` | {clock} | {label} | "
             f"{c.get('targets_confirmed', '-')}/{n} | {c.get('end', '-')} | "
             f"{c.get('resumed_at_step') or '-'} | {t.get('steps', '-')}{extra} | "
-            f"{t.get('collisions', '-')} |")
+            f"{c.get('backlog_scans', '-')} | {t.get('collisions', '-')} |")
 
 
 def section() -> tuple[str, dict]:
     raw: dict = {}
     rows = []
-    for name, n, lockstep in CASES:
+    for name, n, lockstep, speedup, busy in CASES:
         mission, world = MISSIONS / f"{name}.mission.toml", MISSIONS / f"{name}.world.toml"
-        key = f"{name} {'lockstep' if lockstep else 'real time'}"
-        with tempfile.TemporaryDirectory() as tmp:
-            whole = interrupted_mission(mission, world, Path(tmp) / "whole", kill_at=None,
-                                        lockstep=lockstep, wall_timeout=1800.0)
-            half = (whole["companion"] or {}).get("steps", 0) // 2
-            cut = interrupted_mission(mission, world, Path(tmp) / "cut", kill_at=max(half, 1),
-                                      lockstep=lockstep, wall_timeout=1800.0)
-        raw[key] = {"whole": whole, "killed at half": cut}
-        rows += [_row(name, n, lockstep, "uninterrupted", whole, None),
-                 _row(name, n, lockstep, "SIGKILL at half, restarted", cut, whole)]
+        clock = "lockstep" if lockstep else \
+            f"real time x{speedup:g}" + (", one core busy" if busy else "")
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                whole = interrupted_mission(mission, world, Path(tmp) / "whole", kill_at=None,
+                                            lockstep=lockstep, speedup=speedup,
+                                            wall_timeout=1800.0)
+                half = (whole["companion"] or {}).get("steps", 0) // 2
+                cut = interrupted_mission(mission, world, Path(tmp) / "cut",
+                                          kill_at=max(half, 1), lockstep=lockstep,
+                                          speedup=speedup, wall_timeout=1800.0)
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+        raw[f"{name} {clock}"] = {"whole": whole, "killed at half": cut}
+        rows += [_row(name, n, clock, "uninterrupted", whole, None),
+                 _row(name, n, clock, "SIGKILL at half, restarted", cut, whole)]
     raw["checkpoint_write_ms"] = writes = write_ms()
     intro, costs = (__doc__ or "").split("\n\n", 2)[2].strip().split("\n\n")
     text = "\n".join([
         intro.replace("\n", " "), "",
-        "| mission | clock | run | targets | end | resumed at step | vehicle steps | collisions |",
-        "|---|---|---|---|---|---|---|---|", *rows, "",
+        "| mission | clock | run | targets | end | resumed at step | vehicle steps | "
+        "backlog scans | collisions |",
+        "|---|---|---|---|---|---|---|---|---|", *rows, "",
         costs.replace("\n", " ").replace(":func:`write_ms`", "`benchmarks/resume.py`'s `write_ms`")
         .replace(":data:`WRITES`", str(WRITES)).replace(" of :data:`RECORDS` steps", ""), "",
         "| step records | " + " | ".join(f"{n:,}" for n in writes) + " |",

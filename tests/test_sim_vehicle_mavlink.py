@@ -192,8 +192,10 @@ def test_failsafe_holds_within_a_tick_of_the_timeout_and_resumes(vehicle):
     assert moving, "the setpoint was not flown"
     stopped = [t for t, v in fixes if t > moving[-1]]
     # the failsafe is checked every tick: the vehicle stops 3 s (SIM_SP_LOSS_T) after the
-    # setpoint, within two ticks plus the loopback latency (was: up to one 1 s step late)
-    assert 3000 <= stopped[0] - t0 <= 3250, (t0, stopped[0])
+    # setpoint arrived, within two ticks plus the way there (was: at the next 1 s step start
+    # after that). At x25 each wall ms on the way is 25 vehicle ms: 3.5 s leaves 18 ms for
+    # the loopback and this process's answer on a loaded machine (3.25 s failed now and then)
+    assert 3000 <= stopped[0] - t0 <= 3500, (t0, stopped[0])
     assert stopped[-1] >= t0 + 5000  # and holds
     send_setpoint(vehicle, (400.0, 0.0, 0.0))
     wait(vehicle, "STATUSTEXT", lambda m: "resumed" in m.text)
