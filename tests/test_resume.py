@@ -213,18 +213,25 @@ def test_killed_halfway_in_lockstep_the_companion_resumes_and_costs_at_most_5_pe
     assert steps <= 1.05 * before, (steps, before)
 
 
+#: the step at which the real-time companion is killed: about half the tiny mission
+REAL_TIME_KILL = 20
+
+
 @pytest.fixture(scope="module")
 def real_time_cut(tmp_path_factory) -> dict:
-    """missions/small in real time (x25), the companion SIGKILLed at step 150 and restarted."""
-    return interrupted_mission(MISSION, WORLD, tmp_path_factory.mktemp("rt"), kill_at=150,
-                               lockstep=False)
+    """The tiny mission in real time (x25), the companion SIGKILLed at step
+    :data:`REAL_TIME_KILL` and restarted (the vehicle flies on meanwhile; missions/small took
+    ~45 s of the suite for the same checks)."""
+    d = tmp_path_factory.mktemp("rt")
+    mission, world = _tiny(d)
+    return interrupted_mission(mission, world, d / "run", kill_at=REAL_TIME_KILL, lockstep=False)
 
 
 def test_killed_in_real_time_the_companion_resumes_and_finds_every_target(real_time_cut):
     c, truth = real_time_cut["companion"], real_time_cut["truth"]
     assert real_time_cut["exits"] == [-signal.SIGKILL, 0]
-    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= 150
-    assert c["end"] == "done" and c["targets_confirmed"] == 3
+    assert c["resumed_at_step"] is not None and c["resumed_at_step"] >= REAL_TIME_KILL
+    assert c["end"] == "done" and c["targets_confirmed"] == 2
     assert truth["collisions"] == 0
 
 
