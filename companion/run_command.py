@@ -99,14 +99,15 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """Run the companion as the parsed ``args`` say; print the summary; exit status."""
+    from companion.mission import load_mission
+
+    cfg = load_mission(args.mission)  # a bad mission file is told before the run machinery loads
     # the run machinery (dialect, pose filter, scipy) is imported here, not for ``run --help``
     from companion.checkpoint import CheckpointPolicy
     from companion.link import LinkError
     from companion.link.signing import load_key
-    from companion.mission import load_mission
     from companion.process import CompanionOptions, run_companion
 
-    cfg = load_mission(args.mission)
     if args.max_steps is not None:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
                                                                    max_steps=args.max_steps))
