@@ -245,6 +245,21 @@ def test_three_stamps_near_boot_in_a_row_are_a_reboot_one_or_two_are_not():
         ["time_backwards", "time_backwards", REBOOT]
 
 
+def test_stamps_a_few_seconds_late_near_boot_are_not_a_reboot():
+    """In a mission's first minute, messages a jittery link delayed by up to 5 s of vehicle time
+    (0.3 s of wall time at --speedup 10), three in a row, are late, not a reboot."""
+    c = MessageCache()
+    for t in (20_000, 20_250, 20_500):
+        assert c.admit("p", t, boot_clock=True) is None
+        c.now_ms = t
+    assert [c.admit("p", t, boot_clock=True) for t in (17_000, 17_250, 17_500, 17_750)] == \
+        ["time_backwards"] * 4
+    assert c.admit("p", 20_750, boot_clock=True) is None
+    c.now_ms = 20_750
+    assert [c.admit("p", t, boot_clock=True) for t in (0, 250, 500)] == \
+        ["time_backwards", "time_backwards", REBOOT]
+
+
 def test_a_heartbeat_of_another_kind_of_vehicle_changes_nothing(backend):
     dropped(backend, heartbeat(kind=M.MAV_TYPE_QUADROTOR, mode=0, armed=False), AP,
             "HEARTBEAT:not_this_vehicle")

@@ -45,8 +45,10 @@ __all__ = ["FUTURE_MS", "NO_CLOCK", "REBOOT", "REBOOT_BACKSTEP_MS", "REBOOT_NEAR
 FUTURE_MS = 5_000
 #: messages in a row that make a jump of the clock believed (ahead, or back to boot: a reboot)
 RESYNC = 3
-#: ms: the vehicle's clock going back by more than this is a reboot (less: a reordered message)
-REBOOT_BACKSTEP_MS = 1000
+#: ms: the vehicle's clock going back by more than this is a reboot (less: a message a jittery
+#: link delayed; at ``--speedup 10`` a 0.3 s wall delay is 3 s of vehicle time, and a 1 s bound
+#: took such messages for a reboot dozens of times in a mission's first minute)
+REBOOT_BACKSTEP_MS = 5000
 #: ms: ... and stamped this soon after boot (a rebooted vehicle's clock starts near 0; a late
 #: message in mid-mission is stamped long after boot)
 REBOOT_NEAR_BOOT_MS = 60_000
