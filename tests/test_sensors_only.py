@@ -105,4 +105,4 @@ def test_scans_follow_the_external_autopilot(rig, tmp_path):
     assert proc.returncode == 0, errors_of(proc)
     report = json.loads((tmp_path / "sensors.json").read_text())
     assert report["scans"] >= len(scans)
-    assert not any(k.startswith("LOCAL_POSITION_NED") for k in report["rejected"])
+    assert not any(k.startswith("LOCAL_POSITION_NED") for k in report["rejected"]), report
