@@ -492,6 +492,10 @@ def prior(trials: int, workers: int) -> tuple[str, dict]:
     return text, raw
 
 
+#: steps of the section 7.1 mission flown through the hostile proxy (:func:`realworld`)
+HOSTILE_STEPS = 600
+
+
 def realworld(ardusub: str | None) -> tuple[str, dict]:
     """ArduSub SITL (when its binary is given) and the lossy-link lockstep mission."""
     import subprocess
@@ -519,14 +523,16 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
                          f"({100 * m.get('speed_ratio', 0):.0f} %) | "
                          f"{m.get('scans_lost_or_incomplete_pct', '-')} % |")
     hostile = Impairment(loss=0.2, duplicate=0.05, delay=0.0, jitter=0.3)
-    for name, n in (("small", 3), ("paper_7_1", 15)):
+    # through the proxy every lockstep exchange waits for the delayed frames (~0.5 s a step):
+    # the 7.1 mission's first HOSTILE_STEPS only (whole, it took more than 45 minutes)
+    for name, n, limit in (("small", 3, None), ("paper_7_1", 15, HOSTILE_STEPS)):
         for label, imp in (("clean link", None),
                            ("20 % loss, 5 % duplicates, 0-300 ms jitter", hostile)):
             with tempfile.TemporaryDirectory() as tmp:
                 try:
                     r = lockstep_mission(MISSIONS / f"{name}.mission.toml",
                                          MISSIONS / f"{name}.world.toml", Path(tmp), seed=1,
-                                         impairment=imp, wall_timeout=3600.0)
+                                         impairment=imp, wall_timeout=3600.0, max_steps=limit)
                 except TimeoutError as exc:
                     lines.append(f"| `{name}`, lockstep, {label} | stalled: {exc} | | | | | |")
                     continue
@@ -534,8 +540,9 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
             c, t = r["companion"], r["truth"] or {}
             lost = 100.0 * (c["lost_scans"] + c["incomplete_scans"]) / max(c["steps"], 1)
             clean = raw.get(f"{name} clean link")
-            ratio = "" if imp is None or clean is None else \
+            ratio = "" if imp is None or clean is None or limit is not None else \
                 f" ({c['steps'] / clean['companion']['steps']:.2f}x clean)"
+            label += "" if limit is None else f", the first {limit:,} steps"
             lines.append(f"| `{name}`, software vehicle, lockstep, {label} | {r['found']}/{n} | "
                          f"{c['end']} | {c['steps']}{ratio} | - | collisions "
                          f"{t.get('collisions', '-')}, wall {r['wall_s']:.0f} s | {lost:.1f} % |")
@@ -546,7 +553,8 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
         "component on its own link, the companion started before ArduSub has a position; the "
         "planned speed is ArduSub's WPNAV_SPEED, 1 m/s). The software vehicle in lockstep on "
         "`missions/small` (300 m cube, 3 targets, 1 obstacle) and the section 7.1 mission (15 "
-        "targets), seed 1, clean and through the hostile-link proxy (both directions impaired; "
+        f"targets; its first {HOSTILE_STEPS:,} steps), seed 1, clean and through the hostile-link "
+        "proxy (both directions impaired; "
         "every lockstep exchange waits for the delayed frames, hence the wall time).",
         "",
         "| run | targets | end | steps | GUIDED at (sim s) | mean speed / planned (m/s) | "

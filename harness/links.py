@@ -38,9 +38,10 @@ def free_udp_port() -> int:
 
 def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
                      impairment: Impairment | None = None, proxy_seed: int = 1,
-                     wall_timeout: float = 600.0) -> dict:
-    """Fly one lockstep mission; its figures: the companion's summary, the vehicle's ground truth
-    (collisions, area exits), wall time and, through the proxy, its counters.
+                     wall_timeout: float = 600.0, max_steps: int | None = None) -> dict:
+    """Fly one lockstep mission (at most ``max_steps``; None: the mission's own limit); its
+    figures: the companion's summary, the vehicle's ground truth (collisions, area exits), wall
+    time and, through the proxy, its counters.
 
     TimeoutError when the mission has not ended after ``wall_timeout`` s (a lockstep exchange
     that stalled for good: the vehicle and the companion both resend, so it should not)."""
@@ -52,7 +53,7 @@ def lockstep_mission(mission: Path, world: Path, out: Path, *, seed: int = 0,
     port, report = free_udp_port(), out / "vehicle.json"
     companion = Companion(load_mission(mission),
                           CompanionOptions(connect=f"udpin:127.0.0.1:{port}", lockstep=True,
-                                           timeout=15.0, link_timeout=20.0))
+                                           timeout=15.0, link_timeout=20.0, max_steps=max_steps))
     proxy = None if impairment is None else \
         LossyProxy(0, ("127.0.0.1", port), impairment, impairment, seed=proxy_seed)
     target = port if proxy is None else proxy.__enter__().listen_address[1]
