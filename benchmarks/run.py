@@ -542,8 +542,8 @@ def realworld(ardusub: str | None) -> tuple[str, dict]:
             clean = raw.get(f"{name} clean link")
             ratio = "" if imp is None or clean is None or limit is not None else \
                 f" ({c['steps'] / clean['companion']['steps']:.2f}x clean)"
-            label += "" if limit is None else f", the first {limit:,} steps"
-            lines.append(f"| `{name}`, software vehicle, lockstep, {label} | {r['found']}/{n} | "
+            shown = label if limit is None else f"{label}, the first {limit:,} steps"
+            lines.append(f"| `{name}`, software vehicle, lockstep, {shown} | {r['found']}/{n} | "
                          f"{c['end']} | {c['steps']}{ratio} | - | collisions "
                          f"{t.get('collisions', '-')}, wall {r['wall_s']:.0f} s | {lost:.1f} % |")
     text = "\n".join([

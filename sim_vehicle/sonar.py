@@ -47,7 +47,7 @@ import numpy as np
 from companion.config import AreaParams
 from companion.geometry import Grid, SampleLattice
 from companion.kernels import compiled
-from companion.observations import KIND_OBSTACLE, Scan
+from companion.observations import KIND_OBSTACLE, KIND_TARGET, Scan
 from sim_vehicle.truth import SonarTruth
 from sim_vehicle.world import World, as_point, distances
 
@@ -96,7 +96,7 @@ class SimSonar:
             targets, centres, radii = self._scan(p, rng)
         # the targets first, then the obstacles
         k, n = len(targets), len(targets) + len(centres)
-        kinds, sizes = np.zeros(n, dtype=np.int64), np.zeros(n)
+        kinds, sizes = np.full(n, KIND_TARGET, dtype=np.int64), np.zeros(n)
         if n > k:
             kinds[k:], sizes[k:] = KIND_OBSTACLE, radii
             targets = np.concatenate((targets, centres))

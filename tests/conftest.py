@@ -13,6 +13,7 @@ import shutil
 import tempfile
 
 _own: list[str] = []  # the directories this run made (none where the caller gave them)
+_no_bytecode: list[str] = []  # PYTHONDONTWRITEBYTECODE as it was, to put back
 _MADE = (("COMPANION_CACHE_DIR", "companion-cache-"), ("PYTHONPYCACHEPREFIX", "pycache-"))
 
 
@@ -24,10 +25,13 @@ def pytest_configure(config) -> None:
         if name not in os.environ:
             os.environ[name] = tempfile.mkdtemp(prefix=prefix)
             _own.append(name)
-    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    if "PYTHONDONTWRITEBYTECODE" in os.environ:
+        _no_bytecode.append(os.environ.pop("PYTHONDONTWRITEBYTECODE"))
 
 
 def pytest_unconfigure(config) -> None:
     for name in _own:
         shutil.rmtree(os.environ.pop(name), ignore_errors=True)
     _own.clear()
+    if _no_bytecode:
+        os.environ["PYTHONDONTWRITEBYTECODE"] = _no_bytecode.pop()
